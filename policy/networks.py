@@ -1,0 +1,173 @@
+"""Actor-critic networks: a shared encoder, a Gaussian actor head, a critic head.
+
+Parameter groups (``groups()``): ``encoder``, ``actor`` (head and log-std), ``critic``. TADPO steps move encoder and
+actor only; PPO moves all three.
+
+Action bounds: the actor samples from an unbounded Gaussian and that raw sample is what is sent, stored and scored,
+so its log-prob is exact. The environment side clips it to the action box (``clip_action``). The mode used for
+evaluation is the clipped mean.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from policy.spec import PolicySpec
+
+LOG_2PI = math.log(2 * math.pi)
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Network sizes. Unknown keys are rejected by ``from_dict``."""
+
+    feature_dim: int = 256  # fused encoder output
+    hidden: int = 256  # width of the actor and critic MLPs
+    vec_hidden: int = 128  # width of the MLP over the vector fields
+    cnn_channels: tuple[int, ...] = (16, 32, 32)  # conv widths for image fields (stride 2 each)
+    log_std_init: float = -0.5  # initial state-independent log-std
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> NetConfig:
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown NetConfig keys: {sorted(unknown)} (known: {sorted(known)})")
+        if "cnn_channels" in d:
+            d["cnn_channels"] = tuple(int(c) for c in d["cnn_channels"])
+        return cls(**d)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["cnn_channels"] = list(self.cnn_channels)
+        return d
+
+
+def is_image(shape: tuple[int, ...], dtype: str) -> bool:
+    return len(shape) == 3 and dtype == "uint8"
+
+
+class ImageEncoder(nn.Module):
+    def __init__(self, shape: tuple[int, ...], channels: tuple[int, ...]):
+        super().__init__()
+        layers: list[nn.Module] = []
+        c = shape[0]
+        for i, out in enumerate(channels):
+            layers += [nn.Conv2d(c, out, kernel_size=5 if i == 0 else 3, stride=2, padding=1), nn.ReLU()]
+            c = out
+        layers.append(nn.Flatten())
+        self.net = nn.Sequential(*layers)
+        with torch.no_grad():
+            self.out_dim = int(self.net(torch.zeros(1, *shape)).shape[1])
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x.float() * (1.0 / 255.0))
+
+
+class Encoder(nn.Module):
+    """Images through small CNNs, all vector fields concatenated through an MLP, fused into ``feature_dim``."""
+
+    def __init__(self, spec: PolicySpec, cfg: NetConfig):
+        super().__init__()
+        self.image_keys = sorted(k for k, f in spec.obs.items() if is_image(f.shape, f.dtype))
+        self.vector_keys = sorted(k for k in spec.obs if k not in self.image_keys)
+        self.cnns = nn.ModuleDict({k: ImageEncoder(spec.obs[k].shape, cfg.cnn_channels) for k in self.image_keys})
+        vec_dim = sum(int(np.prod(spec.obs[k].shape)) for k in self.vector_keys)
+        self.vec = nn.Sequential(nn.Linear(vec_dim, cfg.vec_hidden), nn.Tanh()) if vec_dim else None
+        fused = sum(c.out_dim for c in self.cnns.values()) + (cfg.vec_hidden if vec_dim else 0)
+        self.fuse = nn.Sequential(nn.Linear(fused, cfg.feature_dim), nn.Tanh())
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        parts = [self.cnns[k](obs[k]) for k in self.image_keys]
+        if self.vec is not None:
+            vec = torch.cat([obs[k].float().flatten(1) for k in self.vector_keys], dim=1)
+            parts.append(self.vec(vec))
+        return self.fuse(torch.cat(parts, dim=1))
+
+
+def _mlp(inp: int, hidden: int, out: int, out_gain: float) -> nn.Sequential:
+    net = nn.Sequential(nn.Linear(inp, hidden), nn.Tanh(), nn.Linear(hidden, out))
+    for layer in net:
+        if isinstance(layer, nn.Linear):
+            nn.init.orthogonal_(layer.weight, math.sqrt(2))
+            nn.init.zeros_(layer.bias)
+    nn.init.orthogonal_(net[-1].weight, out_gain)
+    return net
+
+
+class ActorHead(nn.Module):
+    def __init__(self, feature_dim: int, hidden: int, action_dim: int, log_std_init: float):
+        super().__init__()
+        self.mean = _mlp(feature_dim, hidden, action_dim, out_gain=0.01)
+        self.log_std = nn.Parameter(torch.full((action_dim,), float(log_std_init)))
+
+    def forward(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean = self.mean(feat)
+        return mean, self.log_std.expand_as(mean).exp()
+
+
+class ActorCritic(nn.Module):
+    """``forward(obs) -> (mean [B, A], std [B, A], value [B])``; obs maps field name -> tensor [B, ...]."""
+
+    def __init__(self, spec: PolicySpec, cfg: NetConfig | None = None):
+        super().__init__()
+        self.spec, self.cfg = spec, cfg or NetConfig()
+        self.encoder = Encoder(spec, self.cfg)
+        self.actor = ActorHead(self.cfg.feature_dim, self.cfg.hidden, spec.action_dim, self.cfg.log_std_init)
+        self.critic = _mlp(self.cfg.feature_dim, self.cfg.hidden, 1, out_gain=1.0)
+        self.register_buffer("action_low", torch.tensor(spec.action_low, dtype=torch.float32))
+        self.register_buffer("action_high", torch.tensor(spec.action_high, dtype=torch.float32))
+
+    def groups(self) -> dict[str, list[nn.Parameter]]:
+        return {
+            "encoder": list(self.encoder.parameters()),
+            "actor": list(self.actor.parameters()),
+            "critic": list(self.critic.parameters()),
+        }
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        feat = self.encoder(obs)
+        mean, std = self.actor(feat)
+        return mean, std, self.critic(feat).squeeze(-1)
+
+    def value(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.critic(self.encoder(obs)).squeeze(-1)
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, torch.Tensor], deterministic: bool = False,
+            generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Sample (or take the mean): returns (raw action [B, A], log-prob [B], value [B])."""
+        mean, std, value = self(obs)
+        if deterministic:
+            action = mean
+        else:
+            action = mean + std * torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        return action, gaussian_log_prob(action, mean, std), value
+
+    def clip_action(self, action: torch.Tensor) -> torch.Tensor:
+        return torch.maximum(torch.minimum(action, self.action_high), self.action_low)
+
+
+def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """Diagonal Gaussian log-density summed over the last axis. x, mean, std: [B, A] -> [B]."""
+    return (-0.5 * ((x - mean) / std) ** 2 - std.log() - 0.5 * LOG_2PI).sum(-1)
+
+
+def gaussian_entropy(std: torch.Tensor) -> torch.Tensor:
+    """Entropy of a diagonal Gaussian. std: [B, A] -> [B]."""
+    return (0.5 + 0.5 * LOG_2PI + std.log()).sum(-1)
+
+
+def obs_to_torch(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    """numpy [B, ...] -> torch without copying where numpy allows (read-only wire views are copied)."""
+    out = {}
+    for k, v in obs.items():
+        out[k] = torch.from_numpy(v if v.flags.writeable else v.copy())
+    return out

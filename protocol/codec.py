@@ -1,0 +1,283 @@
+"""msgpack codec with validation.
+
+Wire envelope: one msgpack map ``{"v": SCHEMA_VERSION, "kind": str, ...fields}``; every numpy array is a map
+``{"dtype": str, "shape": [int, ...], "data": bin}`` in C order, little-endian. Nothing is pickled.
+
+Encoding packs arrays through byte memoryviews (no ``tobytes`` copy). Decoding turns each array into a read-only
+``np.frombuffer`` view of the bytes msgpack produced, then validates the message against ``protocol.schema``:
+a bad message raises ``DecodeError`` with a short reason code and a one-line detail.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from protocol.schema import ALLOWED_DTYPES, FLOAT_DTYPES, KINDS, SCHEMA_VERSION, Field
+
+REASONS = (
+    "too_large",  # message bytes over Limits.max_message_bytes
+    "not_msgpack",  # not decodable as msgpack
+    "not_a_map",  # top level is not a map, or a map field is not a map
+    "bad_version",  # `v` missing or not SCHEMA_VERSION
+    "unknown_kind",  # `kind` missing or not in protocol.schema.KINDS
+    "missing_field",  # a required field is absent
+    "bad_type",  # a field has the wrong type
+    "bad_array",  # an array map is malformed (keys, shape, byte count)
+    "bad_dtype",  # dtype not in the field's allow-list
+    "too_many_elements",  # an array over Limits.max_array_elements
+    "shape_mismatch",  # shapes disagree with the field's pattern or with each other
+    "non_finite",  # NaN or inf where the consumer needs finite numbers
+    "bad_value",  # a value outside its allowed set or range
+)
+
+
+class DecodeError(ValueError):
+    """A message that must be rejected. ``reason`` is one of REASONS; ``str(err)`` is one line."""
+
+    def __init__(self, reason: str, detail: str):
+        assert reason in REASONS, reason
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Decoding limits. Unknown keys are rejected by ``from_dict``."""
+
+    max_message_bytes: int = 256 * 2**20  # a whole message, before unpacking
+    max_array_elements: int = 64 * 2**20  # one array
+    max_str_len: int = 4096  # one string field
+    max_map_len: int = 4096  # entries of one map field (params of a big network fit)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Limits:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown Limits keys: {sorted(unknown)}")
+        return cls(**d)
+
+
+DEFAULT_LIMITS = Limits()
+
+
+@dataclass
+class Message:
+    """A decoded message: its kind and its fields (arrays are read-only numpy views)."""
+
+    kind: str
+    body: dict[str, Any]
+    nbytes: int = 0
+
+    def __getitem__(self, key: str) -> Any:
+        return self.body[key]
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self.body.get(key, default)
+
+
+# --- encoding -------------------------------------------------------------------------------------------------
+
+
+def _pack_array(arr: np.ndarray) -> dict[str, Any]:
+    if arr.dtype.name not in ALLOWED_DTYPES:
+        raise TypeError(f"dtype {arr.dtype} is not allowed on the wire (allowed: {', '.join(ALLOWED_DTYPES)})")
+    if not arr.dtype.isnative and arr.dtype.itemsize > 1:
+        arr = arr.astype(arr.dtype.newbyteorder("="))
+    arr = np.ascontiguousarray(arr)
+    data = memoryview(arr).cast("B") if arr.size else b""
+    return {"dtype": arr.dtype.name, "shape": list(arr.shape), "data": data}
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return _pack_array(obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot encode {type(obj).__name__}")
+
+
+def encode(kind: str, **body: Any) -> bytes:
+    """Encode one message. Arrays go through memoryviews; shapes are checked on decode, not here."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown kind {kind!r}")
+    msg = {"v": SCHEMA_VERSION, "kind": kind}
+    msg.update(body)
+    return msgpack.packb(msg, default=_default, use_bin_type=True)
+
+
+# --- decoding -------------------------------------------------------------------------------------------------
+
+
+def _unpack_array(name: str, obj: Any, limits: Limits) -> np.ndarray:
+    if not isinstance(obj, dict) or set(obj) != {"dtype", "shape", "data"}:
+        raise DecodeError("bad_array", f"{name}: an array is a map with exactly dtype, shape, data")
+    dtype, shape, data = obj["dtype"], obj["shape"], obj["data"]
+    if not isinstance(dtype, str) or dtype not in ALLOWED_DTYPES:
+        raise DecodeError("bad_dtype", f"{name}: dtype {dtype!r} not allowed")
+    if (
+        not isinstance(shape, list)
+        or len(shape) > 8
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape)
+    ):
+        raise DecodeError("bad_array", f"{name}: shape must be a list of at most 8 non-negative ints")
+    if not isinstance(data, bytes | bytearray):
+        raise DecodeError("bad_array", f"{name}: data must be bin")
+    count = math.prod(shape)
+    if count > limits.max_array_elements:
+        raise DecodeError("too_many_elements", f"{name}: {count} elements > {limits.max_array_elements}")
+    item = np.dtype(dtype).itemsize
+    if count * item != len(data):
+        raise DecodeError("bad_array", f"{name}: shape {shape} x {item} B != {len(data)} data bytes")
+    return np.frombuffer(data, dtype=np.dtype(dtype).newbyteorder("<")).reshape(shape)
+
+
+def _check_shape(name: str, arr: np.ndarray, pattern: tuple[str, ...], dims: dict[str, int]) -> None:
+    if not pattern or pattern == ("...",):
+        return
+    fixed = pattern[:-1] if pattern[-1] == "..." else pattern
+    if pattern[-1] == "..." and arr.ndim < len(fixed) or pattern[-1] != "..." and arr.ndim != len(fixed):
+        raise DecodeError("shape_mismatch", f"{name}: shape {list(arr.shape)} does not match {list(pattern)}")
+    for dim_name, size in zip(fixed, arr.shape):
+        bound = dims.setdefault(dim_name, size)
+        if bound != size:
+            raise DecodeError(
+                "shape_mismatch", f"{name}: {dim_name}={size} but another field has {dim_name}={bound}"
+            )
+
+
+def _check_finite(name: str, arr: np.ndarray) -> None:
+    if arr.dtype.name in FLOAT_DTYPES and arr.size and not np.isfinite(arr).all():
+        raise DecodeError("non_finite", f"{name}: contains NaN or inf")
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _check_scalar(f: Field, value: Any, limits: Limits) -> Any:
+    if f.type == "int":
+        if not _is_int(value):
+            raise DecodeError("bad_type", f"{f.name}: expected int, got {type(value).__name__}")
+    elif f.type == "float":
+        if not (_is_int(value) or isinstance(value, float)):
+            raise DecodeError("bad_type", f"{f.name}: expected float, got {type(value).__name__}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise DecodeError("non_finite", f"{f.name}: {value}")
+    elif f.type == "bool":
+        if not isinstance(value, bool):
+            raise DecodeError("bad_type", f"{f.name}: expected bool, got {type(value).__name__}")
+    elif f.type == "str":
+        if not isinstance(value, str):
+            raise DecodeError("bad_type", f"{f.name}: expected str, got {type(value).__name__}")
+        if len(value) > limits.max_str_len:
+            raise DecodeError("bad_value", f"{f.name}: string of {len(value)} chars > {limits.max_str_len}")
+        if f.choices and value not in f.choices:
+            raise DecodeError("bad_value", f"{f.name}: {value!r} not one of {', '.join(f.choices)}")
+    return value
+
+
+def _check_map(f: Field, value: Any, limits: Limits) -> dict:
+    if not isinstance(value, dict):
+        raise DecodeError("not_a_map", f"{f.name}: expected a map, got {type(value).__name__}")
+    if len(value) > limits.max_map_len:
+        raise DecodeError("bad_value", f"{f.name}: {len(value)} entries > {limits.max_map_len}")
+    for key in value:
+        if not isinstance(key, str):
+            raise DecodeError("bad_type", f"{f.name}: map keys must be str")
+    return value
+
+
+def _check_field(f: Field, value: Any, limits: Limits, dims: dict[str, int]) -> Any:
+    if f.type in ("int", "float", "bool", "str"):
+        return _check_scalar(f, value, limits)
+    if f.type == "array":
+        arr = _unpack_array(f.name, value, limits)
+        if arr.dtype.name not in f.dtypes:
+            raise DecodeError("bad_dtype", f"{f.name}: dtype {arr.dtype.name} not in {', '.join(f.dtypes)}")
+        _check_shape(f.name, arr, f.shape, dims)
+        if f.finite:
+            _check_finite(f.name, arr)
+        return arr
+    value = _check_map(f, value, limits)
+    if f.type == "arrays":
+        out = {}
+        for key, item in value.items():
+            name = f"{f.name}.{key}"
+            arr = _unpack_array(name, item, limits)
+            if arr.dtype.name not in f.dtypes:
+                raise DecodeError("bad_dtype", f"{name}: dtype {arr.dtype.name} not in {', '.join(f.dtypes)}")
+            _check_shape(name, arr, f.shape, dims)
+            if f.finite:
+                _check_finite(name, arr)
+            out[key] = arr
+        return out
+    if f.type == "floats":
+        for key, item in value.items():
+            if not (_is_int(item) or isinstance(item, float)):
+                raise DecodeError("bad_type", f"{f.name}.{key}: expected a number")
+        return {k: float(x) for k, x in value.items()}
+    if f.type == "scalars":
+        for key, item in value.items():
+            if not isinstance(item, int | float | str | bool):
+                raise DecodeError("bad_type", f"{f.name}.{key}: expected int, float, str or bool")
+            if isinstance(item, float) and not math.isfinite(item):
+                raise DecodeError("non_finite", f"{f.name}.{key}: {item}")
+        return value
+    return value  # "map": free-form plain values
+
+
+def decode(buf: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIMITS,
+           kinds: tuple[str, ...] | None = None) -> Message:
+    """Decode and validate one message, or raise DecodeError. ``kinds`` restricts the accepted kinds."""
+    nbytes = len(buf)
+    if nbytes > limits.max_message_bytes:
+        raise DecodeError("too_large", f"{nbytes} bytes > {limits.max_message_bytes}")
+    try:
+        raw = msgpack.unpackb(
+            buf, raw=False, use_list=True, strict_map_key=False,
+            max_str_len=max(limits.max_str_len, 1 << 16), max_bin_len=nbytes, max_buffer_size=nbytes,
+        )
+    except Exception as err:  # msgpack raises several types (ExtraData, ValueError, FormatError, ...)
+        raise DecodeError("not_msgpack", f"{type(err).__name__}: {str(err)[:120]}") from None
+    if not isinstance(raw, dict):
+        raise DecodeError("not_a_map", f"top level is {type(raw).__name__}")
+    version = raw.get("v")
+    if not _is_int(version) or version != SCHEMA_VERSION:
+        raise DecodeError("bad_version", f"v={version!r}, this decoder speaks v={SCHEMA_VERSION}")
+    kind = raw.get("kind")
+    if not isinstance(kind, str) or kind not in KINDS or (kinds is not None and kind not in kinds):
+        allowed = kinds if kinds is not None else tuple(KINDS)
+        raise DecodeError("unknown_kind", f"kind={str(kind)[:40]!r}, expected one of {', '.join(allowed)}")
+    body: dict[str, Any] = {}
+    dims: dict[str, int] = {}
+    for f in KINDS[kind]:
+        if f.name not in raw:
+            if f.required:
+                raise DecodeError("missing_field", f"{kind}.{f.name}")
+            continue
+        body[f.name] = _check_field(f, raw[f.name], limits, dims)
+    _check_semantics(kind, body, dims)
+    return Message(kind=kind, body=body, nbytes=nbytes)
+
+
+def _check_semantics(kind: str, body: dict[str, Any], dims: dict[str, int]) -> None:
+    """Checks across fields that the per-field table cannot express."""
+    if kind in ("rollout", "teacher"):
+        if not body["obs"]:
+            raise DecodeError("bad_value", f"{kind}.obs: no observation fields")
+        if dims.get("T", 0) < 1 or dims.get("E", 0) < 1 or dims.get("A", 0) < 1:
+            raise DecodeError("shape_mismatch", f"{kind}: T, E and A must be >= 1, got {dims}")
+        if body["version"] < 0 or body["seq"] < 0:
+            raise DecodeError("bad_value", f"{kind}: version and seq must be >= 0")
+    if kind == "teacher" and not (body["mu_std"] > 0).all():
+        raise DecodeError("bad_value", "teacher.mu_std: must be > 0")
+    if kind == "weights" and body["version"] < 0:
+        raise DecodeError("bad_value", "weights.version: must be >= 0")
