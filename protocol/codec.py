@@ -88,11 +88,14 @@ class Message:
 def _pack_array(arr: np.ndarray) -> dict[str, Any]:
     if arr.dtype.name not in ALLOWED_DTYPES:
         raise TypeError(f"dtype {arr.dtype} is not allowed on the wire (allowed: {', '.join(ALLOWED_DTYPES)})")
-    if not arr.dtype.isnative and arr.dtype.itemsize > 1:
-        arr = arr.astype(arr.dtype.newbyteorder("="))
-    arr = np.ascontiguousarray(arr)
+    wire = arr.dtype.newbyteorder("<")
+    if arr.dtype != wire:  # big-endian data (or a big-endian host): the wire is little-endian
+        arr = arr.astype(wire)
+    shape = list(arr.shape)
+    if not arr.flags.c_contiguous:
+        arr = np.ascontiguousarray(arr)  # never on a 0-d array: ascontiguousarray would make it 1-d
     data = memoryview(arr).cast("B") if arr.size else b""
-    return {"dtype": arr.dtype.name, "shape": list(arr.shape), "data": data}
+    return {"dtype": arr.dtype.name, "shape": shape, "data": data}
 
 
 def _default(obj: Any) -> Any:
@@ -129,12 +132,16 @@ def _unpack_array(name: str, obj: Any, limits: Limits) -> np.ndarray:
         raise DecodeError("bad_array", f"{name}: shape must be a list of at most 8 non-negative ints")
     if not isinstance(data, bytes | bytearray):
         raise DecodeError("bad_array", f"{name}: data must be bin")
+    if any(s > limits.max_array_elements for s in shape):  # also guards reshape when another dimension is 0
+        raise DecodeError("too_many_elements", f"{name}: dimension {max(shape)} > {limits.max_array_elements}")
     count = math.prod(shape)
     if count > limits.max_array_elements:
         raise DecodeError("too_many_elements", f"{name}: {count} elements > {limits.max_array_elements}")
     item = np.dtype(dtype).itemsize
     if count * item != len(data):
         raise DecodeError("bad_array", f"{name}: shape {shape} x {item} B != {len(data)} data bytes")
+    if dtype == "bool" and count and np.frombuffer(data, dtype=np.uint8).max() > 1:
+        raise DecodeError("bad_value", f"{name}: bool bytes must be 0 or 1")
     return np.frombuffer(data, dtype=np.dtype(dtype).newbyteorder("<")).reshape(shape)
 
 
@@ -243,10 +250,11 @@ def decode(buf: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIMITS,
     try:
         raw = msgpack.unpackb(
             buf, raw=False, use_list=True, strict_map_key=False,
-            max_str_len=max(limits.max_str_len, 1 << 16), max_bin_len=nbytes, max_buffer_size=nbytes,
+            max_str_len=max(limits.max_str_len, 1 << 16),  # other max_*_len default to len(buf)
         )
     except Exception as err:  # msgpack raises several types (ExtraData, ValueError, FormatError, ...)
-        raise DecodeError("not_msgpack", f"{type(err).__name__}: {str(err)[:120]}") from None
+        text = " ".join(str(err).split())[:120] or "malformed data"
+        raise DecodeError("not_msgpack", f"{type(err).__name__}: {text}") from None
     if not isinstance(raw, dict):
         raise DecodeError("not_a_map", f"top level is {type(raw).__name__}")
     version = raw.get("v")
