@@ -40,31 +40,92 @@ class TeacherBuffer:
         if set(msg["obs"]) != set(self._obs):
             raise ValueError(f"teacher chunk obs fields {sorted(msg['obs'])} != buffer's {sorted(self._obs)}")
         n = msg["actions"].shape[0] * msg["actions"].shape[1]
-        if self.fill_once:
+        for k, dst in self._obs.items():
+            if msg["obs"][k].shape[2:] != dst.shape[1:]:
+                raise ValueError(f"teacher chunk obs {k} has shape {msg['obs'][k].shape[2:]}, buffer {dst.shape[1:]}")
+        if self.fill_once:  # keep the FIRST transitions ever seen
             n = min(n, self.capacity - self.size)
             if n <= 0:
                 return 0
-        n = min(n, self.capacity)
+            rows = slice(0, n)
+        else:  # FIFO: of a chunk larger than the buffer only its newest transitions fit
+            rows = slice(max(0, n - self.capacity), n)
+            n = min(n, self.capacity)
         idx = (self._next + np.arange(n)) % self.capacity
         for k, dst in self._obs.items():
-            src = msg["obs"][k].reshape(-1, *dst.shape[1:])
-            if src.shape[1:] != dst.shape[1:]:
-                raise ValueError(f"teacher chunk obs {k} has shape {src.shape[1:]}, buffer {dst.shape[1:]}")
-            dst[idx] = src[-n:]
+            dst[idx] = msg["obs"][k].reshape(-1, *dst.shape[1:])[rows]
         for k, dst in self._data.items():
-            dst[idx] = msg[k].reshape(-1, *dst.shape[1:])[-n:]
+            dst[idx] = msg[k].reshape(-1, *dst.shape[1:])[rows]
         self._versions[idx] = msg["version"]
         self._next = (self._next + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
         self.added += n
         return n
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray | dict[str, np.ndarray]]:
-        """Uniform minibatch: {"obs": {field: [B, ...]}, "actions": [B, A], "logp_mu": [B], ...}."""
+    def sample(self, batch_size: int, rng: np.random.Generator,
+               replace: bool = True) -> dict[str, np.ndarray | dict[str, np.ndarray]]:
+        """Uniform minibatch: {"obs": {field: [B, ...]}, "actions": [B, A], "logp_mu": [B], ...}, fresh arrays.
+
+        replace=False draws B distinct transitions (Algorithm 1's "without replacement"); needs B <= len(self).
+        """
         if self.size == 0 or self._obs is None:
             raise ValueError("teacher buffer is empty")
-        idx = rng.integers(0, self.size, size=batch_size)
+        if replace:
+            idx = rng.integers(0, self.size, size=batch_size)
+        else:
+            if batch_size > self.size:
+                raise ValueError(f"cannot draw {batch_size} distinct transitions from {self.size}")
+            idx = rng.choice(self.size, size=batch_size, replace=False)
         out: dict[str, np.ndarray | dict[str, np.ndarray]] = {k: v[idx] for k, v in self._data.items()}
         out["obs"] = {k: v[idx] for k, v in self._obs.items()}
         out["version"] = self._versions[idx]
+        return out
+
+
+class LabelBuffer:
+    """DAgger's aggregate data set: FIFO of the most recent ``capacity`` student states with the teacher's labels.
+
+    ``add(obs, labels)`` takes flat arrays ({field: [n, ...]}, {name: [n, ...]}); ``sample`` draws distinct rows.
+    """
+
+    def __init__(self, capacity: int):
+        if capacity < 1:
+            raise ValueError("label buffer capacity must be >= 1")
+        self.capacity = capacity
+        self._obs: dict[str, np.ndarray] | None = None
+        self._labels: dict[str, np.ndarray] = {}
+        self._next = 0
+        self.size = 0
+        self.added = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs: dict[str, np.ndarray], labels: dict[str, np.ndarray]) -> int:
+        if self._obs is None:
+            self._obs = {k: np.zeros((self.capacity, *v.shape[1:]), v.dtype) for k, v in obs.items()}
+            self._labels = {k: np.zeros((self.capacity, *v.shape[1:]), np.float32) for k, v in labels.items()}
+        if set(obs) != set(self._obs) or set(labels) != set(self._labels):
+            raise ValueError(f"label buffer holds obs {sorted(self._obs)} and labels {sorted(self._labels)}, got "
+                             f"{sorted(obs)} and {sorted(labels)}")
+        n = len(next(iter(labels.values())))
+        rows = slice(max(0, n - self.capacity), n)
+        n = min(n, self.capacity)
+        idx = (self._next + np.arange(n)) % self.capacity
+        for k, dst in self._obs.items():
+            dst[idx] = obs[k][rows]
+        for k, dst in self._labels.items():
+            dst[idx] = labels[k][rows]
+        self._next = (self._next + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+        self.added += n
+        return n
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray | dict[str, np.ndarray]]:
+        """{"obs": {field: [B, ...]}, label: [B, ...]}; distinct rows while the buffer holds at least B."""
+        if self.size == 0 or self._obs is None:
+            raise ValueError("label buffer is empty")
+        idx = rng.choice(self.size, size=batch_size, replace=batch_size > self.size)
+        out: dict[str, np.ndarray | dict[str, np.ndarray]] = {k: v[idx] for k, v in self._labels.items()}
+        out["obs"] = {k: v[idx] for k, v in self._obs.items()}
         return out

@@ -59,7 +59,7 @@ class TrivialAlgorithm(Algorithm):
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.max_grad_norm)
         self.optimizer.step()
-        return {"losses/policy_loss": float(pg_loss), "losses/value_loss": float(v_loss),
+        return {"losses/policy_loss": pg_loss.item(), "losses/value_loss": v_loss.item(),
                 "charts/batch_samples": float(len(rewards))}
 
     def optimizer_state(self) -> dict[str, Any]:

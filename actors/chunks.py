@@ -1,0 +1,130 @@
+"""Rollout chunk assembly, apart from the process that runs it.
+
+``StudentChunk``: T steps of E envs in preallocated [T, E, ...] arrays, the fields of a ``rollout`` message.
+``TeacherEpisodes``: per-env episode buffers that emit ``teacher`` chunks only once an episode has ended, so the
+discounted return R of every step is exact across chunk boundaries (chunks are [T, 1] slices of finished episodes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+class StudentChunk:
+    def __init__(self, steps: int, num_envs: int, action_dim: int, obs_example: dict[str, np.ndarray]):
+        T, E = steps, num_envs
+        self.T, self.E = T, E
+        self.obs = {k: np.zeros((T, *v.shape), v.dtype) for k, v in obs_example.items()}  # v: [E, ...]
+        self.actions = np.zeros((T, E, action_dim), np.float32)
+        self.logp = np.zeros((T, E), np.float32)
+        self.values = np.zeros((T, E), np.float32)
+        self.rewards = np.zeros((T, E), np.float32)
+        self.terminated = np.zeros((T, E), bool)
+        self.truncated = np.zeros((T, E), bool)
+        self.trunc_values = np.zeros((T, E), np.float32)
+        self.t = 0
+
+    def add(self, obs: dict[str, np.ndarray], actions: np.ndarray, logp: np.ndarray, values: np.ndarray,
+            rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray) -> None:
+        t = self.t
+        for k, v in obs.items():
+            self.obs[k][t] = v
+        self.actions[t], self.logp[t], self.values[t] = actions, logp, values
+        self.rewards[t], self.terminated[t], self.truncated[t] = rewards, terminated, truncated
+        self.trunc_values[t] = 0.0
+        self.t += 1
+
+    def set_trunc_value(self, env: int, value: float) -> None:
+        """V(final obs) of env ``env`` at the step just added (a truncated episode)."""
+        self.trunc_values[self.t - 1, env] = value
+
+    @property
+    def full(self) -> bool:
+        return self.t == self.T
+
+    def fields(self, bootstrap_values: np.ndarray) -> dict[str, Any]:
+        assert self.full, "chunk not full"
+        self.t = 0
+        return {
+            "obs": self.obs, "actions": self.actions, "logp": self.logp, "values": self.values,
+            "rewards": self.rewards, "terminated": self.terminated, "truncated": self.truncated,
+            "trunc_values": self.trunc_values, "bootstrap_values": bootstrap_values.astype(np.float32),
+        }
+
+
+def discounted_returns(rewards: np.ndarray, gamma: float, bootstrap: float = 0.0) -> np.ndarray:
+    """R_t = r_t + gamma r_{t+1} + ... + gamma^(n-t) bootstrap, for one episode. rewards: [n] -> [n]."""
+    out = np.zeros(len(rewards), np.float64)
+    acc = float(bootstrap)
+    for t in range(len(rewards) - 1, -1, -1):
+        acc = float(rewards[t]) + gamma * acc
+        out[t] = acc
+    return out.astype(np.float32)
+
+
+@dataclass
+class _Episode:
+    obs: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    actions: list[np.ndarray] = field(default_factory=list)
+    logp_mu: list[float] = field(default_factory=list)
+    mu_mean: list[np.ndarray] = field(default_factory=list)
+    mu_std: list[np.ndarray] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+
+
+class TeacherEpisodes:
+    """Collects teacher steps per env; when an episode ends, its steps become [T, 1] teacher-chunk field dicts.
+
+    ``bootstrap`` at a truncated end is the value the caller supplies (0 for termination).
+    """
+
+    def __init__(self, num_envs: int, chunk_steps: int, gamma: float, max_episode_steps: int = 100_000):
+        self.episodes = [_Episode() for _ in range(num_envs)]
+        self.chunk_steps, self.gamma, self.max_episode_steps = chunk_steps, gamma, max_episode_steps
+
+    def add(self, student_obs: dict[str, np.ndarray], actions: np.ndarray, logp_mu: np.ndarray,
+            mu_mean: np.ndarray, mu_std: np.ndarray, rewards: np.ndarray) -> None:
+        """One step of every env; arrays [E, ...]."""
+        for i, ep in enumerate(self.episodes):
+            for k, v in student_obs.items():
+                ep.obs.setdefault(k, []).append(np.array(v[i]))
+            ep.actions.append(np.array(actions[i], np.float32))
+            ep.logp_mu.append(float(logp_mu[i]))
+            ep.mu_mean.append(np.array(mu_mean[i], np.float32))
+            ep.mu_std.append(np.array(mu_std[i], np.float32))
+            ep.rewards.append(float(rewards[i]))
+
+    def pending_steps(self, env: int) -> int:
+        return len(self.episodes[env].rewards)
+
+    def finish(self, env: int, terminated: bool, bootstrap: float = 0.0) -> list[dict[str, Any]]:
+        """End env ``env``'s episode: returns its chunks (field dicts of shape [T, 1, ...], T <= chunk_steps)."""
+        ep, self.episodes[env] = self.episodes[env], _Episode()
+        n = len(ep.rewards)
+        if n == 0:
+            return []
+        returns = discounted_returns(np.asarray(ep.rewards, np.float32), self.gamma, 0.0 if terminated else bootstrap)
+        chunks = []
+        for start in range(0, n, self.chunk_steps):
+            sl = slice(start, min(start + self.chunk_steps, n))
+            last = sl.stop == n
+            T = sl.stop - sl.start
+            term = np.zeros((T, 1), bool)
+            trunc = np.zeros((T, 1), bool)
+            if last:
+                term[-1, 0], trunc[-1, 0] = terminated, not terminated
+            chunks.append({
+                "obs": {k: np.stack(v[sl])[:, None] for k, v in ep.obs.items()},
+                "actions": np.stack(ep.actions[sl])[:, None],
+                "logp_mu": np.asarray(ep.logp_mu[sl], np.float32)[:, None],
+                "mu_mean": np.stack(ep.mu_mean[sl])[:, None],
+                "mu_std": np.stack(ep.mu_std[sl])[:, None],
+                "rewards": np.asarray(ep.rewards[sl], np.float32)[:, None],
+                "returns": returns[sl][:, None],
+                "terminated": term,
+                "truncated": trunc,
+            })
+        return chunks

@@ -1,0 +1,41 @@
+"""Actor process configuration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from protocol.session import SessionConfig
+
+
+@dataclass
+class ActorConfig:
+    """One actor process: which role, which environment, how it chunks and where it reports."""
+
+    env_id: str  # gymnasium id (sim's off-road ids after `import sim`)
+    role: str = "student"  # student | teacher
+    actor_id: str = "student-0"  # unique within the run
+    run: str = "default"  # run namespace (key expressions tadpo/<run>/...)
+    num_envs: int = 4  # E environments stepped together, policy batched over them
+    chunk_steps: int = 64  # T steps per student chunk (teacher chunks: at most T steps of a finished episode)
+    seed: int = 0  # env i of this actor is seeded seed + i; the action sampler with seed
+    env_kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
+    teacher: str | None = None  # teacher role: the teacher policy checkpoint
+    gamma: float = 0.99  # teacher role: discount of the return R sent with teacher chunks
+    teacher_bootstrap: str = "critic"  # teacher role: R at a truncated end bootstraps on "critic" (mu's) or "zero"
+    max_episode_steps: int = 10_000  # teacher role: an episode longer than this is cut and flushed
+    weights_timeout_s: float = 300.0  # student role: how long to wait for the learner's first weights
+    max_steps: int = 0  # stop after this many env steps (0: run until stopped)
+    stats_every_s: float = 1.0  # stats period
+    torch_threads: int = 1  # actors share machines: one intra-op thread each
+    session: SessionConfig = field(default_factory=SessionConfig)
+
+    def __post_init__(self) -> None:
+        if self.role not in ("student", "teacher"):
+            raise ValueError(f"actor role must be student or teacher, not {self.role!r}")
+        if self.role == "teacher" and not self.teacher:
+            raise ValueError("a teacher actor needs --teacher CKPT (a teacher policy checkpoint)")
+        if self.teacher_bootstrap not in ("critic", "zero"):
+            raise ValueError("teacher_bootstrap must be critic or zero")
+        if self.num_envs < 1 or self.chunk_steps < 1:
+            raise ValueError("num_envs and chunk_steps must be >= 1")

@@ -1,0 +1,248 @@
+"""Fleet commands: learner, actor, run, scale, monitor, router, demo."""
+
+from __future__ import annotations
+
+import argparse
+
+from deploy.common import env_policy_spec, parse_kv, setup_logging
+from protocol.session import DEFAULT_ENDPOINT, add_session_args, session_config_from_args
+
+DEFAULT_ENV = "Pendulum-v1"
+ALGOS = ("trivial", "ppo", "tadpo", "ppo-bc", "dagger")
+
+
+# --- shared option groups --------------------------------------------------------------------------------------
+
+
+def add_learner_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("learner")
+    g.add_argument("--algo", choices=ALGOS, default="ppo", help="update algorithm (default ppo)")
+    g.add_argument("--p", type=float, help="TADPO: probability of a TADPO minibatch (thesis best 0.5)")
+    g.add_argument("--eps-mu", type=float, help="TADPO: clip of rho from above, 1 + eps_mu (default 0.5)")
+    g.add_argument("--lr", type=float, help="learning rate")
+    g.add_argument("--set", action="append", metavar="KEY=VALUE", help="any other algorithm option (repeatable)")
+    g.add_argument("--net", action="append", metavar="KEY=VALUE", help="network option, e.g. hidden=128")
+    g.add_argument("--batch-steps", type=int, default=2048, help="student steps per update (default 2048)")
+    g.add_argument("--max-policy-lag", type=int, default=4, help="drop chunks older than this many versions")
+    g.add_argument("--teacher-buffer", type=int, default=50_000, help="N_mu, teacher transitions kept (FIFO)")
+    g.add_argument("--teacher-fill-once", action="store_true", help="keep the first N_mu teacher transitions")
+    g.add_argument("--max-updates", type=int, default=0, help="stop after this many updates (0: never)")
+    g.add_argument("--checkpoint-dir", help="where latest.pt goes (default runs/RUN)")
+    g.add_argument("--checkpoint-every-min", type=float, default=5.0, help="periodic checkpoint (default 5 min)")
+    g.add_argument("--resume", action="store_true", help="continue from CHECKPOINT_DIR/latest.pt")
+    g.add_argument("--torch-threads", type=int, default=0, help="intra-op threads for updates (0: default)")
+
+
+def learner_config_from_args(args: argparse.Namespace, session):
+    from learner.config import LearnerConfig
+
+    options = parse_kv(args.set, "--set")
+    for name, value in (("p", args.p), ("eps_mu", args.eps_mu), ("lr", args.lr)):
+        if value is not None:
+            options[name] = value
+    return LearnerConfig(
+        run=args.run, algo=args.algo, algo_options=options, net=parse_kv(args.net, "--net"),
+        batch_steps=args.batch_steps, max_policy_lag=args.max_policy_lag, teacher_buffer=args.teacher_buffer,
+        teacher_fill_once=args.teacher_fill_once, max_updates=args.max_updates,
+        checkpoint_dir=args.checkpoint_dir or f"runs/{args.run}", checkpoint_every_min=args.checkpoint_every_min,
+        resume=args.resume, seed=args.seed, torch_threads=args.torch_threads, session=session,
+    )
+
+
+def add_actor_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("actor")
+    g.add_argument("--num-envs", type=int, default=4, help="environments per actor, stepped together (default 4)")
+    g.add_argument("--chunk-steps", type=int, default=64, help="T, steps per chunk (default 64)")
+    g.add_argument("--gamma", type=float, default=0.99, help="teacher: discount of the return R (default 0.99)")
+    g.add_argument("--teacher-bootstrap", choices=("critic", "zero"), default="critic",
+                   help="teacher: R at a truncated episode end bootstraps on mu's critic or on 0")
+    g.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="passed to gymnasium.make")
+
+
+def add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--run", default="default", help="run name: the key namespace tadpo/RUN/... (default default)")
+    p.add_argument("--env", default=DEFAULT_ENV, help=f"gymnasium env id (default {DEFAULT_ENV})")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING (default INFO)")
+
+
+# --- handlers --------------------------------------------------------------------------------------------------
+
+
+def cmd_learner(args: argparse.Namespace) -> int:
+    setup_logging(args.log_level)
+    from learner.service import run_learner
+
+    session = session_config_from_args(args, listens=True)
+    spec = env_policy_spec(args.env, parse_kv(getattr(args, "env_kwarg", None), "--env-kwarg"))
+    return run_learner(learner_config_from_args(args, session), spec, args.env)
+
+
+def cmd_actor(args: argparse.Namespace) -> int:
+    setup_logging(args.log_level)
+    from actors.config import ActorConfig
+    from actors.worker import run_actor
+
+    cfg = ActorConfig(
+        env_id=args.env, role=args.role, actor_id=args.id or f"{args.role}-0", run=args.run,
+        num_envs=args.num_envs, chunk_steps=args.chunk_steps, seed=args.seed,
+        env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), teacher=args.teacher, gamma=args.gamma,
+        teacher_bootstrap=args.teacher_bootstrap, max_steps=args.max_steps,
+        weights_timeout_s=args.weights_timeout, session=session_config_from_args(args, listens=False),
+    )
+    return run_actor(cfg)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    setup_logging(args.log_level)
+    from deploy.supervisor import run_fleet
+
+    return run_fleet(args)
+
+
+def cmd_scale(args: argparse.Namespace) -> int:
+    from protocol.member import send_control
+    from protocol.session import open_session
+
+    if args.students is None and args.teachers is None:
+        raise SystemExit("tadpo scale: give --students N and/or --teachers M")
+    fleet_args = {k: v for k, v in (("students", args.students), ("teachers", args.teachers)) if v is not None}
+    if any(v < 0 for v in fleet_args.values()):
+        raise SystemExit("tadpo scale: counts must be >= 0")
+    with open_session(session_config_from_args(args, listens=False)) as session:
+        send_control(session, args.run, "supervisor", "scale", fleet_args, sender="tadpo-scale")
+    print(f"asked the supervisor of run {args.run!r} to scale to {fleet_args}")
+    return 0
+
+
+def cmd_set(args: argparse.Namespace) -> int:
+    from protocol.member import send_control
+    from protocol.session import open_session
+
+    values = parse_kv(args.values, "value")
+    with open_session(session_config_from_args(args, listens=False)) as session:
+        send_control(session, args.run, "learner", "set", values, sender="tadpo-set")
+    print(f"asked the learner of run {args.run!r} to set {values}")
+    return 0
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    from deploy.monitor import run_monitor
+
+    return run_monitor(args)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    setup_logging(args.log_level)
+    import time
+
+    from protocol.session import SessionConfig, open_session
+
+    cfg = SessionConfig(mode="router", listen=args.listen or [DEFAULT_ENDPOINT], connect=args.connect or [],
+                        config_file=args.zenoh_config)
+    with open_session(cfg):
+        print(f"zenoh router listening on {', '.join(cfg.listen)}; Ctrl-C to stop", flush=True)
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    setup_logging(args.log_level)
+    from deploy.demo import run_demo
+
+    return run_demo(args)
+
+
+# --- parsers ---------------------------------------------------------------------------------------------------
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("learner", help="run the learner service", description=(
+        "The learner: receives rollout and teacher chunks over Zenoh, trains, publishes a new weights version after "
+        "each update (cached for late joiners), publishes stats about once a second, checkpoints atomically."))
+    add_common(p)
+    add_learner_args(p)
+    p.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="passed to gymnasium.make")
+    add_session_args(p, listens=True)
+    p.set_defaults(func=cmd_learner)
+
+    p = sub.add_parser("actor", help="run one actor process (student or teacher)", description=(
+        "An actor: steps E environments, runs the policy locally batched over them, sends chunks of T steps with "
+        "the policy version and behaviour log-probs, picks up new weights between chunks, reports episodes."))
+    add_common(p)
+    p.add_argument("--role", choices=("student", "teacher"), default="student", help="default student")
+    p.add_argument("--id", help="actor id, unique in the run (default ROLE-0)")
+    p.add_argument("--teacher", metavar="CKPT", help="teacher role: teacher policy checkpoint")
+    p.add_argument("--max-steps", type=int, default=0, help="stop after this many env steps (0: never)")
+    p.add_argument("--weights-timeout", type=float, default=300.0, help="seconds to wait for first weights")
+    add_actor_args(p)
+    add_session_args(p, listens=False)
+    p.set_defaults(func=cmd_actor)
+
+    p = sub.add_parser("run", help="start a local fleet: learner + S students + M teachers, supervised",
+                       description=(
+        "The embedded fleet on one machine: starts the learner and S student and M teacher actors as supervised "
+        "processes, prefixes their logs, restarts a dead process with backoff, applies `tadpo scale`, and stops "
+        "everything on Ctrl-C with a final checkpoint."))
+    add_common(p)
+    add_learner_args(p)
+    add_actor_args(p)
+    p.add_argument("--students", type=int, default=2, help="student actors (default 2)")
+    p.add_argument("--teachers", type=int, default=0, help="teacher actors (default 0)")
+    p.add_argument("--teacher", metavar="CKPT", help="teacher policy checkpoint (needed when --teachers > 0)")
+    p.add_argument("--teacher-env", help="env id of the teacher actors (default: --env with -student -> -teacher)")
+    p.add_argument("--duration", type=float, default=0.0, help="stop the fleet after this many seconds (0: never)")
+    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help=f"learner endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--max-restarts", type=int, default=5,
+                   help="a process that dies this many times within 5 minutes is given up on (default 5)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("scale", help="change the number of actors of a running `tadpo run`",
+                       description="Sends a scale command on tadpo/RUN/control/supervisor; the learner keeps training.")
+    p.add_argument("--run", default="default", help="run name (default default)")
+    p.add_argument("--students", type=int, help="new number of student actors")
+    p.add_argument("--teachers", type=int, help="new number of teacher actors")
+    add_session_args(p, listens=False)
+    p.set_defaults(func=cmd_scale)
+
+    p = sub.add_parser("set", help="change learner hyper-parameters live (p, eps_mu, lr)",
+                       description="Sends `set` on tadpo/RUN/control/learner, e.g. `tadpo set p=0.3 eps_mu=0.5`.")
+    p.add_argument("values", nargs="+", metavar="KEY=VALUE")
+    p.add_argument("--run", default="default", help="run name (default default)")
+    add_session_args(p, listens=False)
+    p.set_defaults(func=cmd_set)
+
+    p = sub.add_parser("monitor", help="watch a fleet live (terminal view or JSON lines)", description=(
+        "A live view built only from Zenoh subscribers: processes alive per role, each actor's env steps/s and "
+        "policy lag, learner iteration, samples/s, losses, drops and rejects. Works from any machine that can "
+        "reach the fleet (--connect tcp/HOST:7447)."))
+    p.add_argument("--run", default="default", help="run name (default default)")
+    p.add_argument("--json", action="store_true", help="print one JSON line a second instead of the view")
+    p.add_argument("--interval", type=float, default=1.0, help="refresh period in seconds (default 1)")
+    p.add_argument("--count", type=int, default=0, help="stop after this many refreshes (0: never)")
+    add_session_args(p, listens=False)
+    p.set_defaults(func=cmd_monitor)
+
+    p = sub.add_parser("router", help="run a Zenoh router for multi-machine topologies",
+                       description="A Zenoh session in router mode; fleet processes --connect to it.")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ENDPOINT}")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="other routers")
+    p.add_argument("--zenoh-config", metavar="FILE", help="JSON5 Zenoh config applied first")
+    p.add_argument("--log-level", default="INFO")
+    p.set_defaults(func=cmd_router)
+
+    p = sub.add_parser("demo", help="run a short local fleet end to end and print what happened",
+                       description="A short `tadpo run` with a monitor, then a summary of versions, episodes, "
+                                   "throughput and rejects.")
+    p.add_argument("--env", help="env id (default: the off-road world when present, else Pendulum-v1)")
+    p.add_argument("--algo", choices=ALGOS, default="ppo")
+    p.add_argument("--students", type=int, default=2)
+    p.add_argument("--teachers", type=int, default=0)
+    p.add_argument("--duration", type=float, default=60.0, help="seconds of training (default 60)")
+    p.add_argument("--run", default="demo")
+    p.add_argument("--log-level", default="WARNING")
+    p.set_defaults(func=cmd_demo)

@@ -1,0 +1,43 @@
+"""Helpers shared by the command-line handlers: logging, key=value options, resolving an env's policy spec."""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from typing import Any
+
+
+def setup_logging(level: str = "INFO") -> None:
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+
+
+def parse_value(text: str) -> Any:
+    """JSON where it parses (numbers, true/false, lists), the plain string otherwise."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_kv(items: list[str] | None, what: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SystemExit(f"tadpo: {what} must look like key=value, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip()] = parse_value(v)
+    return out
+
+
+def env_policy_spec(env_id: str, env_kwargs: dict[str, Any] | None = None):
+    """Make the env once to read its spaces. Deploy may import everything; the learner gets only the spec."""
+    from actors.envs import make_env
+    from policy.spec import PolicySpec
+
+    env = make_env(env_id, env_kwargs)
+    try:
+        return PolicySpec.from_spaces(env.observation_space, env.action_space)
+    finally:
+        env.close()

@@ -1,0 +1,255 @@
+"""PPO on student rollouts (thesis eq. 2.1-2.4), and the machinery the other algorithms share.
+
+One ``update`` is one learner iteration::
+
+    data = StudentBatch.from_messages(batch, gamma, gae_lambda)    # GAE per chunk on behaviour values, then flat [N]
+    for epoch in range(n_epochs):
+        for idx in minibatches(N, batch_size):                     # a fresh permutation per epoch
+            step(ppo_loss(minibatch idx))                           # all parameter groups
+    return metrics                                                  # means over the minibatches
+
+The ratio is taken to the BEHAVIOUR log-prob each sample carries (the policy version that acted), not to a
+recomputed "old" log-prob: in a fleet the actor's weights lag the learner's, and the sample was drawn from the
+actor's policy. ``GradientAlgorithm`` holds what every update here shares: one Adam over the model, a step that skips
+(and counts) non-finite losses and gradients, metric averaging, optimizer/RNG state for checkpoints.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from learner.algorithm import Algorithm
+from learner.buffers import TeacherBuffer
+from learner.losses import compute_gae, explained_variance, ppo_loss
+from policy.networks import ActorCritic, gaussian_entropy, gaussian_log_prob, obs_to_torch
+from protocol.codec import Message
+
+
+@dataclass
+class PPOConfig:
+    lr: float = 3e-4  # Adam learning rate (live: control `set lr`)
+    n_epochs: int = 10  # K passes over each student batch
+    batch_size: int = 256  # minibatch size; a batch of N gives N // batch_size minibatches (remainder spread)
+    gamma: float = 0.99  # discount
+    gae_lambda: float = 0.95  # GAE lambda
+    clip_range: float = 0.2  # PPO ratio clip epsilon
+    clip_range_vf: float = 0.0  # value clipping around the behaviour value; 0 = off
+    vf_coef: float = 0.5  # value loss weight
+    ent_coef: float = 0.0  # entropy bonus weight
+    max_grad_norm: float = 0.5  # global gradient-norm clip of each step
+    normalize_advantage: bool = True  # per-minibatch advantage normalisation
+    target_kl: float = 0.0  # stop the epochs early once an epoch's mean approx_kl exceeds this; 0 = off
+    adam_eps: float = 1e-5  # Adam epsilon
+
+    def __post_init__(self) -> None:
+        if self.lr <= 0 or self.n_epochs < 1 or self.batch_size < 1:
+            raise ValueError(f"need lr > 0, n_epochs >= 1, batch_size >= 1 (got {self.lr}, {self.n_epochs}, "
+                             f"{self.batch_size})")
+        if not (0.0 <= self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0):
+            raise ValueError("gamma and gae_lambda must lie in [0, 1]")
+        if self.clip_range <= 0 or self.clip_range_vf < 0 or self.max_grad_norm <= 0:
+            raise ValueError("need clip_range > 0, clip_range_vf >= 0, max_grad_norm > 0")
+
+
+@dataclass
+class StudentBatch:
+    """A student batch flattened to N samples: obs {field: [N, ...]}, actions [N, A], the rest [N]."""
+
+    obs: dict[str, torch.Tensor]
+    actions: torch.Tensor
+    logp: torch.Tensor  # behaviour log-prob
+    values: torch.Tensor  # behaviour V(s)
+    advantages: torch.Tensor
+    returns: torch.Tensor
+    extras: dict[str, torch.Tensor]  # optional per-sample fields (DAgger labels), [N, ...]
+
+    def __len__(self) -> int:
+        return int(self.logp.shape[0])
+
+    @classmethod
+    def from_messages(cls, batch: list[Message], gamma: float, gae_lambda: float,
+                      extras: tuple[str, ...] = ()) -> StudentBatch:
+        """GAE per chunk ([T, E]; bootstrap rules in ``compute_gae``), then chunks concatenated; read-only."""
+        if not batch:
+            raise ValueError("empty student batch")
+
+        def t(a: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(np.array(a, copy=True))
+
+        def flat(a: np.ndarray) -> np.ndarray:
+            return a.reshape(-1, *a.shape[2:])
+
+        adv, ret = [], []
+        for m in batch:
+            a, r = compute_gae(t(m["rewards"]), t(m["values"]), t(m["terminated"]), t(m["truncated"]),
+                               t(m["trunc_values"]), t(m["bootstrap_values"]), gamma, gae_lambda)
+            adv.append(a.reshape(-1))
+            ret.append(r.reshape(-1))
+        obs = {k: torch.from_numpy(np.concatenate([flat(m["obs"][k]) for m in batch])) for k in batch[0]["obs"]}
+        ex = {k: torch.from_numpy(np.concatenate([flat(m[k]) for m in batch])) for k in extras}
+        return cls(obs=obs, actions=torch.from_numpy(np.concatenate([flat(m["actions"]) for m in batch])),
+                   logp=torch.from_numpy(np.concatenate([flat(m["logp"]) for m in batch])),
+                   values=torch.from_numpy(np.concatenate([flat(m["values"]) for m in batch])),
+                   advantages=torch.cat(adv), returns=torch.cat(ret), extras=ex)
+
+
+def minibatches(n: int, batch_size: int, rng: np.random.Generator) -> Iterator[np.ndarray]:
+    """A permutation of range(n) in max(1, n // batch_size) nearly equal parts (none smaller than batch_size
+    unless n is)."""
+    perm = rng.permutation(n)
+    yield from np.array_split(perm, max(1, n // batch_size))
+
+
+class MetricAccumulator:
+    """Per-minibatch metrics averaged (``add``) and counters summed (``count``)."""
+
+    def __init__(self) -> None:
+        self.sums: dict[str, float] = defaultdict(float)
+        self.counts: dict[str, int] = defaultdict(int)
+        self.totals: dict[str, float] = defaultdict(float)
+
+    def add(self, metrics: dict[str, torch.Tensor | float]) -> None:
+        for k, v in metrics.items():
+            self.sums[k] += float(v)
+            self.counts[k] += 1
+
+    def count(self, key: str, n: float = 1.0) -> None:
+        self.totals[key] += n
+
+    def merge(self, other: MetricAccumulator) -> None:
+        for k in other.sums:
+            self.sums[k] += other.sums[k]
+            self.counts[k] += other.counts[k]
+        for k, v in other.totals.items():
+            self.totals[k] += v
+
+    def means(self) -> dict[str, float]:
+        return {**{k: self.sums[k] / self.counts[k] for k in self.sums}, **self.totals}
+
+
+class GradientAlgorithm(Algorithm):
+    """One Adam over all parameters, steps that skip non-finite losses or gradients, RNG and metrics."""
+
+    def __init__(self, model: ActorCritic, options: dict[str, Any] | None = None, seed: int = 0):
+        super().__init__(model, options, seed)
+        self.rng = np.random.default_rng(seed)
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=self.cfg.lr, eps=self.cfg.adam_eps)
+        self.updates = 0  # completed update() calls
+        self.nonfinite_skips = 0  # steps skipped over the whole run
+
+    def _set_lr(self) -> None:
+        for g in self.optimizer.param_groups:
+            g["lr"] = float(self.cfg.lr)
+
+    def _step(self, loss: torch.Tensor, params: list[torch.nn.Parameter], acc: MetricAccumulator) -> bool:
+        """Backward + clip + Adam step on ``params`` only (every other parameter keeps grad None, so Adam leaves its
+        value and its moments alone). A non-finite loss or gradient norm skips the step and is counted."""
+        self.optimizer.zero_grad(set_to_none=True)
+        if not torch.isfinite(loss):
+            return self._skip(acc)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, self.cfg.max_grad_norm)
+        if not torch.isfinite(grad_norm):
+            return self._skip(acc)
+        self.optimizer.step()
+        acc.add({"losses/grad_norm": grad_norm})
+        return True
+
+    def _skip(self, acc: MetricAccumulator) -> bool:
+        self.optimizer.zero_grad(set_to_none=True)
+        self.nonfinite_skips += 1
+        acc.count("charts/nonfinite_skips")
+        return False
+
+    def _finish(self, acc: MetricAccumulator, n_samples: int) -> dict[str, float]:
+        self.updates += 1
+        out = acc.means()
+        out.setdefault("charts/nonfinite_skips", 0.0)
+        out["charts/nonfinite_skips_total"] = float(self.nonfinite_skips)
+        out["charts/batch_samples"] = float(n_samples)
+        out["charts/updates"] = float(self.updates)
+        for k, v in self.hparams().items():
+            out[f"hparams/{k}"] = v
+        return out
+
+    def optimizer_state(self) -> dict[str, Any]:
+        return {"optimizer": self.optimizer.state_dict(), "rng": self.rng.bit_generator.state,
+                "updates": self.updates, "nonfinite_skips": self.nonfinite_skips}
+
+    def load_optimizer_state(self, state: dict[str, Any]) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])
+        if "rng" in state:
+            self.rng.bit_generator.state = state["rng"]
+        self.updates = int(state.get("updates", 0))
+        self.nonfinite_skips = int(state.get("nonfinite_skips", 0))
+
+
+class PPO(GradientAlgorithm):
+    """Plain PPO on the student batch; the teacher buffer is ignored."""
+
+    name = "ppo"
+    Config = PPOConfig
+    live_hparams: tuple[str, ...] = ("lr",)
+
+    def update(self, batch: list[Message], teacher: TeacherBuffer) -> dict[str, float]:
+        data = self.prepare(batch)
+        self._set_lr()
+        self._begin_update()
+        acc = MetricAccumulator()
+        for _ in range(self.cfg.n_epochs):
+            epoch = MetricAccumulator()
+            self._run_epoch(data, teacher, epoch)
+            acc.merge(epoch)
+            kl = epoch.means().get("losses/approx_kl")
+            if self.cfg.target_kl > 0 and kl is not None and kl > self.cfg.target_kl:
+                acc.count("charts/early_stop")
+                break
+        ev = explained_variance(data.values, data.returns)
+        if ev == ev:  # undefined (NaN) when the returns have no variance: left out
+            acc.add({"losses/explained_variance": ev})
+        return self._finish(acc, len(data))
+
+    def prepare(self, batch: list[Message]) -> StudentBatch:
+        return StudentBatch.from_messages(batch, self.cfg.gamma, self.cfg.gae_lambda)
+
+    def _begin_update(self) -> None:
+        """Hook: called once per update before the first minibatch."""
+
+    def _run_epoch(self, data: StudentBatch, teacher: TeacherBuffer, acc: MetricAccumulator) -> None:
+        for idx in minibatches(len(data), self.cfg.batch_size, self.rng):
+            self._ppo_step(data, idx, teacher, acc)
+
+    def _ppo_step(self, data: StudentBatch, idx: np.ndarray, teacher: TeacherBuffer,
+                  acc: MetricAccumulator) -> None:
+        i = torch.from_numpy(idx)
+        obs = {k: v[i] for k, v in data.obs.items()}
+        mean, std, value = self.model(obs)
+        logp = gaussian_log_prob(data.actions[i], mean, std)
+        loss, metrics = ppo_loss(logp, data.logp[i], data.advantages[i], value, data.values[i], data.returns[i],
+                                 gaussian_entropy(std), clip_range=self.cfg.clip_range,
+                                 clip_range_vf=self.cfg.clip_range_vf, vf_coef=self.cfg.vf_coef,
+                                 ent_coef=self.cfg.ent_coef, normalize_advantage=self.cfg.normalize_advantage)
+        extra = self._extra_loss(teacher, acc)
+        if extra is not None:
+            loss = loss + extra
+        acc.add(metrics)
+        acc.count("charts/ppo_minibatches")
+        self._step(loss, list(self.model.parameters()), acc)
+
+    def _extra_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator) -> torch.Tensor | None:
+        """Hook: a term added to every PPO minibatch's loss (PPO+BC's KL to the teacher)."""
+        return None
+
+
+def teacher_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator) -> dict[str, Any]:
+    """``n`` teacher transitions without replacement (with, if the buffer holds fewer), as torch tensors."""
+    tb = teacher.sample(n, rng, replace=len(teacher) < n)
+    out: dict[str, Any] = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in tb.items() if k != "obs"}
+    out["obs"] = obs_to_torch(tb["obs"])  # type: ignore[arg-type]
+    return out

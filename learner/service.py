@@ -1,0 +1,274 @@
+"""The learner process: ingest chunks, assemble batches, update, publish weights, report, checkpoint.
+
+Threads: Zenoh's threads only copy payloads into an ``Inbox``; one ingest thread decodes and validates them (bad
+messages are counted per reason and sender and go no further); the main thread owns the model: it routes student
+chunks to the pending batch (dropping those more than ``max_policy_lag`` versions old) and teacher chunks to the
+teacher buffer, runs ``Algorithm.update`` when the batch is full, and publishes the new weights version.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import queue
+import threading
+import time
+
+import numpy as np
+import torch
+
+from learner.algorithm import make_algorithm
+from learner.buffers import TeacherBuffer
+from learner.checkpoint import load_resume, save_checkpoint
+from learner.config import LearnerConfig
+from policy.networks import ActorCritic, NetConfig
+from policy.spec import PolicySpec
+from policy.weights import to_arrays
+from protocol import keys
+from protocol.codec import DecodeError, Message, decode, encode
+from protocol.member import FleetMember, rss_mb
+from protocol.transport import Inbox, WeightsBroadcaster
+
+log = logging.getLogger("tadpo.learner")
+
+
+def check_chunk_against_spec(msg: Message, spec: PolicySpec) -> None:
+    """A decodable chunk can still not fit this learner's policy: refuse it before it reaches an update."""
+    obs = msg["obs"]
+    if set(obs) != set(spec.obs):
+        raise DecodeError("bad_value", f"obs fields {sorted(obs)} != policy's {sorted(spec.obs)}")
+    for name, field in spec.obs.items():
+        arr = obs[name]
+        if tuple(arr.shape[2:]) != field.shape:
+            raise DecodeError("shape_mismatch", f"obs.{name}: {list(arr.shape[2:])} != policy's {list(field.shape)}")
+        if arr.dtype.name != field.dtype:
+            raise DecodeError("bad_dtype", f"obs.{name}: {arr.dtype.name} != policy's {field.dtype}")
+    if msg["actions"].shape[2] != spec.action_dim:
+        raise DecodeError("shape_mismatch", f"actions: A={msg['actions'].shape[2]} != policy's {spec.action_dim}")
+
+
+def params_finite(model: torch.nn.Module) -> bool:
+    return all(bool(torch.isfinite(p).all()) for p in model.parameters())
+
+
+class LearnerService:
+    def __init__(self, cfg: LearnerConfig, spec: PolicySpec, env_id: str = ""):
+        self.cfg, self.spec, self.env_id = cfg, spec, env_id
+        if cfg.torch_threads > 0:
+            torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        self.np_rng = np.random.default_rng(cfg.seed)
+        self.model = ActorCritic(spec, NetConfig.from_dict(cfg.net))
+        self.algo = make_algorithm(cfg.algo, self.model, cfg.algo_options, seed=cfg.seed)
+        self.teacher = TeacherBuffer(cfg.teacher_buffer, fill_once=cfg.teacher_fill_once)
+        self.version = 0
+        self.pending: list[Message] = []
+        self.pending_steps = 0
+        self.counters: collections.Counter[str] = collections.Counter()
+        self.last_metrics: dict[str, float] = {}
+        self.last_version_diff = (0.0, 0.0, 0.0)
+        self.paused = False
+        self._ready: queue.Queue[Message] = queue.Queue(maxsize=cfg.inbox_capacity)
+        self._inbox = Inbox(cfg.inbox_capacity)
+        if cfg.resume:
+            self._resume()
+
+    # --- state ------------------------------------------------------------------------------------------------
+    def _resume(self) -> None:
+        ckpt = load_resume(self.cfg.checkpoint_dir)
+        if PolicySpec.from_dict(ckpt["spec"]) != self.spec:
+            raise ValueError(f"{self.cfg.checkpoint_dir}: checkpoint spec differs from the environment's spec")
+        if ckpt.get("algo") != self.algo.name:
+            raise ValueError(f"{self.cfg.checkpoint_dir}: checkpoint algo {ckpt.get('algo')!r} != {self.algo.name!r}")
+        self.model.load_state_dict(ckpt["model"])
+        self.algo.load_optimizer_state(ckpt["optimizer"])
+        for k, v in ckpt.get("hparams", {}).items():
+            self.algo.set_hparam(k, v)
+        torch.set_rng_state(ckpt["torch_rng"])
+        self.algo.generator.set_state(ckpt["algo_rng"])
+        self.np_rng.bit_generator.state = ckpt["numpy_rng"]
+        self.version = int(ckpt["version"])
+        self.counters.update(ckpt["extra"].get("counters", {}))
+        log.info("resumed from %s/latest.pt at version %d", self.cfg.checkpoint_dir, self.version)
+
+    def checkpoint(self) -> None:
+        path = save_checkpoint(self.cfg.checkpoint_dir, model=self.model, algo=self.algo, version=self.version,
+                               np_rng=self.np_rng, extra={"counters": dict(self.counters), "env": self.env_id})
+        self.counters["checkpoints"] += 1
+        log.info("checkpoint %s (version %d)", path, self.version)
+
+    # --- ingest -----------------------------------------------------------------------------------------------
+    def _ingest(self, member: FleetMember) -> None:
+        """Decode + validate off Zenoh's threads and off the training thread."""
+        while not member.stopping:
+            item = self._inbox.get(timeout=0.2)
+            if item is None:
+                continue
+            key, payload = item
+            sender = key
+            try:
+                sender = keys.sender(key)
+                role = sender.split("/")[0]
+                msg = decode(payload, self.cfg.limits, kinds=("rollout" if role == "student" else "teacher",))
+                check_chunk_against_spec(msg, self.spec)
+            except DecodeError as err:
+                member.rejects.record(sender, err)
+                continue
+            except ValueError as err:  # a key outside the schema
+                member.rejects.record(sender, DecodeError("bad_value", str(err)))
+                continue
+            while not member.stopping:
+                try:
+                    self._ready.put(msg, timeout=0.2)
+                    break
+                except queue.Full:
+                    continue
+
+    def _route(self, msg: Message) -> None:
+        if msg.kind == "teacher":
+            self.teacher.add(msg)
+            self.counters["teacher_chunks"] += 1
+            self.counters["teacher_steps"] += msg["actions"].shape[0] * msg["actions"].shape[1]
+            return
+        steps = msg["actions"].shape[0] * msg["actions"].shape[1]
+        self.counters["student_chunks"] += 1
+        self.counters["student_steps"] += steps
+        lag = self.version - msg["version"]
+        if lag < 0:
+            self.counters["dropped_future"] += 1  # an actor holding weights this learner never published
+        elif lag > self.cfg.max_policy_lag:
+            self.counters["dropped_stale"] += 1
+            self.counters["dropped_stale_steps"] += steps
+        else:
+            self.pending.append(msg)
+            self.pending_steps += steps
+
+    # --- update -----------------------------------------------------------------------------------------------
+    def _update(self) -> None:
+        batch = [m for m in self.pending if self.version - m["version"] <= self.cfg.max_policy_lag]
+        self.counters["dropped_stale"] += len(self.pending) - len(batch)
+        self.pending, self.pending_steps = [], 0
+        if not batch:
+            return
+        diffs = np.array([self.version - m["version"] for m in batch], np.float64)
+        self.last_version_diff = (float(diffs.min()), float(diffs.mean()), float(diffs.max()))
+        before = {k: v.clone() for k, v in self.model.state_dict().items()}
+        t0 = time.perf_counter()
+        try:
+            metrics = self.algo.update(batch, self.teacher)
+        except Exception:
+            log.exception("update failed; batch skipped, model restored")
+            self.model.load_state_dict(before)
+            self.counters["update_errors"] += 1
+            return
+        if not params_finite(self.model):
+            log.error("update produced non-finite parameters; rolled back to version %d", self.version)
+            self.model.load_state_dict(before)
+            self.counters["nonfinite_updates"] += 1
+            return
+        dt = time.perf_counter() - t0
+        steps = sum(m["actions"].shape[0] * m["actions"].shape[1] for m in batch)
+        self.counters["trained_steps"] += steps
+        self.version += 1
+        self.last_metrics = {**metrics, "charts/update_s": dt, "charts/update_samples_s": steps / max(dt, 1e-9)}
+
+    def weights_payload(self) -> bytes:
+        return encode("weights", version=self.version, params=to_arrays(self.model), spec=self.spec.to_dict(),
+                      net=self.model.cfg.to_dict(), algo=self.algo.name, time=time.time())
+
+    # --- control ----------------------------------------------------------------------------------------------
+    def _apply_control(self, msg: Message) -> None:
+        cmd, args = msg["command"], msg["args"]
+        if cmd == "set":
+            for name, value in args.items():
+                try:
+                    self.algo.set_hparam(name, float(value))
+                    log.info("set %s = %s (from %s)", name, value, msg["sender"])
+                except (KeyError, ValueError, TypeError) as err:
+                    log.warning("control set %s=%r refused: %s", name, value, err)
+        elif cmd == "checkpoint":
+            self.checkpoint()
+        elif cmd == "pause":
+            self.paused = True
+        elif cmd == "resume":
+            self.paused = False
+
+    # --- stats ------------------------------------------------------------------------------------------------
+    def stats_values(self, member: FleetMember, dt: float, prev: dict[str, int]) -> dict[str, float]:
+        c = self.counters
+        vmin, vavg, vmax = self.last_version_diff
+        values: dict[str, float] = {
+            "iteration": self.version,
+            "samples_s": (c["trained_steps"] - prev.get("trained_steps", 0)) / dt,
+            "received_steps_s": (c["student_steps"] - prev.get("student_steps", 0)) / dt,
+            "teacher_steps_s": (c["teacher_steps"] - prev.get("teacher_steps", 0)) / dt,
+            "pending_steps": self.pending_steps, "teacher_buffer": len(self.teacher),
+            "version_diff_min": vmin, "version_diff_avg": vavg, "version_diff_max": vmax,
+            "rejects": member.rejects.total, "inbox_overflow": self._inbox.overflow, "paused": float(self.paused),
+            "rss_mb": rss_mb(),
+        }
+        for k in ("student_chunks", "teacher_chunks", "trained_steps", "dropped_stale", "dropped_stale_steps",
+                  "dropped_future", "update_errors", "nonfinite_updates", "checkpoints"):
+            values[k] = c[k]
+        for reason, n in member.rejects.by_reason.items():
+            values[f"rejects/{reason}"] = n
+        for sender, n in member.rejects.by_sender.most_common(8):
+            values[f"rejects_from/{sender}"] = n
+        for k, v in self.algo.hparams().items():
+            values[f"hparams/{k}"] = v
+        values.update(self.last_metrics)
+        return values
+
+    # --- main loop --------------------------------------------------------------------------------------------
+    def run(self) -> int:
+        cfg = self.cfg
+        with FleetMember(cfg.session, cfg.run, "learner", "0", control_targets=("learner", "all")) as member:
+            sub = member.session.declare_subscriber(keys.rollout_all(cfg.run), self._inbox.callback)
+            member.on_close(sub.undeclare)
+            broadcaster = WeightsBroadcaster(member.session, cfg.run)
+            member.on_close(broadcaster.close)
+            ingest = threading.Thread(target=self._ingest, args=(member,), name="ingest", daemon=True)
+            ingest.start()
+            broadcaster.publish(self.weights_payload())
+            log.info("learner %s (%s) on %s: version %d, batch %d steps, listening on %s", cfg.run, self.algo.name,
+                     self.env_id or "?", self.version, cfg.batch_steps, cfg.session.listen)
+            next_stats = time.monotonic() + cfg.stats_every_s
+            next_ckpt = time.monotonic() + cfg.checkpoint_every_min * 60
+            last_stats_t, prev = time.monotonic(), dict(self.counters)
+            updates_this_run = 0
+            while not member.stopping:
+                try:
+                    self._route(self._ready.get(timeout=0.05))
+                    while True:
+                        self._route(self._ready.get_nowait())
+                except queue.Empty:
+                    pass
+                for msg in member.drain_controls():
+                    self._apply_control(msg)
+                if not self.paused and self.pending_steps >= cfg.batch_steps:
+                    version = self.version
+                    self._update()
+                    if self.version != version:
+                        broadcaster.publish(self.weights_payload())
+                        updates_this_run += 1
+                now = time.monotonic()
+                if now >= next_stats:
+                    member.publish_stats(self.version, self.stats_values(member, now - last_stats_t, prev))
+                    last_stats_t, prev, next_stats = now, dict(self.counters), now + cfg.stats_every_s
+                if now >= next_ckpt:
+                    self.checkpoint()
+                    next_ckpt = now + cfg.checkpoint_every_min * 60
+                if cfg.max_updates and updates_this_run >= cfg.max_updates:
+                    log.info("reached max_updates=%d", cfg.max_updates)
+                    break
+            member.request_stop()
+            ingest.join(timeout=2.0)
+            self.checkpoint()
+            member.publish_stats(self.version, self.stats_values(member, max(time.monotonic() - last_stats_t, 1e-3),
+                                                                 prev))
+        return 0
+
+
+def run_learner(cfg: LearnerConfig, spec: PolicySpec, env_id: str = "") -> int:
+    return LearnerService(cfg, spec, env_id).run()
+

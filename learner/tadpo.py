@@ -1,0 +1,123 @@
+"""TADPO: PPO on student rollouts mixed, minibatch by minibatch, with teacher action distillation (thesis Alg. 1).
+
+One ``update``::
+
+    snapshot encoder + critic as theta_old                        # V_old(s_pi) of eq. 3.3 (v_old = "snapshot")
+    for epoch in range(n_epochs):
+        student minibatches = a fresh permutation of the batch
+        while student minibatches remain:                         # the epoch ends when the student batch is used up
+            if rng.random() > p:  PPO step on the next student minibatch          (all parameter groups)
+            else:                 TADPO step on teacher_batch_size teacher samples (encoder + actor ONLY)
+
+TADPO steps leave the critic bit-identical, momentum included: the critic's parameters keep ``grad = None`` in a
+TADPO step (V_old is computed without gradient and the loss does not read the critic otherwise), and torch's Adam
+skips parameters whose grad is None, so neither their values nor their moments nor their step counts move. The step
+asserts this. With an empty teacher buffer a drawn TADPO minibatch becomes a PPO one (counted). p must be < 1: with
+p = 1 an epoch would never end.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from learner.buffers import TeacherBuffer
+from learner.losses import DELTA_NORMS, tadpo_loss
+from learner.ppo import PPO, MetricAccumulator, PPOConfig, StudentBatch, minibatches, teacher_minibatch
+from policy.networks import ActorCritic, gaussian_entropy, gaussian_log_prob
+from protocol.codec import Message
+
+V_OLD = ("snapshot", "current")
+
+
+@dataclass
+class TADPOConfig(PPOConfig):
+    p: float = 0.5  # probability that a minibatch is a TADPO one (thesis best 0.5; 0 = PPO); live
+    eps_mu: float = 0.5  # rho clip 1 + eps_mu in L_mu (thesis best 0.5; reference code 0.2); live
+    tad_coef: float = 1.0  # weight of L_mu (eq. 3.1 has none; the reference code uses 0.4)
+    teacher_ent_coef: float = 0.001  # c_2 of eq. 3.1, entropy bonus in TADPO steps (reference 0.001)
+    teacher_batch_size: int = 0  # teacher samples per TADPO minibatch; 0 = batch_size
+    delta_norm: str = "rms"  # Delta rescaling that keeps its sign: none | rms | std
+    v_old: str = "snapshot"  # V_old: snapshot = encoder+critic at the start of the update; current = at the step
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.0 <= self.p < 1.0:
+            raise ValueError(f"p must lie in [0, 1) (p = 1 never ends an epoch), got {self.p}")
+        if self.eps_mu <= -1.0:
+            raise ValueError(f"eps_mu must be > -1, got {self.eps_mu}")
+        if self.delta_norm not in DELTA_NORMS:
+            raise ValueError(f"delta_norm must be one of {DELTA_NORMS}, got {self.delta_norm!r}")
+        if self.v_old not in V_OLD:
+            raise ValueError(f"v_old must be one of {V_OLD}, got {self.v_old!r}")
+        if self.teacher_batch_size < 0:
+            raise ValueError("teacher_batch_size must be >= 0")
+
+
+class TADPO(PPO):
+    name = "tadpo"
+    Config = TADPOConfig
+    live_hparams = ("p", "eps_mu", "lr")
+
+    def __init__(self, model: ActorCritic, options: dict[str, Any] | None = None, seed: int = 0):
+        super().__init__(model, options, seed)
+        self._old = copy.deepcopy(model).requires_grad_(False)  # theta_old for V_old; refreshed each update
+        groups = model.groups()
+        self._distill_params = groups["encoder"] + groups["actor"]
+        self._critic_params = groups["critic"]
+
+    def set_hparam(self, name: str, value: float) -> None:
+        if name == "p" and not 0.0 <= float(value) < 1.0:
+            raise ValueError(f"p must lie in [0, 1), got {value}")
+        if name == "eps_mu" and float(value) <= -1.0:
+            raise ValueError(f"eps_mu must be > -1, got {value}")
+        super().set_hparam(name, value)
+
+    def _begin_update(self) -> None:
+        if self.cfg.v_old == "snapshot":
+            self._old.load_state_dict(self.model.state_dict())
+
+    def _run_epoch(self, data: StudentBatch, teacher: TeacherBuffer, acc: MetricAccumulator) -> None:
+        pending = list(minibatches(len(data), self.cfg.batch_size, self.rng))
+        i = 0
+        while i < len(pending):
+            if self.rng.random() > self.cfg.p:
+                self._ppo_step(data, pending[i], teacher, acc)
+                i += 1
+            elif len(teacher) == 0:
+                acc.count("tadpo/empty_buffer_fallbacks")
+                self._ppo_step(data, pending[i], teacher, acc)
+                i += 1
+            else:
+                self.tadpo_step(teacher, acc)
+
+    def update(self, batch: list[Message], teacher: TeacherBuffer) -> dict[str, float]:
+        out = super().update(batch, teacher)
+        n_ppo, n_tad = out.get("charts/ppo_minibatches", 0.0), out.get("charts/tadpo_minibatches", 0.0)
+        out["tadpo/share"] = n_tad / max(1.0, n_ppo + n_tad)
+        out.setdefault("charts/tadpo_minibatches", 0.0)
+        return out
+
+    def tadpo_step(self, teacher: TeacherBuffer, acc: MetricAccumulator) -> bool:
+        """One TADPO minibatch: eq. 3.1-3.4 on teacher samples; moves encoder and actor only."""
+        n = self.cfg.teacher_batch_size or self.cfg.batch_size
+        tb = teacher_minibatch(teacher, n, self.rng)
+        obs = tb["obs"]
+        mean, std = self.model.actor(self.model.encoder(obs))  # the critic is not read with gradient
+        logp_pi = gaussian_log_prob(tb["actions"], mean, std)
+        critic = self._old if self.cfg.v_old == "snapshot" else self.model
+        with torch.no_grad():
+            v_old = critic.value(obs)
+        loss, metrics = tadpo_loss(logp_pi, tb["logp_mu"], tb["returns"], v_old, gaussian_entropy(std),
+                                   eps_mu=self.cfg.eps_mu, tad_coef=self.cfg.tad_coef,
+                                   ent_coef=self.cfg.teacher_ent_coef, delta_norm=self.cfg.delta_norm)
+        acc.add(metrics)
+        acc.add({"tadpo/teacher_version_mean": float(np.mean(tb["version"].numpy()))})
+        acc.count("charts/tadpo_minibatches")
+        stepped = self._step(loss, self._distill_params, acc)
+        assert all(p.grad is None for p in self._critic_params), "a TADPO step reached the critic"
+        return stepped

@@ -1,0 +1,59 @@
+"""The checkpoint file format, policy part. Written by the learner (learner/checkpoint.py adds optimizer and RNG
+state), read by actors (teacher policies), export and evaluation.
+
+A checkpoint is a ``torch.save`` of a dict of tensors and plain values only, loaded with ``weights_only=True``:
+``{"format": "tadpo-checkpoint", "format_version": 1, "model": state_dict, "spec": PolicySpec.to_dict(),
+"net": NetConfig.to_dict(), "algo": str, "version": int, ...}``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from policy.networks import ActorCritic, NetConfig
+from policy.spec import PolicySpec
+
+FORMAT = "tadpo-checkpoint"
+FORMAT_VERSION = 1
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Load and check a checkpoint dict; a clear error naming the file when it is not one."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {path}: no such file")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:
+        raise ValueError(f"checkpoint {path}: not a readable tadpo checkpoint ({type(err).__name__}: {err})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise ValueError(f"checkpoint {path}: not a tadpo checkpoint (no format={FORMAT!r} entry)")
+    if ckpt.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"checkpoint {path}: format_version {ckpt.get('format_version')} != {FORMAT_VERSION}")
+    for key in ("model", "spec", "net", "version"):
+        if key not in ckpt:
+            raise ValueError(f"checkpoint {path}: missing {key!r}")
+    return ckpt
+
+
+def load_policy(path: str | Path) -> tuple[ActorCritic, dict[str, Any]]:
+    """The checkpoint's ActorCritic (eval mode) and the checkpoint dict."""
+    ckpt = read_checkpoint(path)
+    model = ActorCritic(PolicySpec.from_dict(ckpt["spec"]), NetConfig.from_dict(ckpt["net"]))
+    try:
+        model.load_state_dict(ckpt["model"])
+    except RuntimeError as err:
+        raise ValueError(f"checkpoint {path}: model does not match its spec/net ({err})") from None
+    model.eval()
+    return model, ckpt
+
+
+def policy_payload(model: ActorCritic, algo: str, version: int) -> dict[str, Any]:
+    """The policy part of a checkpoint dict."""
+    return {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "model": model.state_dict(),
+        "spec": model.spec.to_dict(), "net": model.cfg.to_dict(), "algo": algo, "version": int(version),
+    }

@@ -1,0 +1,137 @@
+"""What every long-lived fleet process does the same way: join, announce itself, report, obey control, stop cleanly.
+
+``FleetMember`` opens the session, holds the liveliness token ``alive/<role>/<id>``, publishes stats on
+``stats/<role>/<id>``, listens on the control keys that concern it, and turns SIGTERM/SIGINT into a stop flag::
+
+    with FleetMember(session_cfg, run, role, pid, control_targets=("learner", "all")) as m:
+        while not m.stopping:
+            ...
+            m.publish_stats(version, {"steps_s": ...})
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import signal
+import threading
+import time
+from typing import Any
+
+import zenoh
+
+from protocol import keys
+from protocol.codec import DecodeError, Message, decode, encode
+from protocol.session import SessionConfig, open_session
+from protocol.transport import RejectCounter, declare_event_publisher
+
+log = logging.getLogger(__name__)
+
+
+class FleetMember:
+    def __init__(self, session_cfg: SessionConfig, run: str, role: str, pid: str,
+                 control_targets: tuple[str, ...] = ("all",), handle_signals: bool = True):
+        self.run = keys.check_id("run", run)
+        self.role, self.pid = role, keys.check_id("process id", pid)
+        self._session_cfg = session_cfg
+        self._control_targets = control_targets
+        self._handle_signals = handle_signals
+        self._stop = threading.Event()
+        self.controls: queue.Queue[Message] = queue.Queue(maxsize=1000)
+        self.rejects = RejectCounter(log)
+        self.session: zenoh.Session | None = None
+        self._closers: list[Any] = []
+
+    # lifecycle
+    def __enter__(self) -> FleetMember:
+        if self._handle_signals and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, self._on_signal)
+            signal.signal(signal.SIGINT, self._on_signal)
+        self.session = open_session(self._session_cfg)
+        self._token = self.session.liveliness().declare_token(keys.alive(self.run, self.role, self.pid))
+        self._stats_pub = declare_event_publisher(self.session, keys.stats(self.run, self.role, self.pid))
+        self._subs = [self.session.declare_subscriber(keys.control(self.run, t), self._on_control)
+                      for t in self._control_targets]
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.session is None:
+            return
+        for closer in reversed(self._closers):
+            try:
+                closer()
+            except Exception as err:  # closing must go on for the rest
+                log.debug("close: %s", err)
+        for sub in self._subs:
+            sub.undeclare()
+        self._token.undeclare()
+        self._stats_pub.undeclare()
+        self.session.close()
+        self.session = None
+
+    def on_close(self, fn: Any) -> None:
+        """Register a cleanup run (in reverse order) before the session closes."""
+        self._closers.append(fn)
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        if self._stop.is_set():  # second signal: leave now
+            raise KeyboardInterrupt
+        log.info("%s/%s: got %s, stopping", self.role, self.pid, signal.Signals(signum).name)
+        self._stop.set()
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def sleep(self, seconds: float) -> bool:
+        """Sleep unless asked to stop; True when stopping."""
+        return self._stop.wait(seconds)
+
+    # control
+    def _on_control(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes(), kinds=("control",))
+        except DecodeError as err:
+            self.rejects.record(str(sample.key_expr), err)
+            return
+        if msg["command"] == "stop":
+            self._stop.set()
+        try:
+            self.controls.put_nowait(msg)
+        except queue.Full:
+            log.warning("control queue full: dropping %s", msg["command"])
+
+    def drain_controls(self) -> list[Message]:
+        out = []
+        while True:
+            try:
+                out.append(self.controls.get_nowait())
+            except queue.Empty:
+                return out
+
+    # reporting
+    def publish_stats(self, version: int, values: dict[str, float]) -> None:
+        payload = encode("stats", role=self.role, id=self.pid, time=time.time(), version=int(version),
+                         values={k: float(v) for k, v in values.items()})
+        self._stats_pub.put(payload)
+
+
+def send_control(session: zenoh.Session, run: str, target: str, command: str, args: dict[str, Any],
+                 sender: str = "cli") -> None:
+    payload = encode("control", target=target, command=command, args=args, sender=sender, time=time.time())
+    session.put(keys.control(run, target), payload, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+def rss_mb() -> float:
+    try:
+        import psutil
+
+        return psutil.Process().memory_info().rss / 2**20
+    except Exception:
+        return -1.0
