@@ -1,0 +1,175 @@
+"""Typed configuration of the off-road world.
+
+One dataclass per component, every field typed, defaulted and documented. ``WorldConfig.from_dict`` builds the whole
+tree from plain dicts (JSON, command-line overrides) and rejects unknown keys with the dotted path of the offender.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+CATEGORIES = ("obstacles", "slopes", "hybrid")
+VIEWS = ("student", "teacher")
+
+
+class ConfigError(ValueError):
+    """A configuration dict had an unknown key or a value of the wrong kind."""
+
+
+def _build(cls: type, data: dict[str, Any] | None, path: str):
+    if data is None:
+        return cls()
+    if dataclasses.is_dataclass(data) and isinstance(data, cls):
+        return data
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path or cls.__name__}: expected a dict, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{path or cls.__name__}: unknown key(s) {unknown}; known: {sorted(fields)}")
+    kwargs = {}
+    for name, value in data.items():
+        sub = _SUBCONFIGS.get((cls.__name__, name))
+        kwargs[name] = _build(sub, value, f"{path}.{name}" if path else name) if sub else value
+    return cls(**kwargs)
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """Height map and obstacle generation."""
+
+    samples: int = 256  # height-map samples per side
+    cell_m: float = 0.8  # metres between samples (map side = (samples - 1) * cell_m = 204 m)
+    raster_px: int = 512  # resolution of the sensor rasters (elevation, obstacles, friction) per side
+    sand_mu: float = 0.35  # tyre friction coefficient on sand patches (firm ground: 1.0)
+    ground_mu: float = 1.0  # tyre friction coefficient on firm ground
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Start/goal selection and the A* sparse waypoints."""
+
+    route_min_m: float = 100.0  # straight-line start-goal distance, lower bound
+    route_max_m: float = 140.0  # straight-line start-goal distance, upper bound
+    coarse_cell_m: float = 4.0  # A* cost-map cell size
+    max_slope: float = 0.65  # rise over run above which a coarse cell is impassable
+    slope_weight: float = 6.0  # extra A* cost per metre at max_slope (quadratic in slope)
+    sparse_spacing_m: float = 40.0  # sparse waypoints spacing along the A* path
+    dense_spacing_m: float = 6.0  # dense waypoints spacing (A* fallback until a teacher writes MPPI ones)
+    large_obstacle_m: float = 2.0  # obstacles with a half-extent above this are marked on the coarse map
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The car: 4.7 x 2.0 x 1.4 m, about 1.9 t, Ackermann front steering, rear-and-front drive."""
+
+    mass_kg: float = 1900.0  # total mass (chassis + 4 wheels)
+    wheelbase_m: float = 2.9  # front-rear axle distance L
+    track_m: float = 1.7  # left-right wheel distance W
+    wheel_radius_m: float = 0.4  # tyre radius
+    max_steer_rad: float = 0.55  # virtual (bicycle) steering angle at |steer| = 1
+    torque_nm: float = 4000.0  # total wheel torque at full throttle and zero wheel speed
+    back_emf: float = 53.0  # torque lost per rad/s of mean wheel speed (sets the top speed near 30 m/s)
+    reverse_scale: float = 0.4  # fraction of the torque available when reversing
+    speed_limit_ms: float = 30.0  # throttle is cut above this forward speed
+    suspension_hz: float = 1.5  # natural frequency of each corner
+    suspension_zeta: float = 0.45  # damping ratio of each corner
+    rolling_nm: float = 15.0  # rolling resistance per wheel (spin-joint friction loss)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Physics stepping."""
+
+    timestep: float = 0.01  # MuJoCo step (s); implicitfast
+    substeps: int = 10  # physics steps per control step (10 Hz control)
+
+
+@dataclass(frozen=True)
+class ObsConfig:
+    """Observation sizes. Maps: channels (relative elevation, obstacle height, friction) x frames."""
+
+    frames: int = 3  # stacked frames of every image
+    student_map_px: int = 48  # student top-down map side (pixels)
+    student_map_m_per_px: float = 1.0  # student: wider, coarser (48 m)
+    teacher_map_px: int = 48  # teacher top-down map side (pixels)
+    teacher_map_m_per_px: float = 0.4  # teacher: local, finer (19.2 m)
+    map_forward_frac: float = 0.7  # fraction of the map that lies ahead of the car
+    elevation_range_m: float = 8.0  # relative elevation mapped to 0..255 over +-this
+    obstacle_range_m: float = 3.0  # obstacle height above ground mapped to 0..255
+    depth_h: int = 24  # forward depth image rows
+    depth_w: int = 32  # forward depth image columns
+    depth_fov_deg: float = 90.0  # horizontal field of view
+    depth_max_m: float = 40.0  # depth saturates (255) at this range
+    depth_samples: int = 48  # ray-march samples per column
+    camera_height_m: float = 1.5  # camera above the chassis centre
+    student_waypoints: int = 3  # upcoming sparse waypoints in the student's vector
+    teacher_waypoints: int = 5  # upcoming dense waypoints in the teacher's vector
+    student_waypoint_scale_m: float = 40.0  # body-frame waypoint coordinates divided by this
+    teacher_waypoint_scale_m: float = 10.0
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Thesis reward c = (1, -2, -1, -0.003, 1) and damage scale."""
+
+    progress: float = 1.0  # c1 x metres of progress towards the current waypoint
+    collision: float = -2.0  # c2 per control step with a chassis-obstacle contact
+    damage: float = -1.0  # c3 x dam
+    jerk: float = -0.003  # c4 x ||a_t - a_{t-1}|| / dt
+    success: float = 1.0  # c5 per waypoint reached (the goal is the last waypoint)
+    damage_free_dv: float = 0.5  # chassis delta-v from contacts (m/s per step) that costs no damage
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Waypoint advance and episode ends."""
+
+    sparse_radius_m: float = 8.0  # a sparse waypoint counts as reached within this distance
+    dense_radius_m: float = 3.0  # a dense waypoint counts as reached within this distance
+    goal_radius_m: float = 5.0  # r_accept: success when within this of the goal
+    rollover_cos: float = 0.2  # terminate when the body z-axis' world z falls below this (about 78 deg)
+    bounds_margin_m: float = 3.0  # terminate when the car comes this close to the map edge
+    stuck_s: float = 15.0  # terminate when the goal distance has not improved by stuck_m in this long
+    stuck_m: float = 1.0
+    min_time_s: float = 60.0  # time limit = max(min_time_s, route length / min_avg_speed)
+    min_avg_speed_ms: float = 2.0
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Everything the off-road world needs, in one tree."""
+
+    terrain: TerrainConfig = field(default_factory=TerrainConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+
+    @property
+    def control_dt(self) -> float:
+        return self.sim.timestep * self.sim.substeps
+
+    @property
+    def map_size_m(self) -> float:
+        return (self.terrain.samples - 1) * self.terrain.cell_m
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | WorldConfig | None) -> WorldConfig:
+        """Build from nested dicts; unknown keys raise ConfigError naming them."""
+        if isinstance(data, WorldConfig):
+            return data
+        return _build(cls, data, "")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+_SUBCONFIGS = {
+    ("WorldConfig", f.name): f.default_factory  # type: ignore[misc]
+    for f in dataclasses.fields(WorldConfig)
+}

@@ -1,0 +1,396 @@
+"""The off-road gymnasium environment: one task per episode, two views of the same state.
+
+    env = gymnasium.make("tadpo/OffRoad-obstacles-student-v0", split="train")
+    obs, info = env.reset(seed=0)                     # the seed picks the task deterministically
+    while True:
+        obs, reward, terminated, truncated, info = env.step(controller(obs))
+        teacher_obs = env.unwrapped.observe("teacher")  # the other view of the same state, frames stacked
+        if terminated or truncated:
+            print(info["episode"])                     # sr, cp, ms, return, length, per-term sums, task, category
+            break
+
+The suffix of the id (``student`` | ``teacher``) only picks which view ``step`` returns and which waypoints the reward
+follows (sparse for the student, dense for the teacher); ``info["reward_by_view"]`` gives both rewards every step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from sim.config import CATEGORIES, VIEWS, WorldConfig
+from sim.rewards import TERMS, WaypointTracker, reward_terms
+from sim.sensors import DepthSensor, MapSensor, map_gains
+from sim.tasks import Task, generate_split, load_tasks
+from sim.terrain import Terrain
+from sim.vehicle import CAMERA_FORWARD, CHASSIS_HALF, CarModel, build_model, place_car, ride_height
+
+PROPRIO = ("vx/10", "vy/10", "vz/10", "yaw_rate", "roll", "pitch", "prev_throttle", "prev_steer")
+_SPLIT_CACHE: dict = {}
+
+
+def split_tasks(split: str, categories: tuple[str, ...], cfg: WorldConfig) -> list[Task]:
+    """Generated tasks of a split, cached per process (generation is deterministic)."""
+    key = (split, categories, cfg.terrain, cfg.task)
+    if key not in _SPLIT_CACHE:
+        _SPLIT_CACHE[key] = generate_split(split, categories, cfg)
+    return _SPLIT_CACHE[key]
+
+
+class _World:
+    """A task's compiled model, data and sensors (built once per task and kept)."""
+
+    def __init__(self, task: Task, cfg: WorldConfig):
+        self.task = task
+        self.terrain: Terrain = task.terrain()
+        self.car: CarModel = build_model(self.terrain, cfg.vehicle, cfg.sim)
+        self.data = mujoco.MjData(self.car.model)
+        self.maps, self.surface = self.terrain.rasters()
+        res = self.terrain.raster_m_per_px
+        o = cfg.obs
+        border = float(self.terrain.heights.min()) - 10.0
+        gains = map_gains(o.elevation_range_m, o.obstacle_range_m)
+        self.scaled_maps = np.ascontiguousarray(self.maps * gains)
+        self.map_sensors = {
+            "student": MapSensor(o.student_map_px, o.student_map_m_per_px, o.map_forward_frac, res, gains, border),
+            "teacher": MapSensor(o.teacher_map_px, o.teacher_map_m_per_px, o.map_forward_frac, res, gains, border),
+        }
+        self.depth = DepthSensor(o, res, self.terrain.raster_px)
+
+
+class OffRoadEnv(gym.Env):
+    """MuJoCo car on generated off-road terrain, 10 Hz control. See docs/WORLD.md for every size and rule."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, category: str = "obstacles", view: str = "student", split: str = "train",
+                 tasks_dir: str | None = None, config: dict | WorldConfig | None = None,
+                 tasks: list[Task] | None = None, render_mode: str | None = None, max_cached_worlds: int = 64):
+        if category != "mixed" and category not in CATEGORIES:
+            raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES} or 'mixed'")
+        if view not in VIEWS:
+            raise ValueError(f"unknown view {view!r}; expected one of {VIEWS}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unsupported render_mode {render_mode!r}")
+        self.cfg = WorldConfig.from_dict(config)
+        self.category, self.view, self.split, self.render_mode = category, view, split, render_mode
+        cats = CATEGORIES if category == "mixed" else (category,)
+        if tasks is not None:
+            self.tasks = [t for t in tasks if t.category in cats]
+        elif tasks_dir is not None:
+            self.tasks = load_tasks(tasks_dir, cats)
+        else:
+            self.tasks = split_tasks(split, cats, self.cfg)
+        if not self.tasks:
+            raise ValueError(f"no tasks for category {category!r} in split {split!r}")
+        self._worlds: OrderedDict[str, _World] = OrderedDict()
+        self._max_worlds = max_cached_worlds
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = self.observation_space_for(view)
+        self.world: _World | None = None
+        self._dt = self.cfg.control_dt
+
+    # ------------------------------------------------------------------------------------------------ spaces
+
+    def observation_space_for(self, view: str) -> spaces.Dict:
+        """The Dict space of a view: map [3F, P, P] uint8, depth [F, H, W] uint8, proprio [8], waypoints [2K]."""
+        o = self.cfg.obs
+        px = o.student_map_px if view == "student" else o.teacher_map_px
+        k = o.student_waypoints if view == "student" else o.teacher_waypoints
+        return spaces.Dict({
+            "map": spaces.Box(0, 255, (3 * o.frames, px, px), np.uint8),
+            "depth": spaces.Box(0, 255, (o.frames, o.depth_h, o.depth_w), np.uint8),
+            "proprio": spaces.Box(-10.0, 10.0, (len(PROPRIO),), np.float32),
+            "waypoints": spaces.Box(-10.0, 10.0, (2 * k,), np.float32),
+        })
+
+    # ------------------------------------------------------------------------------------------------ episode
+
+    def _world_for(self, task: Task) -> _World:
+        w = self._worlds.get(task.id)
+        if w is None:
+            w = _World(task, self.cfg)
+            self._worlds[task.id] = w
+            if len(self._worlds) > self._max_worlds:
+                self._worlds.popitem(last=False)
+        else:
+            self._worlds.move_to_end(task.id)
+        return w
+
+    def _pick_task(self, options: dict | None) -> Task:
+        choice = (options or {}).get("task")
+        if choice is None:
+            return self.tasks[int(self.np_random.integers(len(self.tasks)))]
+        if isinstance(choice, (int, np.integer)):
+            return self.tasks[int(choice) % len(self.tasks)]
+        for t in self.tasks:
+            if t.id == choice:
+                return t
+        raise KeyError(f"task {choice!r} not among this env's {len(self.tasks)} tasks")
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        task = self._pick_task(options)
+        self.task = task
+        w = self.world = self._world_for(task)
+        m, d = w.car.model, w.data
+        place_car(w.car, d, w.terrain, task.start[0], task.start[1], task.start[2], self.cfg.vehicle)
+        self._qpos, self._qvel, self._xmat = d.qpos, d.qvel, d.xmat
+        self._sens = d.sensordata
+        self._tyre_friction = m.geom_friction
+        e = self.cfg.episode
+        start = np.array(task.start[:2])
+        self._trackers = {
+            "student": WaypointTracker(start, task.sparse, e.sparse_radius_m, e.goal_radius_m),
+            "teacher": WaypointTracker(start, task.dense, e.dense_radius_m, e.goal_radius_m),
+        }
+        self._goal = np.array(task.goal, dtype=np.float64)
+        self._t = 0
+        self._max_steps = int(math.ceil(max(e.min_time_s, task.route_m / e.min_avg_speed_ms) / self._dt))
+        self._stuck_steps = int(round(e.stuck_s / self._dt))
+        self._prev_action = np.zeros(2, np.float32)
+        self._update_pose()
+        self._d0 = max(float(np.linalg.norm(self._xy - self._goal)), 1e-6)
+        self._min_goal_d = self._d0
+        self._path_m = 0.0
+        self._route_progress = 0.0
+        self._best_progress = 0.0
+        self._last_improve = 0
+        self._sums = dict.fromkeys(TERMS, 0.0)
+        self._returns = dict.fromkeys(VIEWS, 0.0)
+        self._collisions = 0
+        self._damage_events = 0
+        self._pose_hist = [(0, self._pose)] * self.cfg.obs.frames  # frames restart at every episode
+        self._frames: dict = {}
+        self._cache_step = -1
+        return self.observe(self.view), {"task": task.id, "category": task.category}
+
+    def _update_pose(self) -> None:
+        q = self._qpos
+        r = self._xmat[self.world.car.chassis_body].reshape(3, 3)
+        self._R = r
+        self._xy = np.array([q[0], q[1]])
+        yaw = math.atan2(r[1, 0], r[0, 0])
+        pitch = math.asin(max(-1.0, min(1.0, r[2, 0])))  # nose up positive
+        self._roll = math.atan2(r[2, 1], r[2, 2])
+        self._pitch = pitch
+        self._yaw = yaw
+        self._pose = (float(q[0]), float(q[1]), float(q[2]), yaw, pitch)
+
+    def _apply_action(self, a: np.ndarray) -> None:
+        w, v = self.world, self.cfg.vehicle
+        d = w.data
+        vx = float(self._R[:, 0] @ self._qvel[0:3])  # forward speed
+        thr = float(a[0])
+        if thr >= 0.0:
+            u = thr if vx < v.speed_limit_ms else 0.0
+        elif vx > 0.5:
+            u = thr  # brake: the drive pushes against the wheels' spin
+        else:
+            u = thr * v.reverse_scale if vx > -v.speed_limit_ms * v.reverse_scale else 0.0
+        d.ctrl[0] = float(a[1]) * v.max_steer_rad
+        d.ctrl[1] = u
+        self._gate_hull_terrain()
+        # sand: each tyre takes the friction under it (tyres have priority, so theirs rules the contact)
+        xy = d.geom_xpos[w.car.tyre_geoms]
+        self._tyre_friction[w.car.tyre_geoms, 0] = w.terrain.friction_at(xy[:, 0], xy[:, 1])
+
+    def _gate_hull_terrain(self) -> None:
+        """Switch hull-terrain collision off while the hull cannot reach the ground within this control step.
+
+        Box-heightfield narrowphase costs about as much as the rest of a physics step together, and the hull is
+        clear of the ground almost always. The test is conservative: the highest terrain sample within the car's
+        bounding circle against the hull's lowest point, with a margin for what velocity and rotation can close in
+        one control step, so every contact that would exist is still made.
+        """
+        w = self.world
+        ter = w.terrain
+        q, r = self._qpos, self._R
+        hx, hy, hz = CHASSIS_HALF
+        n, c = ter.heights.shape[0], ter.cell_m
+        rad = math.hypot(hx, hy) + 1.5 * c
+        i0, i1 = int(max(0, (q[1] - rad) // c)), int(min(n - 1, (q[1] + rad) // c + 1))
+        j0, j1 = int(max(0, (q[0] - rad) // c)), int(min(n - 1, (q[0] + rad) // c + 1))
+        clear = True
+        if i1 >= i0 and j1 >= j0:
+            # terrain samples in the hull frame: the heightfield is linear between samples, so if every sample of
+            # the footprint dilated by a cell is below the hull's bottom plane by `reach`, so is the whole surface
+            ys, xs = np.mgrid[i0:i1 + 1, j0:j1 + 1]
+            pts = np.stack([xs.ravel() * c - q[0], ys.ravel() * c - q[1],
+                            ter.heights[i0:i1 + 1, j0:j1 + 1].ravel() - q[2]])
+            b = r.T @ pts
+            near = (np.abs(b[0]) <= hx + 1.5 * c) & (np.abs(b[1]) <= hy + 1.5 * c)
+            if near.any():
+                qv = self._qvel
+                reach = 0.08 + self._dt * (abs(float(qv[2])) + 2.7 * (abs(float(qv[3])) + abs(float(qv[4]))))
+                clear = float((b[2][near] + hz).max()) < -reach
+        w.car.model.geom_conaffinity[w.car.terrain_geom] = 2 if clear else 6
+
+    def _physics(self) -> tuple[bool, float]:
+        """Run the substeps; (hull touched an obstacle, chassis delta-v from contacts in m/s)."""
+        w = self.world
+        m, d, car = w.car.model, w.data, w.car
+        qvel, sens, adr = self._qvel, self._sens, car.hull_touch_adr
+        collided, dv = False, 0.0
+        for _ in range(self.cfg.sim.substeps):
+            v0 = qvel[0:3].copy()
+            mujoco.mj_step(m, d)
+            if sens[adr] > 0.0:
+                dv += float(np.linalg.norm(qvel[0:3] - v0))
+                if not collided and car.obstacle_count and d.ncon:
+                    g = d.contact.geom
+                    hull = (g == car.chassis_geoms[0]) | (g == car.chassis_geoms[1])
+                    obs = (g >= car.obstacle_geom_start) & (g < car.obstacle_geom_start + car.obstacle_count)
+                    collided = bool(((hull[:, 0] & obs[:, 1]) | (hull[:, 1] & obs[:, 0])).any())
+        return collided, dv
+
+    def step(self, action):
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.clip(np.asarray(action, dtype=np.float32).reshape(2), -1.0, 1.0)
+        a = np.nan_to_num(a, nan=0.0)
+        prev_xy = self._xy
+        self._apply_action(a)
+        collided, dv = self._physics()
+        self._update_pose()
+        self._t += 1
+        self._path_m += math.hypot(self._xy[0] - prev_xy[0], self._xy[1] - prev_xy[1])
+        goal_d = math.hypot(self._xy[0] - self._goal[0], self._xy[1] - self._goal[1])
+        self._min_goal_d = min(self._min_goal_d, goal_d)
+
+        terms_by_view = {}
+        for view, tracker in self._trackers.items():
+            progress, reached = tracker.update(prev_xy, self._xy)
+            terms_by_view[view] = reward_terms(self.cfg.reward, progress, collided, dv, a, self._prev_action,
+                                               self._dt, reached)
+            if view == "student":
+                self._route_progress += progress
+        self._prev_action = a
+        terms = terms_by_view[self.view]
+        reward = float(sum(terms.values()))
+        for k in TERMS:
+            self._sums[k] += terms[k]
+        rewards = {v: float(sum(t.values())) for v, t in terms_by_view.items()}
+        for v in VIEWS:
+            self._returns[v] += rewards[v]
+        self._collisions += int(collided)
+        self._damage_events += int(terms["damage"] < 0)
+
+        if self._route_progress > self._best_progress + self.cfg.episode.stuck_m:
+            self._best_progress, self._last_improve = self._route_progress, self._t
+        reason = self._end_reason(goal_d)
+        terminated = reason in ("goal", "rollover", "out_of_bounds", "stuck")
+        truncated = reason == "time_limit"
+        self._pose_hist = self._pose_hist[1:] + [(self._t, self._pose)]
+        obs = self.observe(self.view)
+        info = {"reward_terms": terms, "reward_by_view": rewards, "collided": collided}
+        if terminated or truncated:
+            info["episode"] = self._episode_summary(goal_d, reason)
+        return obs, reward, terminated, truncated, info
+
+    def _end_reason(self, goal_d: float) -> str | None:
+        e = self.cfg.episode
+        x, y = self._xy
+        size = self.world.terrain.size_m
+        if goal_d < e.goal_radius_m:
+            return "goal"
+        if self._R[2, 2] < e.rollover_cos:
+            return "rollover"
+        if min(x, y, size - x, size - y) < e.bounds_margin_m:
+            return "out_of_bounds"
+        if self._t - self._last_improve >= self._stuck_steps:
+            return "stuck"
+        if self._t >= self._max_steps:
+            return "time_limit"
+        return None
+
+    def _episode_summary(self, goal_d: float, reason: str) -> dict:
+        out = {
+            "sr": float(goal_d < self.cfg.episode.goal_radius_m),
+            "cp": float(np.clip(1.0 - self._min_goal_d / self._d0, 0.0, 1.0)),
+            "ms": self._path_m / (self._dt * self._t),
+            "return": self._returns[self.view],
+            "length": float(self._t),
+            "path_m": self._path_m,
+            "collisions": float(self._collisions),
+            "damage_events": float(self._damage_events),
+            "return_student": self._returns["student"],
+            "return_teacher": self._returns["teacher"],
+            "task": self.task.id,
+            "category": self.task.category,
+            "reason": reason,
+        }
+        out.update({k: float(v) for k, v in self._sums.items()})
+        return out
+
+    # ------------------------------------------------------------------------------------------------ sensing
+
+    def _frame(self, kind: str, step: int, pose: tuple) -> np.ndarray:
+        key = (kind, step)
+        f = self._frames.get(key)
+        if f is None:
+            w = self.world
+            x, y, z, yaw, pitch = pose
+            if kind == "depth":
+                cx, cy = x + CAMERA_FORWARD * math.cos(yaw), y + CAMERA_FORWARD * math.sin(yaw)
+                f = w.depth.render(w.surface, cx, cy, z + self.cfg.obs.camera_height_m, yaw, pitch)
+            else:
+                f = w.map_sensors[kind].crop(w.scaled_maps, x, y, z - ride_height(self.cfg.vehicle), yaw)
+            self._frames[key] = f
+        return f
+
+    def observe(self, view: str) -> dict[str, np.ndarray]:
+        """This view's observation of the current state (frames stacked oldest first)."""
+        if view not in VIEWS:
+            raise ValueError(f"unknown view {view!r}; expected one of {VIEWS}")
+        oldest = self._pose_hist[0][0]
+        if self._frames and min(k[1] for k in self._frames) < oldest:
+            self._frames = {k: v for k, v in self._frames.items() if k[1] >= oldest}
+        maps = [self._frame(view, s, p) for s, p in self._pose_hist]
+        depths = [self._frame("depth", s, p) for s, p in self._pose_hist]
+        o = self.cfg.obs
+        k, scale = ((o.student_waypoints, o.student_waypoint_scale_m) if view == "student"
+                    else (o.teacher_waypoints, o.teacher_waypoint_scale_m))
+        rel = self._trackers[view].upcoming(k) - self._xy
+        c, s = math.cos(self._yaw), math.sin(self._yaw)
+        body = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1) / scale
+        return {
+            "map": np.concatenate(maps, axis=0),
+            "depth": np.concatenate(depths, axis=0),
+            "proprio": self._proprio(),
+            "waypoints": np.clip(body.ravel(), -10.0, 10.0).astype(np.float32),
+        }
+
+    def _proprio(self) -> np.ndarray:
+        vb = self._R.T @ self._qvel[0:3]
+        p = np.array([vb[0] / 10, vb[1] / 10, vb[2] / 10, self._qvel[5], self._roll, self._pitch,
+                      self._prev_action[0], self._prev_action[1]], dtype=np.float32)
+        return np.clip(p, -10.0, 10.0)
+
+    # ------------------------------------------------------------------------------------------------ extras
+
+    @property
+    def car_state(self) -> dict[str, float]:
+        """Privileged state for planners, tests and pictures: x, y, z, yaw, roll, pitch, forward speed, yaw rate."""
+        vb = self._R.T @ self._qvel[0:3]
+        return {"x": float(self._xy[0]), "y": float(self._xy[1]), "z": float(self._qpos[2]), "yaw": self._yaw,
+                "roll": self._roll, "pitch": self._pitch, "vx": float(vb[0]), "vy": float(vb[1]),
+                "yaw_rate": float(self._qvel[5]), "t": float(self._t)}
+
+    def step_physics_only(self, action) -> None:
+        """Advance one control step without rewards or observations (benchmarks)."""
+        self._apply_action(np.clip(np.asarray(action, dtype=np.float32).reshape(2), -1, 1))
+        self._physics()
+        self._update_pose()
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from sim.render import episode_frame
+
+        return episode_frame(self)

@@ -1,0 +1,131 @@
+"""Evaluation harness: run a controller on every task of a split and report the Table 6.1 metrics per category.
+
+    result = evaluate(PurePursuit(), "scripted", split="test")
+    print(markdown_table([result]))
+
+A controller is any object with ``act(obs_dict) -> action`` (a bare callable is wrapped), an optional ``view``
+attribute ("student" by default: every method gets the same sparse waypoints) and an optional ``reset()`` called at
+each episode start. A policy must act with the MODE of its distribution; that is the policy loader's job.
+
+Metrics (thesis 5.4): sr = final position within r_accept of the goal; cp = 1 - min_t d(p_t, goal) / d(p_0, goal),
+clipped to [0, 1]; ms = path length / (tau * T); ti = controller seconds per control step (wall clock of ``act``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from sim.config import CATEGORIES, WorldConfig
+from sim.env import OffRoadEnv
+
+
+class _Wrapped:
+    view = "student"
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+
+    def act(self, obs):
+        return self.fn(obs)
+
+
+def as_controller(controller: Any):
+    if hasattr(controller, "act"):
+        return controller
+    if callable(controller):
+        return _Wrapped(controller)
+    raise TypeError(f"a controller needs act(obs) -> action, got {type(controller).__name__}")
+
+
+def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0,
+                record_path: bool = False) -> dict[str, Any]:
+    """One episode of ``controller`` on ``task_id``; returns info["episode"] plus ti (and the path if asked)."""
+    view = getattr(controller, "view", "student")
+    obs, _ = env.reset(seed=seed, options={"task": task_id})
+    if hasattr(controller, "reset"):
+        controller.reset()
+    act_s, steps, path = 0.0, 0, []
+    while True:
+        o = obs if view == env.view else env.observe(view)
+        t0 = time.perf_counter()
+        action = controller.act(o)
+        act_s += time.perf_counter() - t0
+        if record_path:
+            s = env.car_state
+            path.append((s["x"], s["y"]))
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            ep = dict(info["episode"])
+            ep["ti"] = act_s / steps
+            ep["terminated"] = bool(terminated)
+            if record_path:
+                s = env.car_state
+                path.append((s["x"], s["y"]))
+                ep["path"] = path
+            return ep
+
+
+def evaluate(controller, name: str, split: str = "test", categories=CATEGORIES, tasks_dir: str | None = None,
+             config: dict | WorldConfig | None = None, episodes_per_task: int = 1, max_tasks: int | None = None,
+             progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
+    """Run ``controller`` on each task of ``split`` (per category, in order); return per-category metrics."""
+    controller = as_controller(controller)
+    episodes: list[dict] = []
+    for cat in categories:
+        env = OffRoadEnv(category=cat, view="student", split=split, tasks_dir=tasks_dir, config=config)
+        for task in env.tasks[:max_tasks]:
+            for k in range(episodes_per_task):
+                ep = run_episode(env, controller, task.id, seed=k)
+                episodes.append(ep)
+                if progress:
+                    progress(ep)
+        env.close()
+    return {"controller": name, "split": split, "categories": summarize(episodes), "episodes": episodes}
+
+
+def summarize(episodes: list[dict]) -> dict[str, dict[str, float]]:
+    out = {}
+    for cat in CATEGORIES:
+        eps = [e for e in episodes if e["category"] == cat]
+        if not eps:
+            continue
+
+        def mean(key, eps=eps):
+            return float(np.mean([e[key] for e in eps]))
+
+        out[cat] = {"sr": mean("sr"), "cp": mean("cp"), "ms": mean("ms"), "ti": mean("ti"),
+                    "return": mean("return"), "collision_steps": float(sum(e["collisions"] for e in eps)),
+                    "episodes_with_collision": float(sum(e["collisions"] > 0 for e in eps)),
+                    "episodes": float(len(eps))}
+    return out
+
+
+def markdown_table(results: list[dict]) -> str:
+    """Table 6.1 layout: one row per controller, sr / cp / ms per category, ti, collisions and episode counts."""
+    cats = [c for c in ("slopes", "obstacles", "hybrid") if any(c in r["categories"] for r in results)]
+    head = "| controller | " + " | ".join(f"{c} sr | {c} cp | {c} ms" for c in cats) + \
+        " | ti (s) | episodes with collision / episodes |"
+    sep = "|" + "---|" * (2 + 3 * len(cats) + 1)
+    rows = [head, sep]
+    for r in results:
+        cells = []
+        coll = eps = 0.0
+        tis = []
+        for c in cats:
+            m = r["categories"].get(c)
+            if m is None:
+                cells += ["-", "-", "-"]
+                continue
+            cells += [f"{m['sr']:.2f}", f"{m['cp']:.2f}", f"{m['ms']:.2f}"]
+            coll += m["episodes_with_collision"]
+            eps += m["episodes"]
+            tis.append(m["ti"] * m["episodes"])
+        ti = sum(tis) / eps if eps else float("nan")
+        rows.append(f"| {r['controller']} ({r['split']}) | " + " | ".join(cells) +
+                    f" | {ti:.5f} | {int(coll)} / {int(eps)} |")
+    return "\n".join(rows)

@@ -1,0 +1,89 @@
+"""Sensors computed from the terrain rasters, not from MuJoCo ray casts (mj_multiRay over a heightfield costs ~20 ms).
+
+- ``local_map``: a heading-aligned top-down crop (cv2.warpAffine) of three channels: elevation relative to the car,
+  obstacle height above the ground and tyre friction, quantised to uint8. Forward is up (row 0 is farthest ahead),
+  the car's left is the image's left, the car sits at row ``forward_frac * px``.
+- ``depth_view``: a forward depth image by column ray-marching the surface raster (ground + obstacle tops): each
+  column marches one horizontal ray; a pixel's depth is the first sample whose elevation angle from the camera reaches
+  the pixel's. This is a 2.5-D view (no overhangs) that follows the car's pitch but not its roll. Depth is horizontal
+  range, quantised 0..255 over 0..depth_max_m (255: nothing within range).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from sim.config import ObsConfig
+
+
+def map_gains(elevation_range_m: float, obstacle_range_m: float) -> np.ndarray:
+    """Per-channel scale from metres (elevation, obstacle height) and friction to uint8 levels."""
+    return np.array([127.5 / elevation_range_m, 255.0 / obstacle_range_m, 255.0 / 1.25], np.float32)
+
+
+class MapSensor:
+    """Heading-aligned local crops of a [R, R, 3] raster already multiplied by ``map_gains``."""
+
+    def __init__(self, px: int, m_per_px: float, forward_frac: float, raster_m_per_px: float,
+                 gains: np.ndarray, border_elevation: float):
+        self.px = px
+        self.s = m_per_px
+        self.res = raster_m_per_px
+        self.row_car = forward_frac * px - 0.5
+        self.col_car = (px - 1) / 2.0
+        self.g0 = float(gains[0])
+        self.border = (float(border_elevation) * self.g0, 0.0, 0.0, 0.0)
+
+    def crop(self, scaled_maps: np.ndarray, x: float, y: float, z: float, yaw: float) -> np.ndarray:
+        """uint8 [3, px, px] around (x, y) facing ``yaw``; elevation relative to ``z`` (128 = level with z)."""
+        c, sn = math.cos(yaw), math.sin(yaw)
+        k = self.s / self.res
+        rc, cc = self.row_car, self.col_car
+        m = np.array([[sn * k, -c * k, (x + self.s * (c * rc - sn * cc)) / self.res],
+                      [-c * k, -sn * k, (y + self.s * (sn * rc + c * cc)) / self.res]], dtype=np.float64)
+        out = cv2.warpAffine(scaled_maps, m, (self.px, self.px), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=self.border)
+        out[:, :, 0] += 127.5 - z * self.g0
+        np.clip(out, 0.0, 255.0, out=out)
+        return np.ascontiguousarray(out.astype(np.uint8).transpose(2, 0, 1))
+
+
+class DepthSensor:
+    """Forward depth by column ray-marching of a surface-height raster."""
+
+    def __init__(self, cfg: ObsConfig, raster_m_per_px: float, raster_px: int):
+        self.h, self.w = cfg.depth_h, cfg.depth_w
+        self.max = cfg.depth_max_m
+        self.res = raster_m_per_px
+        self.rpx = raster_px
+        f = (self.w / 2) / math.tan(math.radians(cfg.depth_fov_deg) / 2)
+        u = (np.arange(self.w) - (self.w - 1) / 2) / f  # right-positive image coordinate
+        self.azimuth = -np.arctan(u)  # left-positive yaw offset of each column
+        rows = ((self.h - 1) / 2 - np.arange(self.h)) / f  # up-positive
+        # elevation angle of pixel (r, c) for a level camera
+        self.elev = np.arctan(rows[:, None] / np.sqrt(1 + u[None, :] ** 2))  # [H, W]
+        self.dist = np.geomspace(0.8, self.max, cfg.depth_samples)  # [K]
+        self.inv_dist = 1.0 / self.dist
+        self.col_offset = 64.0 * np.arange(self.w)
+        self.col_base = np.tile(np.arange(self.w) * self.dist.size, self.h)  # flat index of each pixel's column
+        self.dist_ext = np.append(self.dist, self.max)
+
+    def render(self, surface: np.ndarray, x: float, y: float, z: float, yaw: float, pitch: float) -> np.ndarray:
+        """uint8 [1, H, W] from camera at (x, y, z) looking along ``yaw`` tilted up by ``pitch``."""
+        ang = yaw + self.azimuth  # [W]
+        px = (x + np.cos(ang)[:, None] * self.dist[None, :]) / self.res  # [W, K]
+        py = (y + np.sin(ang)[:, None] * self.dist[None, :]) / self.res
+        ix = np.clip(px + 0.5, 0, self.rpx - 1).astype(np.intp)
+        iy = np.clip(py + 0.5, 0, self.rpx - 1).astype(np.intp)
+        surf = surface[iy, ix]  # [W, K]
+        slope = np.maximum.accumulate((surf - z) * self.inv_dist, axis=1)  # [W, K] running max of tan(elevation)
+        t = np.tan(np.clip(self.elev + pitch, -1.4, 1.4))  # [H, W] tan(elevation) of each pixel
+        # one searchsorted for all columns: offset column c by c * 64 so the rows of `slope` concatenate sorted
+        k = self.dist.size
+        flat = (np.clip(slope, -20.0, 20.0) + self.col_offset[:, None]).ravel()
+        first = np.searchsorted(flat, (t + self.col_offset[None, :]).ravel()) - self.col_base  # [H * W]
+        depth = np.where(first < k, self.dist_ext[np.minimum(first, k)], self.max).reshape(self.h, self.w)
+        return (depth * (255.0 / self.max)).astype(np.uint8)[None]

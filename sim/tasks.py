@@ -1,0 +1,216 @@
+"""Tasks and splits, and the versioned task-directory format.
+
+A task is (terrain seed, category, start pose, goal, sparse A* waypoints, dense waypoints). The terrain itself is not
+stored: it is regenerated from the seed and checked against the stored checksum, so a file written by a different
+generator is refused instead of silently giving another world.
+
+Task directory (format ``tadpo-tasks``, version 1)::
+
+    index.json          {"format": "tadpo-tasks", "version": 1, "split": "train", "tasks": ["obstacles-train-000", ...]}
+    <task id>.json      {"format": "tadpo-task", "version": 1, "id", "category", "split", "seed", "start": [x, y, yaw],
+                         "goal": [x, y], "sparse": [[x, y], ...], "dense": [[x, y], ...], "dense_source": "astar"|...,
+                         "route_m", "terrain": {TerrainConfig fields}, "checksum"}
+
+Splits (thesis 5.3): train 15 / 15 / 20 and test 8 / 8 / 15 tasks for obstacles / slopes / hybrid. Train seeds are
+``1000 * (category index + 1) + i``, test seeds ``100000 + 1000 * (category index + 1) + i``: disjoint by construction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sim.config import CATEGORIES, TaskConfig, TerrainConfig, WorldConfig
+from sim.planner import path_length, plan_route, resample
+from sim.terrain import Terrain, generate_ground, place_obstacles
+
+FORMAT_VERSION = 1
+SPLIT_SIZES = {"train": {"obstacles": 15, "slopes": 15, "hybrid": 20},
+               "test": {"obstacles": 8, "slopes": 8, "hybrid": 15}}
+CLEAR_RADIUS_M = 10.0  # no obstacle within this of the start or the goal
+
+
+class TaskFileError(ValueError):
+    """A task file or directory is missing, corrupt, foreign or of another version. The message names the file."""
+
+
+@dataclass(frozen=True)
+class Task:
+    id: str
+    category: str
+    split: str
+    seed: int
+    start: tuple[float, float, float]  # x, y, yaw
+    goal: tuple[float, float]
+    sparse: np.ndarray  # [S, 2] world metres, last = goal
+    dense: np.ndarray  # [D, 2] world metres, last = goal
+    dense_source: str  # "astar" (resampled A* route) until a teacher writes "mppi"
+    route_m: float  # length of the A* route
+    terrain_cfg: TerrainConfig
+    checksum: str
+
+    def terrain(self) -> Terrain:
+        """Regenerate this task's terrain (deterministic from the seed, start and goal)."""
+        return build_terrain(self.seed, self.category, self.terrain_cfg, self.start[:2], self.goal)
+
+    def with_dense(self, dense: np.ndarray, source: str) -> Task:
+        """A copy with new dense waypoints (e.g. MPPI's). The last one should be the goal."""
+        dense = np.asarray(dense, dtype=np.float64).reshape(-1, 2)
+        return dataclasses.replace(self, dense=dense, dense_source=source)
+
+    def to_json(self) -> dict:
+        return {"format": "tadpo-task", "version": FORMAT_VERSION, "id": self.id, "category": self.category,
+                "split": self.split, "seed": self.seed, "start": list(self.start), "goal": list(self.goal),
+                "sparse": np.round(self.sparse, 4).tolist(), "dense": np.round(self.dense, 4).tolist(),
+                "dense_source": self.dense_source, "route_m": self.route_m,
+                "terrain": dataclasses.asdict(self.terrain_cfg), "checksum": self.checksum}
+
+
+def build_terrain(seed: int, category: str, cfg: TerrainConfig, start_xy, goal_xy) -> Terrain:
+    heights, friction = generate_ground(category, seed, cfg)
+    clear = [(float(start_xy[0]), float(start_xy[1]), CLEAR_RADIUS_M),
+             (float(goal_xy[0]), float(goal_xy[1]), CLEAR_RADIUS_M)]
+    corridor = ((float(start_xy[0]), float(start_xy[1])), (float(goal_xy[0]), float(goal_xy[1])))
+    obstacles = place_obstacles(category, seed, heights, cfg.cell_m, clear, corridor)
+    return Terrain(heights, friction, obstacles, cfg.cell_m, cfg.raster_px)
+
+
+def _local_slope(terrain: Terrain, x: float, y: float, r: float = 4.0) -> float:
+    hs = terrain.height_at(np.array([x - r, x + r, x, x]), np.array([y, y, y - r, y + r]))
+    return float(max(abs(hs[1] - hs[0]), abs(hs[3] - hs[2])) / (2 * r))
+
+
+def generate_task(seed: int, category: str, split: str, index: int, cfg: WorldConfig | None = None,
+                  max_tries: int = 200) -> tuple[Task, Terrain]:
+    """Draw start and goal until A* connects them; deterministic in ``seed``."""
+    cfg = cfg or WorldConfig()
+    tc: TaskConfig = cfg.task
+    heights, friction = generate_ground(category, seed, cfg.terrain)
+    flat = Terrain(heights, friction, [], cfg.terrain.cell_m, cfg.terrain.raster_px)
+    rng = np.random.default_rng([seed, 1])
+    L = flat.size_m
+    margin = 20.0
+    for _ in range(max_tries):
+        sx, sy = rng.uniform(margin, L - margin, 2)
+        th = rng.uniform(-math.pi, math.pi)
+        d = rng.uniform(tc.route_min_m, tc.route_max_m)
+        gx, gy = sx + d * math.cos(th), sy + d * math.sin(th)
+        if not (margin <= gx <= L - margin and margin <= gy <= L - margin):
+            continue
+        if _local_slope(flat, sx, sy) > 0.2 or _local_slope(flat, gx, gy) > 0.3:
+            continue
+        terrain = build_terrain(seed, category, cfg.terrain, (sx, sy), (gx, gy))
+        route = plan_route(terrain, (sx, sy), (gx, gy), tc)
+        if route is None:
+            continue
+        sparse = resample(route, tc.sparse_spacing_m)
+        dense = resample(route, tc.dense_spacing_m)
+        yaw = math.atan2(dense[0, 1] - sy, dense[0, 0] - sx)
+        task = Task(id=f"{category}-{split}-{index:03d}", category=category, split=split, seed=int(seed),
+                    start=(float(sx), float(sy), float(yaw)), goal=(float(gx), float(gy)), sparse=sparse,
+                    dense=dense, dense_source="astar", route_m=path_length(route), terrain_cfg=cfg.terrain,
+                    checksum=terrain.checksum())
+        return task, terrain
+    raise RuntimeError(f"no connected start/goal for {category} seed {seed} after {max_tries} tries")
+
+
+def split_seeds(split: str, category: str) -> list[int]:
+    if split not in SPLIT_SIZES:
+        raise ValueError(f"unknown split {split!r}; expected 'train' or 'test'")
+    if category not in CATEGORIES:
+        raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
+    base = (100000 if split == "test" else 0) + 1000 * (CATEGORIES.index(category) + 1)
+    return [base + i for i in range(SPLIT_SIZES[split][category])]
+
+
+def generate_split(split: str, categories=CATEGORIES, cfg: WorldConfig | None = None) -> list[Task]:
+    """All tasks of a split, generated in memory (about 50 ms per task)."""
+    tasks = []
+    for cat in categories:
+        for i, seed in enumerate(split_seeds(split, cat)):
+            tasks.append(generate_task(seed, cat, split, i, cfg)[0])
+    return tasks
+
+
+# ---------------------------------------------------------------------------------------------------- files
+
+
+def save_task(task: Task, path: str | Path) -> None:
+    Path(path).write_text(json.dumps(task.to_json(), indent=1))
+
+
+def save_tasks(tasks: list[Task], directory: str | Path, split: str) -> Path:
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    for t in tasks:
+        save_task(t, d / f"{t.id}.json")
+    index = {"format": "tadpo-tasks", "version": FORMAT_VERSION, "split": split, "tasks": [t.id for t in tasks]}
+    (d / "index.json").write_text(json.dumps(index, indent=1))
+    return d
+
+
+def _read_json(path: Path, kind: str) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise TaskFileError(f"{path}: file not found") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise TaskFileError(f"{path}: not valid JSON ({err})") from None
+    if not isinstance(data, dict) or data.get("format") != kind:
+        raise TaskFileError(f"{path}: not a {kind} file (format={data.get('format') if isinstance(data, dict) else None!r})")
+    if data.get("version") != FORMAT_VERSION:
+        raise TaskFileError(f"{path}: {kind} version {data.get('version')!r}, this tadpo reads version {FORMAT_VERSION}")
+    return data
+
+
+def _points(path: Path, data: dict, key: str) -> np.ndarray:
+    try:
+        arr = np.asarray(data[key], dtype=np.float64)
+    except (KeyError, TypeError, ValueError) as err:
+        raise TaskFileError(f"{path}: field {key!r} missing or not a list of [x, y] ({err})") from None
+    if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0 or not np.isfinite(arr).all():
+        raise TaskFileError(f"{path}: field {key!r} must be a non-empty list of finite [x, y], got shape {arr.shape}")
+    return arr
+
+
+def load_task(path: str | Path, verify: bool = True) -> Task:
+    """Read one task file; with ``verify`` regenerate its terrain and compare the checksum."""
+    path = Path(path)
+    data = _read_json(path, "tadpo-task")
+    try:
+        terrain_cfg = TerrainConfig(**data["terrain"])
+        start = tuple(float(v) for v in data["start"])
+        goal = tuple(float(v) for v in data["goal"])
+        if len(start) != 3 or len(goal) != 2:
+            raise ValueError("start must be [x, y, yaw] and goal [x, y]")
+        if data["category"] not in CATEGORIES:
+            raise ValueError(f"unknown category {data['category']!r}")
+        task = Task(id=str(data["id"]), category=data["category"], split=str(data["split"]), seed=int(data["seed"]),
+                    start=start, goal=goal, sparse=_points(path, data, "sparse"), dense=_points(path, data, "dense"),
+                    dense_source=str(data["dense_source"]), route_m=float(data["route_m"]), terrain_cfg=terrain_cfg,
+                    checksum=str(data["checksum"]))
+    except TaskFileError:
+        raise
+    except (KeyError, TypeError, ValueError) as err:
+        raise TaskFileError(f"{path}: bad or missing field ({type(err).__name__}: {err})") from None
+    if verify:
+        got = task.terrain().checksum()
+        if got != task.checksum:
+            raise TaskFileError(f"{path}: terrain checksum {got} != stored {task.checksum} (written by another "
+                                "terrain generator or edited)")
+    return task
+
+
+def load_tasks(directory: str | Path, categories=CATEGORIES, verify: bool = True) -> list[Task]:
+    d = Path(directory)
+    index = _read_json(d / "index.json", "tadpo-tasks")
+    ids = index.get("tasks")
+    if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+        raise TaskFileError(f"{d / 'index.json'}: field 'tasks' must be a list of task ids")
+    tasks = [load_task(d / f"{i}.json", verify=verify) for i in ids]
+    return [t for t in tasks if t.category in categories]
