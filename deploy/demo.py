@@ -1,0 +1,93 @@
+"""`tadpo demo` (what `make demo` runs): a short local fleet end to end, watched through Zenoh, then a summary.
+
+It starts `tadpo run` as a child process (its log goes to runs/<run>/fleet.log), follows the fleet with the same
+subscribers as `tadpo monitor`, prints a progress line every few seconds and a summary at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from deploy.monitor import FleetView
+from protocol import keys
+from protocol.session import member_config, open_session
+
+OFFROAD_ENV = "tadpo/OffRoad-hybrid-student-v0"
+FALLBACK_ENV = "Pendulum-v1"
+
+
+def default_env() -> str:
+    import gymnasium as gym
+
+    from actors.envs import import_env_packages
+
+    import_env_packages()
+    return OFFROAD_ENV if OFFROAD_ENV in gym.registry else FALLBACK_ENV
+
+
+def _mean(xs: list[float]) -> float | None:
+    return sum(xs) / len(xs) if xs else None
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    env = args.env or default_env()
+    run_dir = Path("runs") / args.run
+    run_dir.mkdir(parents=True, exist_ok=True)
+    log_path = run_dir / "fleet.log"
+    batch = "1024" if env == FALLBACK_ENV else "512"
+    cmd = [sys.executable, "-m", "deploy.cli", "run", "--run", args.run, "--env", env, "--algo", args.algo,
+           "--students", str(args.students), "--teachers", str(args.teachers), "--duration", str(args.duration),
+           "--batch-steps", batch, "--num-envs", "4", "--chunk-steps", "64", "--checkpoint-dir", str(run_dir),
+           "--log-level", "INFO"]
+    print(f"tadpo demo: {args.students} student actors + learner ({args.algo}) on {env} for {args.duration:.0f} s")
+    print(f"  fleet log: {log_path}   watch live from another shell: tadpo monitor --run {args.run}")
+    view = FleetView()
+    first_returns: list[float] = []
+    t0 = time.monotonic()
+    with open(log_path, "w") as log, open_session(member_config()) as session:
+        subs = [
+            session.liveliness().declare_subscriber(keys.alive_all(args.run), view.on_alive, history=True),
+            session.declare_subscriber(keys.stats_all(args.run), view.on_stats),
+            session.declare_subscriber(keys.episodes_all(args.run), view.on_episode),
+        ]
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        try:
+            while proc.poll() is None:
+                time.sleep(5.0)
+                snap = view.snapshot()
+                lr = snap["learner"] or {}
+                eps = snap["episodes"].get("student", {})
+                if not first_returns:
+                    with view.lock:
+                        first_returns = [e["ret"] for e in list(view.episodes["student"])[:20]]
+                steps_s = sum(a["env_steps_s"] for a in snap["actors"].values())
+                ret = eps.get("mean_return")
+                print(f"  t={time.monotonic() - t0:5.0f}s  alive {snap['alive']}  version {lr.get('version', '-')}  "
+                      f"env steps/s {steps_s:.0f}  episodes {eps.get('total', 0)}  "
+                      f"mean return (last 50) {'-' if ret is None else f'{ret:.1f}'}", flush=True)
+        except KeyboardInterrupt:
+            proc.terminate()
+        code = proc.wait()
+        time.sleep(0.5)
+        snap = view.snapshot()
+        for sub in subs:
+            sub.undeclare()
+    lr = snap["learner"] or {}
+    eps = snap["episodes"].get("student", {})
+    print("\nsummary")
+    print(f"  fleet exit code {code}; learner reached version {lr.get('version', 0)} "
+          f"({lr.get('trained_steps', 0):.0f} student steps trained, {lr.get('dropped_stale', 0):.0f} stale chunks "
+          f"dropped, {lr.get('rejects', 0):.0f} messages rejected)")
+    first = _mean(first_returns)
+    last = eps.get("mean_return")
+    if first is not None and last is not None:
+        print(f"  episodes {eps.get('total', 0)}: mean return of the first 20 {first:.1f} -> last 50 {last:.1f}")
+    if eps.get("sr") is not None:
+        print(f"  success rate (last 50 episodes): {eps['sr']:.2f}")
+    print(f"  checkpoint: {run_dir / 'latest.pt'}")
+    return code

@@ -1,0 +1,164 @@
+"""`tadpo monitor`: a live view of a fleet built only from Zenoh subscribers (stats, episodes, liveliness).
+
+Nothing here talks to a process directly, so it works from any machine that can reach the fleet; any other
+subscriber can do the same from docs/PROTOCOL.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+import threading
+import time
+from typing import Any
+
+import zenoh
+
+from protocol import keys
+from protocol.codec import DecodeError, decode
+from protocol.session import open_session, session_config_from_args
+
+RECENT_EPISODES = 50
+STALE_S = 5.0
+
+
+class FleetView:
+    """What the monitor knows, updated from Zenoh's threads, read by the display loop."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.alive: dict[str, set[str]] = collections.defaultdict(set)
+        self.stats: dict[tuple[str, str], tuple[float, dict[str, Any]]] = {}
+        self.episodes: dict[str, collections.deque] = collections.defaultdict(
+            lambda: collections.deque(maxlen=RECENT_EPISODES))
+        self.episode_count: collections.Counter[str] = collections.Counter()
+        self.bad_messages = 0
+
+    def on_alive(self, sample: zenoh.Sample) -> None:
+        try:
+            _, _, rest = keys.parse(str(sample.key_expr))
+        except ValueError:
+            return
+        if len(rest) < 2:
+            return
+        role, pid = rest[0], rest[1]
+        with self.lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self.alive[role].discard(pid)
+            else:
+                self.alive[role].add(pid)
+
+    def on_stats(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes(), kinds=("stats",))
+        except DecodeError:
+            with self.lock:
+                self.bad_messages += 1
+            return
+        with self.lock:
+            self.stats[(msg["role"], msg["id"])] = (time.time(), {"version": msg["version"], **msg["values"]})
+
+    def on_episode(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes(), kinds=("episode",))
+        except DecodeError:
+            with self.lock:
+                self.bad_messages += 1
+            return
+        with self.lock:
+            self.episodes[msg["role"]].append(msg.body)
+            self.episode_count[msg["role"]] += 1
+
+    def snapshot(self) -> dict[str, Any]:
+        now = time.time()
+        with self.lock:
+            learner = next((v for (role, _), (t, v) in self.stats.items() if role == "learner"), None)
+            learner_version = int(learner["version"]) if learner else None
+            actors = {}
+            for (role, pid), (t, v) in sorted(self.stats.items()):
+                if role not in ("student", "teacher"):
+                    continue
+                lag = learner_version - int(v["version"]) if learner_version is not None and role == "student" else None
+                actors[pid] = {"role": role, "env_steps_s": v.get("env_steps_s", 0.0), "version": int(v["version"]),
+                               "lag": lag, "episodes": int(v.get("episodes", 0)), "stale": now - t > STALE_S}
+            episodes = {}
+            for role, eps in self.episodes.items():
+                rets = [e["ret"] for e in eps]
+                srs = [e["metrics"]["sr"] for e in eps if "sr" in e["metrics"]]
+                episodes[role] = {"total": self.episode_count[role], "recent": len(eps),
+                                  "mean_return": sum(rets) / len(rets) if rets else None,
+                                  "sr": sum(srs) / len(srs) if srs else None}
+            supervisor = next((v for (role, _), (t, v) in self.stats.items() if role == "supervisor"), None)
+            return {"time": now, "alive": {r: len(p) for r, p in sorted(self.alive.items()) if p},
+                    "learner": learner, "actors": actors, "episodes": episodes, "supervisor": supervisor,
+                    "bad_messages": self.bad_messages}
+
+
+def _fmt(x: Any, spec: str = ".3g") -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return format(x, spec)
+    return str(x)
+
+
+def render(snap: dict[str, Any], run: str) -> str:
+    lines = [f"tadpo monitor  run={run}  {time.strftime('%H:%M:%S')}", ""]
+    alive = snap["alive"]
+    lines.append("alive: " + (", ".join(f"{r} {n}" for r, n in alive.items()) or "nobody yet (is the fleet up?)"))
+    lr = snap["learner"]
+    if lr:
+        lines.append("")
+        lines.append(f"learner  iteration {int(lr['version'])}  samples/s {_fmt(lr.get('samples_s'), '.0f')}  "
+                     f"received/s {_fmt(lr.get('received_steps_s'), '.0f')}  pending {_fmt(lr.get('pending_steps'))}"
+                     f"  teacher buffer {_fmt(lr.get('teacher_buffer'))}")
+        lines.append(f"         dropped stale {_fmt(lr.get('dropped_stale'))}  rejects {_fmt(lr.get('rejects'))}  "
+                     f"version diff min/avg/max {_fmt(lr.get('version_diff_min'))}/"
+                     f"{_fmt(lr.get('version_diff_avg'))}/{_fmt(lr.get('version_diff_max'))}  "
+                     f"update errors {_fmt(lr.get('update_errors'))}  rss {_fmt(lr.get('rss_mb'), '.0f')} MB")
+        losses = {k: v for k, v in lr.items() if k.startswith(("losses/", "tadpo/", "hparams/"))}
+        if losses:
+            items = [f"{k} {_fmt(v)}" for k, v in sorted(losses.items())]
+            for i in range(0, len(items), 4):
+                lines.append("         " + "  ".join(items[i:i + 4]))
+    if snap["actors"]:
+        lines += ["", f"{'actor':<14}{'role':<9}{'steps/s':>9}{'version':>9}{'lag':>5}{'episodes':>10}"]
+        for pid, a in snap["actors"].items():
+            stale = "  (silent)" if a["stale"] else ""
+            lines.append(f"{pid:<14}{a['role']:<9}{a['env_steps_s']:>9.0f}{a['version']:>9}"
+                         f"{_fmt(a['lag']):>5}{a['episodes']:>10}{stale}")
+    for role, e in snap["episodes"].items():
+        lines.append(f"episodes {role}: {e['total']} total; last {e['recent']}: mean return "
+                     f"{_fmt(e['mean_return'], '.2f')}  sr {_fmt(e['sr'], '.2f')}")
+    if snap["bad_messages"]:
+        lines.append(f"undecodable stats/episode messages seen: {snap['bad_messages']}")
+    return "\n".join(lines)
+
+
+def run_monitor(args: argparse.Namespace) -> int:
+    view = FleetView()
+    with open_session(session_config_from_args(args, listens=False)) as session:
+        subs = [
+            session.liveliness().declare_subscriber(keys.alive_all(args.run), view.on_alive, history=True),
+            session.declare_subscriber(keys.stats_all(args.run), view.on_stats),
+            session.declare_subscriber(keys.episodes_all(args.run), view.on_episode),
+        ]
+        n = 0
+        try:
+            while not args.count or n < args.count:
+                time.sleep(args.interval)
+                n += 1
+                snap = view.snapshot()
+                if args.json:
+                    print(json.dumps(snap), flush=True)
+                else:
+                    sys.stdout.write("\x1b[2J\x1b[H" + render(snap, args.run) + "\n")
+                    sys.stdout.flush()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            for sub in subs:
+                sub.undeclare()
+    return 0
