@@ -138,7 +138,11 @@ class GradientAlgorithm(Algorithm):
 
     def __init__(self, model: ActorCritic, options: dict[str, Any] | None = None, seed: int = 0):
         super().__init__(model, options, seed)
-        self.rng = np.random.default_rng(seed)
+        # two streams: student minibatch order, and the p-draws + teacher samples, so that the student order does
+        # not depend on p (TADPO with p = 0 gives PPO's weights exactly)
+        student_seq, teacher_seq = np.random.SeedSequence(seed).spawn(2)
+        self.rng = np.random.default_rng(student_seq)
+        self.teacher_rng = np.random.default_rng(teacher_seq)
         self.optimizer = torch.optim.Adam(model.parameters(), lr=self.cfg.lr, eps=self.cfg.adam_eps)
         self.updates = 0  # completed update() calls
         self.nonfinite_skips = 0  # steps skipped over the whole run
@@ -180,12 +184,15 @@ class GradientAlgorithm(Algorithm):
 
     def optimizer_state(self) -> dict[str, Any]:
         return {"optimizer": self.optimizer.state_dict(), "rng": self.rng.bit_generator.state,
+                "teacher_rng": self.teacher_rng.bit_generator.state,
                 "updates": self.updates, "nonfinite_skips": self.nonfinite_skips}
 
     def load_optimizer_state(self, state: dict[str, Any]) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
         if "rng" in state:
             self.rng.bit_generator.state = state["rng"]
+        if "teacher_rng" in state:
+            self.teacher_rng.bit_generator.state = state["teacher_rng"]
         self.updates = int(state.get("updates", 0))
         self.nonfinite_skips = int(state.get("nonfinite_skips", 0))
 

@@ -85,7 +85,7 @@ class TADPO(PPO):
         pending = list(minibatches(len(data), self.cfg.batch_size, self.rng))
         i = 0
         while i < len(pending):
-            if self.rng.random() > self.cfg.p:
+            if self.teacher_rng.random() > self.cfg.p:
                 self._ppo_step(data, pending[i], teacher, acc)
                 i += 1
             elif len(teacher) == 0:
@@ -105,7 +105,7 @@ class TADPO(PPO):
     def tadpo_step(self, teacher: TeacherBuffer, acc: MetricAccumulator) -> bool:
         """One TADPO minibatch: eq. 3.1-3.4 on teacher samples; moves encoder and actor only."""
         n = self.cfg.teacher_batch_size or self.cfg.batch_size
-        tb = teacher_minibatch(teacher, n, self.rng)
+        tb = teacher_minibatch(teacher, n, self.teacher_rng)
         obs = tb["obs"]
         mean, std = self.model.actor(self.model.encoder(obs))  # the critic is not read with gradient
         logp_pi = gaussian_log_prob(tb["actions"], mean, std)
