@@ -135,7 +135,8 @@ def _student_loop(cfg, member, envs, pub, ep_pub) -> int:
             pub.put(encode("rollout", actor=cfg.actor_id, seq=seq, version=version, **chunk.fields(boot)))
             seq += 1
             new = receiver.poll()
-            if new is not None and new["version"] > version:
+            # any version but ours: a learner resumed from a checkpoint counts down again, and its weights win
+            if new is not None and new["version"] != version:
                 model = _load_weights(model, new, env_spec, cfg.env_id)
                 version = new["version"]
                 weight_updates += 1

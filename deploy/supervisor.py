@@ -52,7 +52,8 @@ def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
             "--max-policy-lag", str(args.max_policy_lag), "--teacher-buffer", str(args.teacher_buffer),
             "--max-updates", str(args.max_updates), "--checkpoint-every-min", str(args.checkpoint_every_min),
             "--checkpoint-dir", args.checkpoint_dir or f"runs/{args.run}", "--listen", args.endpoint,
-            "--torch-threads", str(args.torch_threads), "--log-level", args.log_level]
+            "--torch-threads", str(args.torch_threads), "--max-message-mb", str(args.max_message_mb),
+            "--log-level", args.log_level]
     argv += _opt("--p", args.p) + _opt("--eps-mu", args.eps_mu) + _opt("--lr", args.lr)
     for item in args.set or []:
         argv += ["--set", item]

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import signal
 import threading
@@ -118,7 +119,7 @@ class FleetMember:
     # reporting
     def publish_stats(self, version: int, values: dict[str, float]) -> None:
         payload = encode("stats", role=self.role, id=self.pid, time=time.time(), version=int(version),
-                         values={k: float(v) for k, v in values.items()})
+                         values={"pid": float(os.getpid()), **{k: float(v) for k, v in values.items()}})
         self._stats_pub.put(payload)
 
 

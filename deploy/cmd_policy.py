@@ -1,0 +1,44 @@
+"""`tadpo export CKPT OUT`: a self-contained deployable model of a checkpoint's policy."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "export", help="write a self-contained TorchScript model of a checkpoint's mode action",
+        description=(
+            "Trace the policy of CKPT (a learner checkpoint) to a frozen TorchScript file OUT that maps a batch of "
+            "observations {field: [B, ...]} to the clipped mean action [B, A]. OUT needs torch only: "
+            "`torch.jit.load(OUT)(obs)`; `tadpo eval --controller policy --checkpoint OUT` also accepts it. "
+            "The export is checked against the eager policy on random observations before it is reported written."),
+    )
+    p.add_argument("checkpoint", metavar="CKPT", help="learner checkpoint (.pt, e.g. runs/RUN/latest.pt)")
+    p.add_argument("out", metavar="OUT", help="output file (e.g. policy.ts)")
+    p.add_argument("--check-samples", type=int, default=16, metavar="N",
+                   help="random observations the export is compared on (default 16)")
+    p.add_argument("--atol", type=float, default=1e-5, help="largest allowed |export - eager| (default 1e-5)")
+    p.set_defaults(func=cmd_export)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    import sys
+
+    from policy.checkpoint import load_policy
+    from policy.export import check_export, export_policy, load_exported
+
+    try:
+        model, ckpt = load_policy(args.checkpoint)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"tadpo export: {err}", file=sys.stderr)
+        return 1
+    path = export_policy(model, args.out, {"algo": ckpt.get("algo", "?"), "version": int(ckpt["version"]),
+                                           "view": ckpt.get("view", "student")})
+    module, _ = load_exported(path)
+    err = check_export(model, module, n=args.check_samples)
+    if err > args.atol:
+        print(f"tadpo export: {path} differs from the eager policy by {err:.3g} > {args.atol:g}", file=sys.stderr)
+        return 1
+    print(f"exported {ckpt.get('algo', '?')} v{ckpt['version']} -> {path} (max |export - eager| = {err:.2g})")
+    return 0

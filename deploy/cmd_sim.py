@@ -1,0 +1,231 @@
+"""World commands: `tadpo tasks build|show`, `tadpo eval`, `tadpo render task|episode`.
+
+Heavy imports (mujoco, cv2, the policy) stay inside the handlers so that `tadpo --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+CATS = ("obstacles", "slopes", "hybrid")
+
+
+def _config(args) -> dict | None:
+    if not getattr(args, "config", None):
+        return None
+    try:
+        return json.loads(Path(args.config).read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise SystemExit(f"tadpo: cannot read world config {args.config}: {err}") from None
+
+
+def _add_world_args(p: argparse.ArgumentParser, split_default: str = "test") -> None:
+    p.add_argument("--split", choices=("train", "test"), default=split_default,
+                   help=f"task split (default {split_default}); seeds of the two splits are disjoint")
+    p.add_argument("--tasks-dir", metavar="DIR",
+                   help="read tasks from DIR (written by `tadpo tasks build`); default: generate the split in memory")
+    p.add_argument("--config", metavar="JSON", help="world config overrides as a JSON file of WorldConfig fields, "
+                   'e.g. {"obs": {"student_map_px": 64}}; unknown keys are refused')
+
+
+def _add_controller_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller", choices=("scripted", "policy"), default="scripted",
+                   help="scripted: pure pursuit over the sparse waypoints (no learning); policy: a checkpoint loaded "
+                        "by policy.load_controller(CKPT), acting with the mode of its distribution")
+    p.add_argument("--checkpoint", metavar="CKPT", help="policy checkpoint (with --controller policy)")
+
+
+def make_controller(args):
+    """(controller, name) from --controller / --checkpoint."""
+    if args.controller == "scripted":
+        from sim.controllers import PurePursuit
+        from sim.config import WorldConfig
+
+        return PurePursuit(WorldConfig.from_dict(_config(args))), "scripted pure pursuit"
+    if not args.checkpoint:
+        raise SystemExit("tadpo: --controller policy needs --checkpoint CKPT")
+    try:
+        import policy
+        load = policy.load_controller
+    except (ImportError, AttributeError):
+        try:
+            from policy.controller import load_controller as load
+        except ImportError as err:
+            raise SystemExit("tadpo: --controller policy needs policy.load_controller(path) -> controller with "
+                             f"act(obs) -> action, which this install does not provide yet ({err})") from None
+    return load(args.checkpoint), f"policy {Path(args.checkpoint).name}"
+
+
+# ---------------------------------------------------------------------------------------------------- handlers
+
+
+def cmd_tasks_build(args) -> int:
+    from sim.config import WorldConfig
+    from sim.tasks import generate_split, save_tasks
+
+    cfg = WorldConfig.from_dict(_config(args))
+    splits = ("train", "test") if args.split == "all" else (args.split,)
+    for split in splits:
+        tasks = generate_split(split, tuple(args.categories), cfg)
+        out = Path(args.out) / split if args.split == "all" else Path(args.out)
+        save_tasks(tasks, out, split)
+        print(f"{len(tasks)} {split} tasks -> {out}")
+    return 0
+
+
+def cmd_tasks_show(args) -> int:
+    from sim.tasks import TaskFileError, load_tasks
+
+    try:
+        tasks = load_tasks(args.dir, verify=not args.no_verify)
+    except TaskFileError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 1
+    print(f"{'id':24s} {'seed':>7s} {'route m':>8s} {'sparse':>6s} {'dense':>6s}  dense source")
+    for t in tasks:
+        print(f"{t.id:24s} {t.seed:7d} {t.route_m:8.1f} {len(t.sparse):6d} {len(t.dense):6d}  {t.dense_source}")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from sim.evaluate import evaluate, markdown_table
+    from sim.tasks import TaskFileError
+
+    controller, name = make_controller(args)
+
+    def report(ep):
+        if not args.quiet:
+            print(f"  {ep['task']:24s} {ep['reason']:13s} sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} "
+                  f"steps {ep['length']:.0f} collisions {ep['collisions']:.0f}", flush=True)
+
+    try:
+        result = evaluate(controller, name, split=args.split, categories=tuple(args.categories),
+                          tasks_dir=args.tasks_dir, config=_config(args), episodes_per_task=args.episodes_per_task,
+                          max_tasks=args.max_tasks, progress=report)
+    except TaskFileError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 1
+    table = markdown_table([result])
+    print(table)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=1))
+    if args.markdown:
+        Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.markdown).write_text(table + "\n")
+    return 0
+
+
+def _env_and_task(args):
+    from sim.env import OffRoadEnv
+
+    cat = args.task.split("-")[0] if args.task else args.category
+    env = OffRoadEnv(category=cat if cat in CATS else "mixed", split=args.split, tasks_dir=args.tasks_dir,
+                     config=_config(args), render_mode="rgb_array")
+    task_id = args.task or env.tasks[0].id
+    return env, task_id
+
+
+def cmd_render_task(args) -> int:
+    from sim.evaluate import run_episode
+    from sim.render import task_png
+
+    env, task_id = _env_and_task(args)
+    task = next(t for t in env.tasks if t.id == task_id)
+    path, extra = None, ""
+    if args.drive:
+        controller, name = make_controller(args)
+        ep = run_episode(env, controller, task_id, record_path=True)
+        path = ep["path"]
+        extra = f"{name}: {ep['reason']}, sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} m/s"
+    out = task_png(task, args.out, path=path, extra=extra, terrain=env._world_for(task).terrain)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_render_episode(args) -> int:
+    from sim.render import write_mp4
+
+    env, task_id = _env_and_task(args)
+    controller, _ = make_controller(args)
+    view = getattr(controller, "view", "student")
+    obs, _ = env.reset(seed=0, options={"task": task_id})
+    frames = [env.render()]
+    for _ in range(args.max_steps):
+        obs, _, term, trunc, info = env.step(controller.act(obs if view == env.view else env.observe(view)))
+        frames.append(env.render())
+        if term or trunc:
+            print(f"episode ended: {info['episode']['reason']}")
+            break
+    out = write_mp4(frames, args.out, fps=args.fps)
+    print(f"wrote {out} ({len(frames)} frames)")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------------- parsers
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    tasks = sub.add_parser("tasks", help="build or inspect task directories of the off-road world",
+                           description="Task directories: one JSON file per task plus index.json (format "
+                                       "tadpo-tasks v1, see docs/WORLD.md).")
+    tsub = tasks.add_subparsers(dest="tasks_cmd", metavar="ACTION")
+    b = tsub.add_parser("build", help="generate a split's tasks (terrain seed, start, goal, A* waypoints) to a dir",
+                        description="Generate the tasks of a split deterministically from its seeds and write them "
+                                    "as a task directory. Train: 15/15/20, test: 8/8/15 (obstacles/slopes/hybrid).")
+    b.add_argument("--split", choices=("train", "test", "all"), default="all",
+                   help="which split (default all: writes OUT/train and OUT/test)")
+    b.add_argument("--out", default="tasks", help="output directory (default ./tasks)")
+    b.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    b.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
+    b.set_defaults(func=cmd_tasks_build)
+    s = tsub.add_parser("show", help="list the tasks of a task directory (verifies checksums)",
+                        description="Load a task directory, regenerate every terrain and check its checksum.")
+    s.add_argument("dir", help="task directory")
+    s.add_argument("--no-verify", action="store_true", help="skip regenerating terrains")
+    s.set_defaults(func=cmd_tasks_show)
+    tasks.set_defaults(func=lambda a: (tasks.print_help(), 2)[1])
+
+    e = sub.add_parser("eval", help="run a controller on a split; write sr/cp/ms/ti per category (Table 6.1)",
+                       description="Evaluate a controller on every task of a split (in order) and report, per "
+                                   "category, sr (success: final position within r_accept of the goal), cp "
+                                   "(1 - closest goal distance / initial distance), ms (path length / episode time), "
+                                   "ti (controller seconds per control step), collisions and episode counts.")
+    _add_world_args(e)
+    _add_controller_args(e)
+    e.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    e.add_argument("--episodes-per-task", type=int, default=1, help="episodes per task (default 1; the world "
+                   "is deterministic, so more only matter for stochastic controllers)")
+    e.add_argument("--max-tasks", type=int, help="at most this many tasks per category (smoke runs)")
+    e.add_argument("--json", metavar="FILE", help="write per-category metrics and every episode as JSON")
+    e.add_argument("--markdown", metavar="FILE", help="write the Markdown table")
+    e.add_argument("--quiet", action="store_true", help="no per-episode lines")
+    e.set_defaults(func=cmd_eval)
+
+    r = sub.add_parser("render", help="pictures of the world: a task PNG or an episode MP4",
+                       description="Top-down PNG of a task (terrain, obstacles, sand, waypoints, driven path) or an "
+                                   "MP4 of an episode (top-down window and forward depth view).")
+    rsub = r.add_subparsers(dest="render_cmd", metavar="WHAT")
+    rt = rsub.add_parser("task", help="top-down PNG of a task", description="Top-down PNG of a task; with --drive "
+                         "the controller drives it first and its path is drawn.")
+    rt.add_argument("--task", help="task id, e.g. hybrid-test-003 (default: first task of --category)")
+    rt.add_argument("--category", choices=CATS, default="hybrid", help="category when --task is not given")
+    rt.add_argument("--out", default="task.png", help="output PNG (default task.png)")
+    rt.add_argument("--drive", action="store_true", help="drive the task with --controller and draw the path")
+    _add_world_args(rt)
+    _add_controller_args(rt)
+    rt.set_defaults(func=cmd_render_task)
+    re_ = rsub.add_parser("episode", help="MP4 of one episode", description="MP4 (10 fps) of one episode of "
+                          "--controller on a task: north-up window around the car, forward depth, student map.")
+    re_.add_argument("--task", help="task id (default: first task of --category)")
+    re_.add_argument("--category", choices=CATS, default="hybrid", help="category when --task is not given")
+    re_.add_argument("--out", default="episode.mp4", help="output MP4 (default episode.mp4)")
+    re_.add_argument("--max-steps", type=int, default=600, help="stop after this many control steps (default 600)")
+    re_.add_argument("--fps", type=int, default=10, help="frames per second (default 10: real time)")
+    _add_world_args(re_)
+    _add_controller_args(re_)
+    re_.set_defaults(func=cmd_render_episode)
+    r.set_defaults(func=lambda a: (r.print_help(), 2)[1])

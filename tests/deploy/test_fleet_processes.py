@@ -1,0 +1,179 @@
+"""Real fleet processes on loopback: learner, actors, supervisor. Real Zenoh sessions, real envs, no mocks.
+
+The trivial update keeps these fast; the algorithms are tested in tests/learner.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import msgpack
+import numpy as np
+import pytest
+import torch
+from fleet_utils import Watcher, endpoint, free_port, kill_group, stop, tadpo
+
+from protocol import keys
+from protocol.codec import encode
+from protocol.session import SessionConfig, open_session
+from protocol.transport import WeightsReceiver, declare_rollout_publisher
+
+ENV = "Pendulum-v1"
+ACTOR = ["--env", ENV, "--num-envs", "2", "--chunk-steps", "32", "--log-level", "INFO"]
+
+
+def learner_args(run: str, port: int, ckpt, *extra: str) -> list[str]:
+    return ["learner", "--run", run, "--env", ENV, "--algo", "trivial", "--batch-steps", "128",
+            "--listen", endpoint(port), "--checkpoint-dir", str(ckpt), "--log-level", "INFO", *extra]
+
+
+def actor_args(run: str, port: int, pid: str, *extra: str) -> list[str]:
+    return ["actor", "--run", run, "--id", pid, "--connect", endpoint(port), *ACTOR, *extra]
+
+
+@pytest.fixture
+def procs():
+    started = []
+    yield started
+    for p in started:
+        kill_group(p)
+
+
+def test_learner_and_two_actors_exchange_chunks_and_weights_and_a_late_joiner_gets_the_latest(tmp_path, procs):
+    run, port = "exchange", free_port()
+    log = tmp_path / "fleet.log"
+    procs.append(tadpo(*learner_args(run, port, tmp_path / "ckpt"), log=log))
+    watcher = Watcher(run, port)
+    try:
+        for i in range(2):
+            procs.append(tadpo(*actor_args(run, port, f"student-{i}", "--seed", str(i)), log=log))
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= 4, 90, "learner version >= 4")
+        watcher.wait(lambda: all(watcher.actor(f"student-{i}").get("version", 0) >= 1 for i in range(2)), 30,
+                     "both actors on new weights")
+        lr = watcher.learner()
+        assert lr["student_chunks"] >= 4 and lr["rejects"] == 0 and lr["trained_steps"] >= 4 * 128
+        assert watcher.alive >= {"learner/0", "student/student-0", "student/student-1"}
+
+        v_join = watcher.learner()["version"]
+        procs.append(tadpo(*actor_args(run, port, "student-late", "--seed", "9"), log=log))
+        watcher.wait(lambda: watcher.actor("student-late").get("version") is not None, 60, "late joiner's stats")
+        assert watcher.actor("student-late")["version"] >= v_join, "late joiner did not start from the latest"
+    finally:
+        watcher.close()
+    codes = [stop(p) for p in procs]
+    assert codes == [0, 0, 0, 0], log.read_text()[-3000:]
+    assert (tmp_path / "ckpt" / "latest.pt").is_file()
+
+
+def test_supervisor_restarts_a_sigkilled_actor_while_the_learner_keeps_training(tmp_path, procs):
+    run, port = "restart", free_port()
+    log = tmp_path / "run.log"
+    procs.append(tadpo("run", "--run", run, "--env", ENV, "--algo", "trivial", "--students", "2",
+                       "--batch-steps", "128", "--num-envs", "2", "--chunk-steps", "32", "--endpoint", endpoint(port),
+                       "--checkpoint-dir", str(tmp_path / "ckpt"), log=log))
+    watcher = Watcher(run, port)
+    try:
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= 3
+                     and watcher.actor("student-0").get("pid"), 120, "fleet up")
+        victim = int(watcher.actor("student-0")["pid"])
+        v_kill = watcher.learner()["version"]
+        os.kill(victim, signal.SIGKILL)
+        watcher.wait(lambda: watcher.actor("student-0").get("pid", victim) != victim, 60, "student-0 restarted")
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= v_kill + 5, 60, "learner version increasing")
+        watcher.wait(lambda: "student/student-0" in watcher.alive, 10, "restarted actor's liveliness token")
+    finally:
+        watcher.close()
+    assert stop(procs[0], timeout=60) == 0
+    text = log.read_text()
+    assert "student-0 exited with code -9; restarting" in text, text[-3000:]
+    assert "fleet stopped" in text
+
+
+def test_learner_killed_and_resumed_continues_from_its_checkpoint_and_actors_carry_on(tmp_path, procs):
+    run, port = "resume", free_port()
+    log, ckpt = tmp_path / "fleet.log", tmp_path / "ckpt"
+    every = ["--checkpoint-every-min", "0.02"]  # ~1 s
+    learner = tadpo(*learner_args(run, port, ckpt, *every), log=log)
+    procs.append(learner)
+    actor = tadpo(*actor_args(run, port, "student-0"), log=log)
+    procs.append(actor)
+    watcher = Watcher(run, port)
+    try:
+        watcher.wait(lambda: watcher.learner().get("checkpoints", 0) >= 2 and watcher.learner()["version"] >= 5,
+                     120, "learner trained and checkpointed")
+        os.killpg(learner.pid, signal.SIGKILL)  # no final checkpoint: resume from the periodic one
+        learner.wait()
+        v_ckpt = int(torch.load(ckpt / "latest.pt", weights_only=True)["version"])
+        assert v_ckpt >= 3
+        with watcher.lock:
+            watcher.versions.clear()
+        procs.append(tadpo(*learner_args(run, port, ckpt, "--resume", *every), log=log))
+        watcher.wait(lambda: bool(watcher.versions), 60, "resumed learner's stats")
+        assert watcher.versions[0] >= v_ckpt, f"resumed at {watcher.versions[0]}, checkpoint had {v_ckpt}"
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= v_ckpt + 3, 60, "resumed learner training")
+        assert actor.poll() is None, "the actor died when the learner did"
+        watcher.wait(lambda: watcher.actor("student-0").get("version", -1) > v_ckpt, 60, "actor on resumed weights")
+    finally:
+        watcher.close()
+    assert stop(actor) == 0
+    assert stop(procs[-1]) == 0
+
+
+def _valid_chunk(T=4, E=2, **override) -> dict:
+    fields = {
+        "actor": "evil", "seq": 0, "version": 0,
+        "obs": {"obs": np.zeros((T, E, 3), np.float32)}, "actions": np.zeros((T, E, 1), np.float32),
+        "rewards": np.zeros((T, E), np.float32), "terminated": np.zeros((T, E), bool),
+        "truncated": np.zeros((T, E), bool), "logp": np.zeros((T, E), np.float32),
+        "values": np.zeros((T, E), np.float32), "trunc_values": np.zeros((T, E), np.float32),
+        "bootstrap_values": np.zeros(E, np.float32),
+    }
+    fields.update(override)
+    return fields
+
+
+def test_malformed_oversized_and_nan_messages_are_counted_and_never_reach_the_weights(tmp_path, procs):
+    run, port = "hostile", free_port()
+    log = tmp_path / "fleet.log"
+    procs.append(tadpo(*learner_args(run, port, tmp_path / "ckpt", "--max-message-mb", "1"), log=log))
+    procs.append(tadpo(*actor_args(run, port, "student-0"), log=log))
+    watcher = Watcher(run, port)
+    evil_key = keys.rollout(run, "student", "evil")
+    bad = [
+        b"\xc1 not msgpack",
+        msgpack.packb([1, 2, 3]),
+        msgpack.packb({"v": 99, "kind": "rollout"}),
+        encode("stats", role="x", id="y", time=0.0, version=0, values={}),  # wrong kind on a rollout key
+        encode("rollout", **_valid_chunk(rewards=np.full((4, 2), np.nan, np.float32))),
+        encode("rollout", **_valid_chunk(obs={"obs": np.zeros((4, 2, 5), np.float32)})),  # wrong obs shape
+        encode("rollout", **_valid_chunk(T=50_000, obs={"obs": np.zeros((50_000, 2, 3), np.float32)})),  # > 1 MiB
+        encode("rollout", **_valid_chunk(logp=np.zeros((3, 2), np.float32))),  # T disagrees
+    ]
+    try:
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= 2, 90, "training")
+        with open_session(SessionConfig(listen=["tcp/127.0.0.1:0"], connect=[endpoint(port)])) as s:
+            pub = declare_rollout_publisher(s, evil_key)
+            time.sleep(0.5)
+            for _ in range(3):
+                for payload in bad:
+                    pub.put(payload)
+            v_attack = watcher.learner()["version"]
+            watcher.wait(lambda: watcher.learner().get("rejects", 0) >= 3 * len(bad), 30, "all rejects counted")
+            watcher.wait(lambda: watcher.learner().get("version", 0) >= v_attack + 3, 60, "training goes on")
+            lr = watcher.learner()
+            for reason in ("not_msgpack", "not_a_map", "bad_version", "unknown_kind", "non_finite",
+                           "shape_mismatch", "too_large"):
+                assert lr.get(f"rejects/{reason}", 0) >= 3, (reason, lr)
+            assert lr["rejects_from/student/evil"] == 3 * len(bad)
+            assert lr["update_errors"] == 0 and lr["nonfinite_updates"] == 0
+            receiver = WeightsReceiver(s, run)
+            msg = receiver.query(timeout=5.0)
+            receiver.close()
+            assert msg is not None and msg["version"] >= v_attack + 3
+            assert all(np.isfinite(a).all() for a in msg["params"].values())
+            pub.undeclare()
+    finally:
+        watcher.close()
+    assert [stop(p) for p in procs] == [0, 0]
