@@ -41,8 +41,8 @@ def _add_controller_args(p: argparse.ArgumentParser) -> None:
 def make_controller(args):
     """(controller, name) from --controller / --checkpoint."""
     if args.controller == "scripted":
-        from sim.controllers import PurePursuit
         from sim.config import WorldConfig
+        from sim.controllers import PurePursuit
 
         return PurePursuit(WorldConfig.from_dict(_config(args))), "scripted pure pursuit"
     if not args.checkpoint:

@@ -45,9 +45,9 @@ def split_tasks(split: str, categories: tuple[str, ...], cfg: WorldConfig) -> li
 class _World:
     """A task's compiled model, data and sensors (built once per task and kept)."""
 
-    def __init__(self, task: Task, cfg: WorldConfig):
+    def __init__(self, task: Task, cfg: WorldConfig, terrain: Terrain | None = None):
         self.task = task
-        self.terrain: Terrain = task.terrain()
+        self.terrain: Terrain = terrain if terrain is not None else task.terrain()
         self.car: CarModel = build_model(self.terrain, cfg.vehicle, cfg.sim)
         self.data = mujoco.MjData(self.car.model)
         self.maps, self.surface = self.terrain.rasters()
@@ -70,7 +70,8 @@ class OffRoadEnv(gym.Env):
 
     def __init__(self, category: str = "obstacles", view: str = "student", split: str = "train",
                  tasks_dir: str | None = None, config: dict | WorldConfig | None = None,
-                 tasks: list[Task] | None = None, render_mode: str | None = None, max_cached_worlds: int = 64):
+                 tasks: list[Task] | None = None, render_mode: str | None = None, max_cached_worlds: int = 64,
+                 terrains: dict[str, Terrain] | None = None):
         if category != "mixed" and category not in CATEGORIES:
             raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES} or 'mixed'")
         if view not in VIEWS:
@@ -88,6 +89,7 @@ class OffRoadEnv(gym.Env):
             self.tasks = split_tasks(split, cats, self.cfg)
         if not self.tasks:
             raise ValueError(f"no tasks for category {category!r} in split {split!r}")
+        self._terrains = dict(terrains or {})  # task id -> hand-made terrain (scenarios and tests)
         self._worlds: OrderedDict[str, _World] = OrderedDict()
         self._max_worlds = max_cached_worlds
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -114,7 +116,7 @@ class OffRoadEnv(gym.Env):
     def _world_for(self, task: Task) -> _World:
         w = self._worlds.get(task.id)
         if w is None:
-            w = _World(task, self.cfg)
+            w = _World(task, self.cfg, self._terrains.get(task.id))
             self._worlds[task.id] = w
             if len(self._worlds) > self._max_worlds:
                 self._worlds.popitem(last=False)
@@ -140,7 +142,7 @@ class OffRoadEnv(gym.Env):
         w = self.world = self._world_for(task)
         m, d = w.car.model, w.data
         place_car(w.car, d, w.terrain, task.start[0], task.start[1], task.start[2], self.cfg.vehicle)
-        self._qpos, self._qvel, self._xmat = d.qpos, d.qvel, d.xmat
+        self._qpos, self._qvel, self._qacc, self._xmat = d.qpos, d.qvel, d.qacc, d.xmat
         self._sens = d.sensordata
         self._tyre_friction = m.geom_friction
         e = self.cfg.episode
@@ -218,30 +220,35 @@ class OffRoadEnv(gym.Env):
         j0, j1 = int(max(0, (q[0] - rad) // c)), int(min(n - 1, (q[0] + rad) // c + 1))
         clear = True
         if i1 >= i0 and j1 >= j0:
-            # terrain samples in the hull frame: the heightfield is linear between samples, so if every sample of
-            # the footprint dilated by a cell is below the hull's bottom plane by `reach`, so is the whole surface
-            ys, xs = np.mgrid[i0:i1 + 1, j0:j1 + 1]
-            pts = np.stack([xs.ravel() * c - q[0], ys.ravel() * c - q[1],
-                            ter.heights[i0:i1 + 1, j0:j1 + 1].ravel() - q[2]])
-            b = r.T @ pts
-            near = (np.abs(b[0]) <= hx + 1.5 * c) & (np.abs(b[1]) <= hy + 1.5 * c)
-            if near.any():
-                qv = self._qvel
-                reach = 0.08 + self._dt * (abs(float(qv[2])) + 2.7 * (abs(float(qv[3])) + abs(float(qv[4]))))
-                clear = float((b[2][near] + hz).max()) < -reach
+            qv = self._qvel
+            reach = 0.08 + self._dt * (abs(float(qv[2])) + 2.7 * (abs(float(qv[3])) + abs(float(qv[4]))))
+            block = ter.heights[i0:i1 + 1, j0:j1 + 1]
+            lowest = q[2] - (abs(r[2, 0]) * hx + abs(r[2, 1]) * hy + abs(r[2, 2]) * hz)
+            if lowest - float(block.max()) <= reach:
+                # terrain samples in the hull frame: the heightfield is linear between samples, so if every sample
+                # of the footprint dilated by a cell is below the hull's bottom plane by `reach`, so is the surface
+                X = (np.arange(j0, j1 + 1) * c - q[0])[None, :]
+                Y = (np.arange(i0, i1 + 1) * c - q[1])[:, None]
+                H = block - q[2]
+                b0 = r[0, 0] * X + r[1, 0] * Y + r[2, 0] * H
+                b1 = r[0, 1] * X + r[1, 1] * Y + r[2, 1] * H
+                b2 = r[0, 2] * X + r[1, 2] * Y + r[2, 2] * H
+                near = (np.abs(b0) <= hx + 1.5 * c) & (np.abs(b1) <= hy + 1.5 * c)
+                clear = not near.any() or float(b2[near].max()) + hz < -reach
         w.car.model.geom_conaffinity[w.car.terrain_geom] = 2 if clear else 6
 
     def _physics(self) -> tuple[bool, float]:
         """Run the substeps; (hull touched an obstacle, chassis delta-v from contacts in m/s)."""
         w = self.world
         m, d, car = w.car.model, w.data, w.car
-        qvel, sens, adr = self._qvel, self._sens, car.hull_touch_adr
+        qacc, sens, adr = self._qacc, self._sens, car.hull_touch_adr
+        dt = m.opt.timestep
         collided, dv = False, 0.0
         for _ in range(self.cfg.sim.substeps):
-            v0 = qvel[0:3].copy()
             mujoco.mj_step(m, d)
             if sens[adr] > 0.0:
-                dv += float(np.linalg.norm(qvel[0:3] - v0))
+                # the chassis' change of velocity over this substep (qacc of the free joint's linear part)
+                dv += math.sqrt(qacc[0] ** 2 + qacc[1] ** 2 + qacc[2] ** 2) * dt
                 if not collided and car.obstacle_count and d.ncon:
                     g = d.contact.geom
                     hull = (g == car.chassis_geoms[0]) | (g == car.chassis_geoms[1])
@@ -349,7 +356,8 @@ class OffRoadEnv(gym.Env):
         if view not in VIEWS:
             raise ValueError(f"unknown view {view!r}; expected one of {VIEWS}")
         oldest = self._pose_hist[0][0]
-        if self._frames and min(k[1] for k in self._frames) < oldest:
+        if self._cache_step != self._t:  # drop frames older than the stack, once per step
+            self._cache_step = self._t
             self._frames = {k: v for k, v in self._frames.items() if k[1] >= oldest}
         maps = [self._frame(view, s, p) for s, p in self._pose_hist]
         depths = [self._frame("depth", s, p) for s, p in self._pose_hist]

@@ -78,6 +78,6 @@ def reward_terms(cfg: RewardConfig, progress_m: float, collided: bool, dv: float
         "progress": cfg.progress * progress_m,
         "collision": cfg.collision if collided else 0.0,
         "damage": cfg.damage * dam,
-        "jerk": cfg.jerk * float(np.linalg.norm(action - prev_action)) / dt,
+        "jerk": cfg.jerk * math.hypot(float(action[0] - prev_action[0]), float(action[1] - prev_action[1])) / dt,
         "success": cfg.success * reached,
     }

@@ -67,23 +67,24 @@ class DepthSensor:
         self.elev = np.arctan(rows[:, None] / np.sqrt(1 + u[None, :] ** 2))  # [H, W]
         self.dist = np.geomspace(0.8, self.max, cfg.depth_samples)  # [K]
         self.inv_dist = 1.0 / self.dist
-        self.col_offset = 64.0 * np.arange(self.w)
+        self.inv_dist_col = self.inv_dist.astype(np.float32)[:, None]
+        self.dist_px = (self.dist / self.res).astype(np.float32)
+        # |tan(elevation)| < (relief + margin) / 0.8 m < 200 for any sample: 512 per column keeps the rows apart
+        self.col_offset = 512.0 * np.arange(self.w)
         self.col_base = np.tile(np.arange(self.w) * self.dist.size, self.h)  # flat index of each pixel's column
         self.dist_ext = np.append(self.dist, self.max)
 
     def render(self, surface: np.ndarray, x: float, y: float, z: float, yaw: float, pitch: float) -> np.ndarray:
         """uint8 [1, H, W] from camera at (x, y, z) looking along ``yaw`` tilted up by ``pitch``."""
         ang = yaw + self.azimuth  # [W]
-        px = (x + np.cos(ang)[:, None] * self.dist[None, :]) / self.res  # [W, K]
-        py = (y + np.sin(ang)[:, None] * self.dist[None, :]) / self.res
-        ix = np.clip(px + 0.5, 0, self.rpx - 1).astype(np.intp)
-        iy = np.clip(py + 0.5, 0, self.rpx - 1).astype(np.intp)
-        surf = surface[iy, ix]  # [W, K]
-        slope = np.maximum.accumulate((surf - z) * self.inv_dist, axis=1)  # [W, K] running max of tan(elevation)
-        t = np.tan(np.clip(self.elev + pitch, -1.4, 1.4))  # [H, W] tan(elevation) of each pixel
-        # one searchsorted for all columns: offset column c by c * 64 so the rows of `slope` concatenate sorted
-        k = self.dist.size
-        flat = (np.clip(slope, -20.0, 20.0) + self.col_offset[:, None]).ravel()
-        first = np.searchsorted(flat, (t + self.col_offset[None, :]).ravel()) - self.col_base  # [H * W]
-        depth = np.where(first < k, self.dist_ext[np.minimum(first, k)], self.max).reshape(self.h, self.w)
-        return (depth * (255.0 / self.max)).astype(np.uint8)[None]
+        mapx = (x / self.res + np.multiply.outer(self.dist_px, np.cos(ang))).astype(np.float32)  # [K, W]
+        mapy = (y / self.res + np.multiply.outer(self.dist_px, np.sin(ang))).astype(np.float32)
+        surf = cv2.remap(surface, mapx, mapy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        # running max of tan(elevation) along each ray, offset per column so all columns concatenate sorted
+        surf -= z
+        surf *= self.inv_dist_col
+        slope = np.maximum.accumulate(surf, axis=0).T + self.col_offset[:, None]  # [W, K]
+        t = np.tan(np.clip(self.elev + pitch, -1.4, 1.4)) + self.col_offset  # [H, W]
+        first = np.searchsorted(slope.ravel(), t.ravel()) - self.col_base  # [H * W] sample index of the first hit
+        depth = self.dist_ext[np.minimum(first, self.dist.size)]
+        return (depth * (255.0 / self.max)).astype(np.uint8).reshape(1, self.h, self.w)

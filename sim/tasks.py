@@ -161,10 +161,11 @@ def _read_json(path: Path, kind: str) -> dict:
         raise TaskFileError(f"{path}: file not found") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise TaskFileError(f"{path}: not valid JSON ({err})") from None
-    if not isinstance(data, dict) or data.get("format") != kind:
-        raise TaskFileError(f"{path}: not a {kind} file (format={data.get('format') if isinstance(data, dict) else None!r})")
+    fmt = data.get("format") if isinstance(data, dict) else None
+    if fmt != kind:
+        raise TaskFileError(f"{path}: not a {kind} file (format={fmt!r})")
     if data.get("version") != FORMAT_VERSION:
-        raise TaskFileError(f"{path}: {kind} version {data.get('version')!r}, this tadpo reads version {FORMAT_VERSION}")
+        raise TaskFileError(f"{path}: {kind} version {data.get('version')!r}; this tadpo reads {FORMAT_VERSION}")
     return data
 
 

@@ -161,7 +161,7 @@ def generate_ground(category: str, seed: int, cfg: TerrainConfig) -> tuple[np.nd
         blobs = _noise(rng, n, 18.0 / c, 1.0)
         sand |= blobs > (0.45 if category == "slopes" else 0.55)
     if category == "hybrid":
-        h = h + _noise(rng, n, 2.5 / c, 0.25)
+        h = h + _noise(rng, n, 2.5 / c, 0.12)
     elif category == "obstacles":
         sand |= _noise(rng, n, 18.0 / c, 1.0) > 0.7
     friction = np.where(sand, cfg.sand_mu, cfg.ground_mu).astype(np.float32)

@@ -1,0 +1,122 @@
+"""`tadpo bench sim`: control steps/s of the off-road world on one core.
+
+Measures in one run, per category and overall:
+- full_obs_steps_s: env.step with the full student observation (maps, depth, stacked frames, rewards), driven by the
+  scripted controller (episodes reset as they end, reset time excluded);
+- physics_steps_s: the same actions through the physics step alone (10 substeps, sand friction, hull gating);
+- ratio = full_obs_steps_s / physics_steps_s;
+- reset_ms: env.reset onto a task whose model is cached (the common case in training), reset_cold_ms: the first reset
+  onto a task (terrain generation + MJCF compile);
+- teacher_view_ms: the extra cost per step of also taking the teacher's view (what teacher actors do).
+Run it with OMP_NUM_THREADS=1 (the command sets it if unset, before numpy loads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--steps", type=int, default=3000, help="control steps per category (default 3000)")
+    parser.add_argument("--categories", nargs="+", default=["obstacles", "slopes", "hybrid"],
+                        choices=["obstacles", "slopes", "hybrid"], help="categories to measure")
+
+
+def _measure(category: str, steps: int) -> dict:
+    import numpy as np
+
+    from sim.controllers import PurePursuit
+    from sim.env import OffRoadEnv
+
+    env = OffRoadEnv(category=category, view="student", split="train")
+    ctrl = PurePursuit(env.cfg)
+    # cold resets: the first reset onto each of a few tasks
+    cold = []
+    for i in range(3):
+        t0 = time.perf_counter()
+        env.reset(seed=i, options={"task": i})
+        cold.append(time.perf_counter() - t0)
+    warm = []
+    for i in range(20):
+        t0 = time.perf_counter()
+        env.reset(seed=i, options={"task": i % 3})
+        warm.append(time.perf_counter() - t0)
+    # full observation, recording actions and states so physics-only replays the same work
+    obs, _ = env.reset(seed=0, options={"task": 0})
+    actions, step_s, n = [], 0.0, 0
+    task = 0
+    while n < steps:
+        a = ctrl.act(obs)
+        t0 = time.perf_counter()
+        obs, _, term, trunc, _ = env.step(a)
+        step_s += time.perf_counter() - t0
+        actions.append((task, a))
+        n += 1
+        if term or trunc:
+            task = (task + 1) % 3
+            obs, _ = env.reset(seed=0, options={"task": task})
+    # physics only: same actions, same episodes
+    env.reset(seed=0, options={"task": 0})
+    cur, phys_s = 0, 0.0
+    for task, a in actions:
+        if task != cur:
+            cur = task
+            env.reset(seed=0, options={"task": task})
+        t0 = time.perf_counter()
+        env.step_physics_only(a)
+        phys_s += time.perf_counter() - t0
+    # extra cost of the teacher view per step
+    env.reset(seed=0, options={"task": 0})
+    tv, m = 0.0, 0
+    for _task, a in actions[: min(500, len(actions))]:
+        _, _, term, trunc, _ = env.step(a)
+        t0 = time.perf_counter()
+        env.observe("teacher")
+        tv += time.perf_counter() - t0
+        m += 1
+        if term or trunc:
+            env.reset(seed=0, options={"task": 0})
+    full = steps / step_s
+    phys = steps / phys_s
+    return {"full_obs_steps_s": full, "physics_steps_s": phys, "ratio": full / phys,
+            "reset_ms": 1000 * float(np.median(warm)), "reset_cold_ms": 1000 * float(np.median(cold)),
+            "teacher_view_ms": 1000 * tv / max(m, 1), "steps": steps}
+
+
+def main(args: argparse.Namespace) -> int:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    core = None
+    if hasattr(os, "sched_setaffinity"):
+        core = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {core})  # one core, as the targets are stated
+    per = {}
+    for cat in args.categories:
+        per[cat] = _measure(cat, args.steps)
+        print(f"{cat:10s} " + "  ".join(f"{k} {v:.2f}" for k, v in per[cat].items()), flush=True)
+    n = len(per)
+
+    def hmean(key):  # steps/s over equal step counts combine as a harmonic mean
+        return n / sum(1.0 / p[key] for p in per.values())
+
+    out = {
+        "full_obs_steps_s": hmean("full_obs_steps_s"),
+        "physics_steps_s": hmean("physics_steps_s"),
+        "reset_ms": sum(p["reset_ms"] for p in per.values()) / n,
+        "reset_cold_ms": sum(p["reset_cold_ms"] for p in per.values()) / n,
+        "teacher_view_ms": sum(p["teacher_view_ms"] for p in per.values()) / n,
+        "per_category": per,
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        "pinned_core": core,
+        "machine": platform.processor() or platform.machine(),
+        "targets": {"full_obs_steps_s": 1500, "ratio": 0.5},
+    }
+    out["ratio"] = out["full_obs_steps_s"] / out["physics_steps_s"]
+    print(json.dumps({k: v for k, v in out.items() if k != "per_category"}, indent=1))
+    if getattr(args, "json", None):
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+    return 0

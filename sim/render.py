@@ -1,0 +1,152 @@
+"""Pictures for people (opencv only): a top-down PNG of a task and an MP4 of an episode.
+
+Top-down images are north-up (world +y up, +x right): terrain shaded by elevation with a hillshade, sand tinted
+yellow, obstacles dark, the A* route thin white, dense waypoints small cyan dots, sparse waypoints large red rings
+(numbered), start green, goal a magenta ring of radius r_accept, a driven path orange.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sim.tasks import Task
+from sim.terrain import Terrain
+
+
+def terrain_image(terrain: Terrain, px: int = 800) -> np.ndarray:
+    """BGR uint8 [px, px] north-up image of the terrain (elevation colour, hillshade, sand, obstacles)."""
+    maps, _ = terrain.rasters()
+    elev, obst, mu = maps[..., 0], maps[..., 1], maps[..., 2]
+    lo, hi = float(elev.min()), float(elev.max())
+    norm = ((elev - lo) / max(hi - lo, 1e-6) * 255).astype(np.uint8)
+    color = cv2.applyColorMap(norm, cv2.COLORMAP_VIRIDIS).astype(np.float32)
+    gy, gx = np.gradient(elev, terrain.raster_m_per_px)
+    # light from the north-west (image up-left); world +y is up after the flip below
+    shade = np.clip(0.75 + 0.9 * (-gx * 0.6 + gy * 0.6) / np.sqrt(1 + gx ** 2 + gy ** 2), 0.35, 1.25)
+    color *= shade[..., None]
+    sand = mu < 0.9 * float(mu.max())
+    color[sand] = 0.55 * color[sand] + 0.45 * np.array([90, 200, 235], np.float32)
+    color[obst > 0.05] = np.array([40, 40, 50], np.float32)
+    img = np.clip(color, 0, 255).astype(np.uint8)[::-1]  # rows now run north to south
+    return cv2.resize(img, (px, px), interpolation=cv2.INTER_AREA)
+
+
+class TopDown:
+    """World metres -> pixels of a north-up image of the whole map."""
+
+    def __init__(self, size_m: float, px: int):
+        self.k = px / size_m
+        self.px = px
+
+    def __call__(self, xy) -> tuple[int, int]:
+        return int(round(xy[0] * self.k)), int(round(self.px - 1 - xy[1] * self.k))
+
+    def poly(self, pts) -> np.ndarray:
+        p = np.asarray(pts, dtype=np.float64)
+        return np.stack([p[:, 0] * self.k, self.px - 1 - p[:, 1] * self.k], axis=1).round().astype(np.int32)
+
+
+def draw_task(img: np.ndarray, task: Task, size_m: float, goal_radius_m: float = 5.0,
+              path: list | np.ndarray | None = None) -> np.ndarray:
+    out = img.copy()
+    to = TopDown(size_m, out.shape[0])
+    route = np.vstack([np.array(task.start[:2])[None], task.dense])
+    cv2.polylines(out, [to.poly(route)], False, (235, 235, 235), 1, cv2.LINE_AA)
+    for p in task.dense:
+        cv2.circle(out, to(p), 3, (255, 230, 0), -1, cv2.LINE_AA)
+    for i, p in enumerate(task.sparse):
+        cv2.circle(out, to(p), 10, (40, 40, 230), 2, cv2.LINE_AA)
+        cv2.putText(out, str(i + 1), (to(p)[0] + 12, to(p)[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (40, 40, 230), 1,
+                    cv2.LINE_AA)
+    if path is not None and len(path) > 1:
+        cv2.polylines(out, [to.poly(path)], False, (0, 140, 255), 2, cv2.LINE_AA)
+    sx, sy, yaw = task.start
+    cv2.circle(out, to((sx, sy)), 7, (60, 200, 60), -1, cv2.LINE_AA)
+    tip = (sx + 8 * math.cos(yaw), sy + 8 * math.sin(yaw))
+    cv2.arrowedLine(out, to((sx, sy)), to(tip), (60, 200, 60), 2, cv2.LINE_AA, tipLength=0.4)
+    cv2.circle(out, to(task.goal), max(4, int(goal_radius_m * to.k)), (220, 60, 220), 2, cv2.LINE_AA)
+    return out
+
+
+def legend(img: np.ndarray, task: Task, extra: str = "") -> np.ndarray:
+    out = img.copy()
+    text = f"{task.id}  seed {task.seed}  route {task.route_m:.0f} m  dense: {task.dense_source}"
+    cv2.rectangle(out, (0, 0), (out.shape[1], 44 if extra else 24), (0, 0, 0), -1)
+    cv2.putText(out, text, (8, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+    if extra:
+        cv2.putText(out, extra, (8, 37), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def task_png(task: Task, out_path: str | Path, path=None, px: int = 800, extra: str = "",
+             terrain: Terrain | None = None) -> Path:
+    """Write the top-down picture of ``task`` (with a driven ``path`` if given) to ``out_path``."""
+    terrain = terrain or task.terrain()
+    img = legend(draw_task(terrain_image(terrain, px), task, terrain.size_m, path=path), task, extra)
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out_path), img):
+        raise OSError(f"could not write {out_path}")
+    return out_path
+
+
+def episode_frame(env, window_m: float = 70.0, px: int = 360) -> np.ndarray:
+    """BGR frame of the current state: a north-up window around the car and the forward depth view."""
+    w = env.world
+    if getattr(w, "_render_base", None) is None:
+        w._render_base = draw_task(terrain_image(w.terrain, 1600), env.task, w.terrain.size_m)
+        w._render_path = []
+    base = w._render_base
+    s = env.car_state
+    if s["t"] == 0:
+        w._render_path = []
+    w._render_path = (w._render_path + [(s["x"], s["y"])])[-2000:]
+    to = TopDown(w.terrain.size_m, base.shape[0])
+    img = base.copy()
+    if len(w._render_path) > 1:
+        cv2.polylines(img, [to.poly(w._render_path)], False, (0, 140, 255), 2, cv2.LINE_AA)
+    c, sn = math.cos(s["yaw"]), math.sin(s["yaw"])
+    body = [(2.35, 1.0), (2.35, -1.0), (-2.35, -1.0), (-2.35, 1.0)]
+    car = [(s["x"] + c * u - sn * v, s["y"] + sn * u + c * v) for u, v in body]
+    cv2.fillConvexPoly(img, to.poly(car), (0, 0, 255), cv2.LINE_AA)
+    cx, cy = to((s["x"], s["y"]))
+    half = int(window_m / 2 * to.k)
+    pad = cv2.copyMakeBorder(img, half, half, half, half, cv2.BORDER_CONSTANT, value=(0, 0, 0))
+    crop = cv2.resize(pad[cy:cy + 2 * half, cx:cx + 2 * half], (px, px), interpolation=cv2.INTER_AREA)
+    depth = env.observe("student")["depth"][-1]
+    dimg = cv2.applyColorMap(255 - depth, cv2.COLORMAP_INFERNO)
+    dimg = cv2.resize(dimg, (px, px * depth.shape[0] // depth.shape[1]), interpolation=cv2.INTER_NEAREST)
+    smap = env.observe("student")["map"][-3:]
+    mimg = cv2.resize(np.ascontiguousarray(smap.transpose(1, 2, 0)), (px // 2, px // 2),
+                      interpolation=cv2.INTER_NEAREST)
+    right = np.zeros((px, px, 3), np.uint8)
+    right[:dimg.shape[0]] = dimg
+    right[px - px // 2:, :px // 2] = mimg
+    text = f"t {s['t'] / 10:.1f} s  v {s['vx']:.1f} m/s  roll {math.degrees(s['roll']):.0f}  pitch " \
+           f"{math.degrees(s['pitch']):.0f}"
+    frame = np.concatenate([crop, right], axis=1)
+    cv2.putText(frame, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(frame, "forward depth", (px + 8, dimg.shape[0] + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(frame, "student map (elev, obst, mu)", (px + 8, px - px // 2 - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                (255, 255, 255), 1, cv2.LINE_AA)
+    return frame
+
+
+def write_mp4(frames: list[np.ndarray], out_path: str | Path, fps: int = 10) -> Path:
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(out_path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    if not writer.isOpened():
+        raise OSError(f"opencv could not open an MP4 writer for {out_path}")
+    try:
+        for f in frames:
+            writer.write(f)
+    finally:
+        writer.release()
+    return out_path
