@@ -114,7 +114,11 @@ def cmd_scale(args: argparse.Namespace) -> int:
     if any(v < 0 for v in fleet_args.values()):
         raise SystemExit("tadpo scale: counts must be >= 0")
     with open_session(session_config_from_args(args, listens=False)) as session:
-        send_control(session, args.run, "supervisor", "scale", fleet_args, sender="tadpo-scale")
+        matched = send_control(session, args.run, "supervisor", "scale", fleet_args, sender="tadpo-scale")
+    if not matched:
+        print(f"tadpo scale: no supervisor of run {args.run!r} is listening (is `tadpo run --run {args.run}` up and "
+              f"reachable at {session_config_from_args(args, listens=False).connect}?)")
+        return 1
     print(f"asked the supervisor of run {args.run!r} to scale to {fleet_args}")
     return 0
 
@@ -125,7 +129,9 @@ def cmd_set(args: argparse.Namespace) -> int:
 
     values = parse_kv(args.values, "value")
     with open_session(session_config_from_args(args, listens=False)) as session:
-        send_control(session, args.run, "learner", "set", values, sender="tadpo-set")
+        if not send_control(session, args.run, "learner", "set", values, sender="tadpo-set"):
+            print(f"tadpo set: no learner of run {args.run!r} is listening")
+            return 1
     print(f"asked the learner of run {args.run!r} to set {values}")
     return 0
 

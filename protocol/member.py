@@ -124,9 +124,19 @@ class FleetMember:
 
 
 def send_control(session: zenoh.Session, run: str, target: str, command: str, args: dict[str, Any],
-                 sender: str = "cli") -> None:
+                 sender: str = "cli", wait_s: float = 5.0) -> bool:
+    """Send one control command. A fresh session knows no subscriber yet: wait (up to ``wait_s``) until one
+    matches, so the command is not published into the void. Returns whether a subscriber matched."""
     payload = encode("control", target=target, command=command, args=args, sender=sender, time=time.time())
-    session.put(keys.control(run, target), payload, congestion_control=zenoh.CongestionControl.BLOCK)
+    pub = session.declare_publisher(keys.control(run, target), congestion_control=zenoh.CongestionControl.BLOCK)
+    deadline = time.monotonic() + wait_s
+    while not pub.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.02)
+    matched = pub.matching_status.matching
+    pub.put(payload)
+    time.sleep(0.2)  # let the message leave before the caller closes the session
+    pub.undeclare()
+    return matched
 
 
 def rss_mb() -> float:

@@ -1,0 +1,107 @@
+"""Teacher actors stream correct chunks; `tadpo scale` changes a running fleet. Real processes and sessions."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import torch
+from fleet_utils import Watcher, endpoint, free_port, kill_group, stop, tadpo
+
+from actors.chunks import discounted_returns
+from actors.envs import make_env
+from policy.checkpoint import load_policy, policy_payload
+from policy.networks import ActorCritic, gaussian_log_prob
+from policy.spec import PolicySpec
+from protocol import keys
+from protocol.codec import decode
+from protocol.session import SessionConfig, open_session
+
+ENV = "Pendulum-v1"
+
+
+def make_teacher_checkpoint(path) -> None:
+    env = make_env(ENV)
+    spec = PolicySpec.from_spaces(env.observation_space, env.action_space)
+    env.close()
+    torch.manual_seed(3)
+    torch.save(policy_payload(ActorCritic(spec), "ppo", 7), path)
+
+
+def test_teacher_actor_streams_exact_returns_and_its_own_log_probs(tmp_path):
+    ckpt = tmp_path / "teacher.pt"
+    make_teacher_checkpoint(ckpt)
+    mu, _ = load_policy(ckpt)
+    run, port, gamma = "teach", free_port(), 0.9
+    chunks, lock = [], threading.Lock()
+
+    def on_chunk(sample):
+        with lock:
+            chunks.append(decode(sample.payload.to_bytes(), kinds=("teacher",)))
+
+    with open_session(SessionConfig(listen=[endpoint(port)])) as s:
+        sub = s.declare_subscriber(keys.rollout(run, "teacher", "**"), on_chunk)
+        proc = tadpo("actor", "--role", "teacher", "--teacher", str(ckpt), "--run", run, "--id", "teacher-0",
+                     "--env", ENV, "--num-envs", "1", "--chunk-steps", "64", "--gamma", str(gamma),
+                     "--teacher-bootstrap", "zero", "--connect", endpoint(port), log=tmp_path / "teacher.log")
+        try:
+            deadline = time.monotonic() + 90
+            while time.monotonic() < deadline:
+                with lock:
+                    if len(chunks) >= 8:  # Pendulum: 200-step episodes -> chunks of 64, 64, 64, 8
+                        break
+                time.sleep(0.2)
+        finally:
+            assert stop(proc) == 0, (tmp_path / "teacher.log").read_text()[-2000:]
+            kill_group(proc)
+        sub.undeclare()
+    assert len(chunks) >= 8, (tmp_path / "teacher.log").read_text()[-2000:]
+    assert [c["actions"].shape[0] for c in chunks[:4]] == [64, 64, 64, 8]
+    assert [c["seq"] for c in chunks[:8]] == list(range(8))
+    assert all(c["version"] == 7 for c in chunks)
+    # one whole episode: returns computed over the episode, across the chunk boundaries
+    ep = chunks[:4]
+    rewards = np.concatenate([c["rewards"][:, 0] for c in ep])
+    returns = np.concatenate([c["returns"][:, 0] for c in ep])
+    np.testing.assert_allclose(returns, discounted_returns(rewards, gamma), rtol=1e-5, atol=1e-5)
+    assert returns[-1] == rewards[-1]  # truncated with bootstrap "zero": R_T = r_T
+    assert ep[-1]["truncated"][-1, 0] and not ep[0]["truncated"].any() and not any(c["terminated"].any() for c in ep)
+    # log mu is the teacher network's log-prob of the sent action on the observation it saw
+    for c in chunks[:4]:
+        obs = {"obs": torch.from_numpy(c["obs"]["obs"][:, 0].copy())}
+        with torch.no_grad():
+            mean, std, _ = mu(obs)
+        a = torch.from_numpy(c["actions"][:, 0].copy())
+        np.testing.assert_allclose(c["logp_mu"][:, 0], gaussian_log_prob(a, mean, std).numpy(), atol=1e-4)
+        np.testing.assert_allclose(c["mu_mean"][:, 0], mean.numpy(), atol=1e-5)
+
+
+def test_scale_changes_a_running_fleet_while_the_learner_trains(tmp_path):
+    run, port = "scale", free_port()
+    log = tmp_path / "run.log"
+    fleet = tadpo("run", "--run", run, "--env", ENV, "--algo", "trivial", "--students", "1", "--batch-steps", "128",
+                  "--num-envs", "2", "--chunk-steps", "32", "--endpoint", endpoint(port),
+                  "--checkpoint-dir", str(tmp_path / "ckpt"), log=log)
+    watcher = Watcher(run, port)
+
+    def students() -> int:
+        with watcher.lock:
+            return sum(1 for a in watcher.alive if a.startswith("student/"))
+
+    try:
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= 2 and students() == 1, 120, "fleet up")
+        scale = tadpo("scale", "--run", run, "--students", "3", "--connect", endpoint(port), log=log)
+        assert scale.wait(30) == 0
+        watcher.wait(lambda: students() == 3, 60, "3 students")
+        v = watcher.learner()["version"]
+        scale = tadpo("scale", "--run", run, "--students", "1", "--connect", endpoint(port), log=log)
+        assert scale.wait(30) == 0
+        watcher.wait(lambda: students() == 1, 60, "back to 1 student")
+        watcher.wait(lambda: watcher.learner()["version"] >= v + 3, 60, "learner still training")
+    finally:
+        watcher.close()
+        code = stop(fleet, timeout=60)
+        kill_group(fleet)
+    assert code == 0, log.read_text()[-3000:]
+    assert "students: 3" in log.read_text()
