@@ -1,1 +1,8 @@
+"""Policies: spec, networks, weights, checkpoints, export, and the evaluation controller (``load_controller``)."""
 
+
+def load_controller(path, view=None):
+    """See ``policy.controller.load_controller`` (imported lazily: torch stays out of ``import policy``)."""
+    from policy.controller import load_controller as load
+
+    return load(path, view)

@@ -1,0 +1,58 @@
+"""A trained policy as an evaluation controller: ``act(obs_dict) -> action`` for ONE observation (no batch axis).
+
+``load_controller(path)`` takes a learner checkpoint (policy.checkpoint format) or a file written by
+``tadpo export``; the controller acts with the MODE of the policy's distribution (the mean, clipped to the action
+box), as thesis 5.4 evaluates. ``sim.evaluate`` reads its ``view`` ("student" unless the checkpoint says otherwise)
+and ``name``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from policy.spec import PolicySpec
+
+
+class PolicyController:
+    """Callable and ``act``: one observation dict of numpy arrays -> float32 action [A]."""
+
+    def __init__(self, module: torch.nn.Module, spec: PolicySpec, name: str, view: str = "student"):
+        self.module, self.spec, self.name, self.view = module, spec, name, view
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        missing = set(self.spec.obs) - set(obs)
+        if missing:
+            raise ValueError(f"{self.name}: observation lacks fields {sorted(missing)}")
+        batch = {k: torch.as_tensor(np.asarray(obs[k], dtype=f.dtype))[None] for k, f in self.spec.obs.items()}
+        with torch.inference_mode():
+            return self.module(batch)[0].numpy().astype(np.float32, copy=False)
+
+    __call__ = act
+
+    def reset(self) -> None:
+        """Stateless (frame stacking is the environment's)."""
+
+
+def load_controller(path: str | Path, view: str | None = None) -> PolicyController:
+    """A controller from a checkpoint or an exported model; ``view`` overrides the checkpoint's own."""
+    from policy.checkpoint import read_checkpoint
+    from policy.export import is_exported, load_exported, trace_mode_policy
+    from policy.networks import ActorCritic, NetConfig
+
+    path = Path(path)
+    if is_exported(path):
+        module, meta = load_exported(path)
+        spec = PolicySpec.from_dict(meta["spec"])
+        name = f"policy {path.name} (exported, {meta.get('algo', '?')} v{meta.get('version', '?')})"
+        return PolicyController(module, spec, name, view or meta.get("view", "student"))
+    ckpt: dict[str, Any] = read_checkpoint(path)
+    spec = PolicySpec.from_dict(ckpt["spec"])
+    model = ActorCritic(spec, NetConfig.from_dict(ckpt["net"]))
+    model.load_state_dict(ckpt["model"])
+    model.eval()
+    name = f"policy {path.name} ({ckpt.get('algo', '?')} v{ckpt['version']})"
+    return PolicyController(trace_mode_policy(model), spec, name, view or ckpt.get("view", "student"))
