@@ -17,7 +17,7 @@ import torch
 from actors.chunks import StudentChunk, TeacherEpisodes
 from actors.config import ActorConfig
 from actors.envs import EpisodeEnd, VecEnv
-from policy.checkpoint import load_policy
+from actors.teachers import CheckpointTeacher, Teacher
 from policy.networks import ActorCritic, gaussian_log_prob, obs_to_torch
 from policy.spec import PolicySpec
 from policy.weights import load_arrays, model_from_weights
@@ -56,7 +56,8 @@ def episode_message(cfg: ActorConfig, ep: EpisodeEnd, version: int) -> bytes:
                   ret=float(ep.ret), length=int(ep.length), terminated=bool(ep.terminated), metrics=metrics)
 
 
-def run_actor(cfg: ActorConfig) -> int:
+def run_actor(cfg: ActorConfig, teacher: Teacher | None = None) -> int:
+    """Run one actor until stopped. Teacher role: ``teacher`` (default: ``CheckpointTeacher(cfg.teacher)``)."""
     torch.set_num_threads(cfg.torch_threads)
     with FleetMember(cfg.session, cfg.run, cfg.role, cfg.actor_id, control_targets=("actors", "all")) as member:
         envs = VecEnv(cfg.env_id, cfg.num_envs, cfg.seed, cfg.env_kwargs)
@@ -67,7 +68,7 @@ def run_actor(cfg: ActorConfig) -> int:
         member.on_close(pub.undeclare)
         if cfg.role == "student":
             return _student_loop(cfg, member, envs, pub, ep_pub)
-        return _teacher_loop(cfg, member, envs, pub, ep_pub)
+        return _teacher_loop(cfg, member, envs, pub, ep_pub, teacher or CheckpointTeacher(cfg.teacher))
 
 
 def _load_weights(model: ActorCritic | None, msg: Message, env_spec: PolicySpec, env_id: str) -> ActorCritic:
@@ -154,17 +155,17 @@ def _student_loop(cfg, member, envs, pub, ep_pub) -> int:
     return 0
 
 
-def _teacher_loop(cfg, member, envs, pub, ep_pub) -> int:
-    mu, ckpt = load_policy(cfg.teacher)
-    teacher_spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
-    check_spec(teacher_spec, mu.spec, cfg.env_id)
-    version = int(ckpt["version"])
+def _teacher_loop(cfg, member, envs, pub, ep_pub, teacher: Teacher) -> int:
+    teacher.check(envs)
+    version = teacher.version
     has_views = hasattr(envs.envs[0].unwrapped, "observe")
-    log.info("%s: teacher %s (version %d) on %d x %s; student view from %s", cfg.actor_id, cfg.teacher, version,
+    log.info("%s: teacher %s (version %d) on %d x %s; student view from %s", cfg.actor_id, teacher.name, version,
              envs.num_envs, cfg.env_id, "env.observe('student')" if has_views else "the env's own observation")
-    gen = torch.Generator().manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
     buf = TeacherEpisodes(envs.num_envs, cfg.chunk_steps, cfg.gamma, cfg.max_episode_steps)
     obs = envs.reset()
+    for i in range(envs.num_envs):
+        teacher.reset(i)
     seq, episodes, rates, next_stats, paused = 0, 0, _Rates(), time.monotonic(), False
 
     def send(chunks: list[dict]) -> None:
@@ -174,10 +175,7 @@ def _teacher_loop(cfg, member, envs, pub, ep_pub) -> int:
             seq += 1
 
     def bootstrap(final_obs: dict[str, np.ndarray]) -> float:
-        if cfg.teacher_bootstrap == "zero":
-            return 0.0
-        with torch.no_grad():
-            return float(mu.value(obs_to_torch({k: v[None] for k, v in final_obs.items()}))[0])
+        return 0.0 if cfg.teacher_bootstrap == "zero" else teacher.value(final_obs)
 
     while not member.stopping:
         paused = _handle_controls(member, paused)
@@ -185,18 +183,19 @@ def _teacher_loop(cfg, member, envs, pub, ep_pub) -> int:
             member.sleep(0.1)
             continue
         student_obs = envs.observe("student") if has_views else obs
-        with torch.no_grad():
-            mean, std, _ = mu(obs_to_torch(obs))
-            action = mean + std * torch.randn(mean.shape, generator=gen)
-            logp = gaussian_log_prob(action, mean, std)
-        res = envs.step(mu.clip_action(action).numpy())
+        mean, std = teacher.distribution(obs, envs)
+        mean, std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
+        action = (mean + std * rng.standard_normal(mean.shape)).astype(np.float32)
+        logp = gaussian_log_prob(torch.from_numpy(action), torch.from_numpy(mean), torch.from_numpy(std)).numpy()
+        res = envs.step(np.clip(action, envs.action_space.low, envs.action_space.high))
         rewards = np.array([info.get("student_reward", r) for info, r in zip(res.infos, res.rewards)], np.float32)
-        buf.add(student_obs, action.numpy(), logp.numpy(), mean.numpy(), std.numpy(), rewards)
+        buf.add(student_obs, action, logp, mean, std, rewards)
         for ep in res.episodes:
             boot = 0.0 if ep.terminated else bootstrap(res.final_obs[ep.index])
             send(buf.finish(ep.index, ep.terminated, boot))
             ep_pub.put(episode_message(cfg, ep, version))
             episodes += 1
+            teacher.reset(ep.index)
         obs = res.obs
         for i in range(envs.num_envs):
             if buf.pending_steps(i) >= cfg.max_episode_steps:

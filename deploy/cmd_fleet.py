@@ -9,6 +9,7 @@ from protocol.session import DEFAULT_ENDPOINT, add_session_args, session_config_
 
 DEFAULT_ENV = "Pendulum-v1"
 ALGOS = ("trivial", "ppo", "tadpo", "ppo-bc", "dagger")
+PLANNER_TEACHERS = ("mppi", "cem")  # `--teacher NAME`: a planner from teacher/ instead of a checkpoint
 
 
 # --- shared option groups --------------------------------------------------------------------------------------
@@ -94,7 +95,12 @@ def cmd_actor(args: argparse.Namespace) -> int:
         teacher_bootstrap=args.teacher_bootstrap, max_steps=args.max_steps,
         weights_timeout_s=args.weights_timeout, session=session_config_from_args(args, listens=False),
     )
-    return run_actor(cfg)
+    teacher = None
+    if cfg.role == "teacher" and cfg.teacher in PLANNER_TEACHERS:
+        from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
+
+        teacher = make_planner_teacher(cfg.teacher, num_envs=cfg.num_envs, seed=cfg.seed)
+    return run_actor(cfg, teacher)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -186,7 +192,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_common(p)
     p.add_argument("--role", choices=("student", "teacher"), default="student", help="default student")
     p.add_argument("--id", help="actor id, unique in the run (default ROLE-0)")
-    p.add_argument("--teacher", metavar="CKPT", help="teacher role: teacher policy checkpoint")
+    p.add_argument("--teacher", metavar="CKPT|mppi|cem",
+                   help="teacher role: a teacher policy checkpoint, or a planner (mu = Gaussian around its action)")
     p.add_argument("--max-steps", type=int, default=0, help="stop after this many env steps (0: never)")
     p.add_argument("--weights-timeout", type=float, default=300.0, help="seconds to wait for first weights")
     add_actor_args(p)

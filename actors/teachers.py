@@ -1,0 +1,61 @@
+"""Teachers an actor can run: the distribution mu(.|s_mu) for each of its envs.
+
+A teacher gives, for E envs, the Gaussian mean and std of its action on the teacher's view; the teacher actor samples
+from it, so ``logp_mu`` is exact. ``CheckpointTeacher`` is a trained policy; planners (teacher/, e.g. MPPI with its
+sampling spread as std) implement the same interface and are chosen by the deploy layer (``--teacher mppi``).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from actors.envs import VecEnv
+from policy.checkpoint import load_policy
+from policy.networks import obs_to_torch
+from policy.spec import PolicySpec
+
+
+class Teacher(Protocol):
+    name: str
+    version: int  # stamped on every teacher chunk
+
+    def check(self, envs: VecEnv) -> None:
+        """Raise ValueError when the teacher cannot drive these envs."""
+
+    def reset(self, env_index: int) -> None:
+        """Env ``env_index`` started a new episode."""
+
+    def distribution(self, obs: dict[str, np.ndarray], envs: VecEnv) -> tuple[np.ndarray, np.ndarray]:
+        """mean, std [E, A] (float32, std > 0) of mu(.|s_mu) for the current state of every env."""
+
+    def value(self, obs: dict[str, np.ndarray]) -> float:
+        """Bootstrap value of one observation (no batch axis) at a truncated episode end; 0 if it has none."""
+
+
+class CheckpointTeacher:
+    """A trained policy checkpoint acting on the teacher view."""
+
+    def __init__(self, path: str):
+        self.model, ckpt = load_policy(path)
+        self.name, self.version = f"checkpoint {path}", int(ckpt["version"])
+
+    def check(self, envs: VecEnv) -> None:
+        spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
+        if spec != self.model.spec:
+            raise ValueError(f"teacher checkpoint does not fit {envs.env_id}: env {spec.to_dict()} vs teacher "
+                             f"{self.model.spec.to_dict()}")
+
+    def reset(self, env_index: int) -> None:
+        pass
+
+    @torch.no_grad()
+    def distribution(self, obs: dict[str, np.ndarray], envs: VecEnv) -> tuple[np.ndarray, np.ndarray]:
+        mean, std, _ = self.model(obs_to_torch(obs))
+        return mean.numpy(), std.numpy()
+
+    @torch.no_grad()
+    def value(self, obs: dict[str, np.ndarray]) -> float:
+        return float(self.model.value(obs_to_torch({k: v[None] for k, v in obs.items()}))[0])
