@@ -1,0 +1,96 @@
+"""The learner service's own logic, in process: spec checks, lag filtering, rollback, checkpoint and resume.
+
+The process around it (Zenoh, signals, publishing) is exercised in tests/deploy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from learner.config import LearnerConfig
+from learner.service import LearnerService, check_chunk_against_spec
+from policy.spec import ObsField, PolicySpec
+from protocol.codec import DecodeError, decode, encode
+
+SPEC = PolicySpec(obs={"obs": ObsField((3,), "float32")}, action_low=(-2.0,), action_high=(2.0,))
+
+
+def chunk(version=0, T=8, E=2, obs_dim=3, seed=0) -> bytes:
+    rng = np.random.default_rng(seed)
+    return encode(
+        "rollout", actor="a", seq=0, version=version, obs={"obs": rng.normal(size=(T, E, obs_dim)).astype(np.float32)},
+        actions=rng.normal(size=(T, E, 1)).astype(np.float32), logp=np.zeros((T, E), np.float32),
+        values=np.zeros((T, E), np.float32), rewards=rng.normal(size=(T, E)).astype(np.float32),
+        terminated=np.zeros((T, E), bool), truncated=np.zeros((T, E), bool),
+        trunc_values=np.zeros((T, E), np.float32), bootstrap_values=np.zeros(E, np.float32),
+    )
+
+
+def service(tmp_path, **kw) -> LearnerService:
+    cfg = LearnerConfig(algo="trivial", batch_steps=16, max_policy_lag=1, checkpoint_dir=str(tmp_path), **kw)
+    return LearnerService(cfg, SPEC, "test-env")
+
+
+def test_chunks_that_do_not_fit_the_policy_are_refused():
+    check_chunk_against_spec(decode(chunk()), SPEC)
+    with pytest.raises(DecodeError, match="shape_mismatch: obs.obs"):
+        check_chunk_against_spec(decode(chunk(obs_dim=5)), SPEC)
+
+
+def test_stale_and_future_chunks_are_dropped_and_counted(tmp_path):
+    s = service(tmp_path)
+    s.version = 3
+    for v in (3, 2, 1, 4):  # lag 0, 1 (kept), 2 (stale), -1 (future)
+        s._route(decode(chunk(version=v)))
+    assert len(s.pending) == 2 and s.pending_steps == 32
+    assert s.counters["dropped_stale"] == 1 and s.counters["dropped_future"] == 1
+    s._update()
+    assert s.version == 4 and s.last_version_diff == (0.0, 0.5, 1.0) and s.pending == []
+
+
+def test_a_non_finite_update_is_rolled_back(tmp_path):
+    s = service(tmp_path)
+    s._route(decode(chunk()))
+    s._route(decode(chunk(seed=1)))
+    before = {k: v.clone() for k, v in s.model.state_dict().items()}
+
+    def poisoned(batch, teacher):
+        with torch.no_grad():
+            next(s.model.parameters()).fill_(float("nan"))
+        return {}
+
+    s.algo.update = poisoned
+    s._update()
+    assert s.version == 0 and s.counters["nonfinite_updates"] == 1
+    for k, v in s.model.state_dict().items():
+        assert torch.equal(v, before[k])
+
+
+def test_checkpoint_and_resume_restore_version_weights_optimizer_and_rng(tmp_path):
+    s = service(tmp_path)
+    for i in range(4):
+        s._route(decode(chunk(version=s.version, seed=i)))
+        s._route(decode(chunk(version=s.version, seed=10 + i)))
+        s._update()
+    assert s.version == 4
+    s.checkpoint()
+    r = service(tmp_path, resume=True)
+    assert r.version == 4
+    for k, v in s.model.state_dict().items():
+        assert torch.equal(v, r.model.state_dict()[k])
+    assert r.algo.optimizer_state()["state"].keys() == s.algo.optimizer_state()["state"].keys()
+    assert r.np_rng.integers(1 << 30) == s.np_rng.integers(1 << 30)
+
+
+def test_resume_refuses_a_checkpoint_of_another_spec(tmp_path):
+    service(tmp_path).checkpoint()
+    other = PolicySpec(obs={"obs": ObsField((4,), "float32")}, action_low=(-1.0,), action_high=(1.0,))
+    with pytest.raises(ValueError, match="spec differs"):
+        LearnerService(LearnerConfig(algo="trivial", checkpoint_dir=str(tmp_path), resume=True), other)
+
+
+def test_resume_without_a_checkpoint_names_the_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="latest.pt"):
+        service(tmp_path / "empty", resume=True)
