@@ -89,14 +89,19 @@ def _measure(category: str, steps: int) -> dict:
 
 def main(args: argparse.Namespace) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    core = None
+    core, before = None, None
     if hasattr(os, "sched_setaffinity"):
-        core = min(os.sched_getaffinity(0))
+        before = os.sched_getaffinity(0)
+        core = min(before)
         os.sched_setaffinity(0, {core})  # one core, as the targets are stated
     per = {}
-    for cat in args.categories:
-        per[cat] = _measure(cat, args.steps)
-        print(f"{cat:10s} " + "  ".join(f"{k} {v:.2f}" for k, v in per[cat].items()), flush=True)
+    try:
+        for cat in args.categories:
+            per[cat] = _measure(cat, args.steps)
+            print(f"{cat:10s} " + "  ".join(f"{k} {v:.2f}" for k, v in per[cat].items()), flush=True)
+    finally:
+        if before is not None:
+            os.sched_setaffinity(0, before)
     n = len(per)
 
     def hmean(key):  # steps/s over equal step counts combine as a harmonic mean

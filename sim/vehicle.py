@@ -115,7 +115,8 @@ def obstacle_xml(terrain: Terrain) -> str:
 def world_xml(terrain: Terrain, vcfg: VehicleConfig, scfg: SimConfig) -> str:
     n = terrain.heights.shape[0]
     half = terrain.size_m / 2
-    relief = max(float(terrain.heights.max()), 0.1)
+    lo = float(terrain.heights.min())
+    relief = max(float(terrain.heights.max()) - lo, 0.1)
     body, extra = vehicle_xml(vcfg)
     return f"""<mujoco model="tadpo_offroad">
   <compiler angle="radian" autolimits="true"/>
@@ -126,7 +127,7 @@ def world_xml(terrain: Terrain, vcfg: VehicleConfig, scfg: SimConfig) -> str:
   </asset>
   <worldbody>
     <light pos="0 0 50" dir="0 0 -1" directional="true"/>
-    <geom name="terrain" type="hfield" hfield="terrain" pos="{half} {half} 0" contype="1" conaffinity="6"
+    <geom name="terrain" type="hfield" hfield="terrain" pos="{half} {half} {lo}" contype="1" conaffinity="6"
           friction="1 0.005 0.0001" rgba="0.76 0.65 0.45 1"/>
     {obstacle_xml(terrain)}
     {body}
@@ -156,7 +157,8 @@ class CarModel:
 def build_model(terrain: Terrain, vcfg: VehicleConfig, scfg: SimConfig) -> CarModel:
     model = mujoco.MjModel.from_xml_string(world_xml(terrain, vcfg, scfg))
     relief = float(model.hfield_size[0, 2])
-    model.hfield_data[:] = (terrain.heights.astype(np.float64) / relief).ravel()
+    lo = float(terrain.heights.min())
+    model.hfield_data[:] = ((terrain.heights.astype(np.float64) - lo) / relief).ravel()
     gid = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
     root = model.joint("root")
     steer = model.joint("steer")

@@ -1,0 +1,153 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import sim
+from sim.env import OffRoadEnv
+from sim.rewards import TERMS
+from sim.scenarios import scenario_env
+
+
+def test_ids_are_registered():
+    for c in ("obstacles", "slopes", "hybrid", "mixed"):
+        for v in ("student", "teacher"):
+            assert f"tadpo/OffRoad-{c}-{v}-v0" in gym.registry
+    assert len(sim.ENV_IDS) == 8
+
+
+@pytest.mark.parametrize("env_id", ["tadpo/OffRoad-hybrid-student-v0", "tadpo/OffRoad-slopes-teacher-v0"])
+def test_gymnasium_env_checker(env_id):
+    env = gym.make(env_id, split="test")
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_observation_shapes_of_both_views():
+    env = OffRoadEnv("obstacles", "student", split="test")
+    obs, info = env.reset(seed=3)
+    assert info["category"] == "obstacles" and info["task"].startswith("obstacles-test-")
+    exp = {"student": {"map": (9, 48, 48), "waypoints": (6,)}, "teacher": {"map": (9, 48, 48), "waypoints": (10,)}}
+    for view in ("student", "teacher"):
+        space = env.observation_space_for(view)
+        o = env.observe(view)
+        assert space.contains(o)
+        assert o["map"].shape == exp[view]["map"] and o["map"].dtype == np.uint8
+        assert o["depth"].shape == (3, 24, 32) and o["depth"].dtype == np.uint8
+        assert o["proprio"].shape == (8,) and o["proprio"].dtype == np.float32
+        assert o["waypoints"].shape == exp[view]["waypoints"]
+    assert env.observation_space == env.observation_space_for("student")
+    big = OffRoadEnv("obstacles", "teacher", split="test", config={"obs": {"teacher_map_px": 64, "depth_w": 16}})
+    o, _ = big.reset(seed=0)
+    assert o["map"].shape == (9, 64, 64) and o["depth"].shape == (3, 24, 16)
+
+
+def test_frame_stacks_restart_at_episode_start():
+    env = OffRoadEnv("obstacles", "student", split="test")
+    obs, _ = env.reset(seed=0)
+    f = obs["map"].reshape(3, 3, 48, 48)
+    assert (f[0] == f[1]).all() and (f[1] == f[2]).all()
+    for _ in range(3):
+        obs, *_ = env.step(np.array([1.0, 0.3], np.float32))
+    f = obs["map"].reshape(3, 3, 48, 48)
+    assert not (f[0] == f[2]).all()  # the car moved: oldest and newest frames differ
+    teacher = env.observe("teacher")["map"].reshape(3, 3, 48, 48)
+    assert not (teacher[0] == teacher[2]).all()  # the other view keeps its own stack of the same states
+    obs, _ = env.reset(seed=1)
+    f = obs["map"].reshape(3, 3, 48, 48)
+    d = obs["depth"]
+    assert (f[0] == f[2]).all() and (d[0] == d[2]).all()
+
+
+def _rollout(env, seed, steps=40):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rng = np.random.default_rng(7)
+    for _ in range(steps):
+        obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+        out.append((obs, r, info["reward_terms"], env.observe("teacher")))
+        if term or trunc:
+            break
+    return out
+
+
+def test_same_seed_same_episode_bit_for_bit():
+    a = _rollout(OffRoadEnv("hybrid", "student", split="train"), seed=5)
+    b = _rollout(OffRoadEnv("hybrid", "student", split="train"), seed=5)
+    assert len(a) == len(b)
+    for x, y in zip(a[1:], b[1:]):
+        for k in x[0]:
+            assert np.array_equal(x[0][k], y[0][k])
+            assert np.array_equal(x[3][k], y[3][k])
+        assert x[1] == y[1] and x[2] == y[2]
+    # and the seed picks the task deterministically
+    e = OffRoadEnv("hybrid", "student", split="train")
+    assert e.reset(seed=5)[1]["task"] == e.reset(seed=5)[1]["task"]
+
+
+def test_teacher_env_sees_what_student_env_offers_as_teacher_view():
+    s = OffRoadEnv("slopes", "student", split="test")
+    t = OffRoadEnv("slopes", "teacher", split="test")
+    s.reset(seed=2)
+    t.reset(seed=2)
+    for _ in range(5):
+        a = np.array([0.8, -0.2], np.float32)
+        _, rs, *_, info_s = s.step(a)
+        ot, rt, *_, info_t = t.step(a)
+    for k in ot:
+        assert np.array_equal(ot[k], s.observe("teacher")[k])
+    assert info_s["reward_by_view"] == info_t["reward_by_view"]
+    assert rs == info_s["reward_by_view"]["student"] and rt == info_t["reward_by_view"]["teacher"]
+
+
+def test_info_terms_every_step_and_episode_on_truncation():
+    env = scenario_env([(40.0, 100.0), (160.0, 100.0)],
+                       config={"episode": {"min_time_s": 1.0, "min_avg_speed_ms": 1000.0}})
+    env.reset(seed=0)
+    for i in range(10):
+        obs, r, term, trunc, info = env.step(np.array([0.5, 0.0], np.float32))
+        assert set(info["reward_terms"]) == set(TERMS)
+        assert r == pytest.approx(sum(info["reward_terms"].values()))
+        if i < 9:
+            assert not (term or trunc) and "episode" not in info
+    assert trunc and not term
+    ep = info["episode"]
+    for key in ("sr", "cp", "ms", "return", "length", *TERMS):
+        assert isinstance(ep[key], float)
+    assert ep["length"] == 10.0 and ep["reason"] == "time_limit" and ep["task"] == "scenario-000"
+    assert 0.0 < ep["cp"] < 0.2 and ep["sr"] == 0.0 and ep["ms"] > 0.5
+
+
+def test_leaving_the_map_and_being_stuck_terminate():
+    env = scenario_env([(190.0, 100.0), (100.0, 100.0)])
+    env.reset(seed=0)
+    for _ in range(100):  # reverse off the east edge
+        *_, term, trunc, info = env.step(np.array([-1.0, 0.0], np.float32))
+        if term or trunc:
+            break
+    assert term and info["episode"]["reason"] == "out_of_bounds"
+    env = scenario_env([(40.0, 100.0), (160.0, 100.0)], config={"episode": {"stuck_s": 3.0}})
+    env.reset(seed=0)
+    for i in range(40):
+        *_, term, trunc, info = env.step(np.array([0.0, 0.0], np.float32))
+        if term or trunc:
+            ended_at = i + 1
+            break
+    assert term and info["episode"]["reason"] == "stuck" and ended_at == 30  # 3 s at 10 Hz
+
+
+def test_actions_are_clipped():
+    env = OffRoadEnv("obstacles", "student", split="test")
+    env.reset(seed=0)
+    env.step(np.array([50.0, -7.0]))
+    assert env.world.data.ctrl[1] == pytest.approx(1.0)
+    assert env.world.data.ctrl[0] == pytest.approx(-env.cfg.vehicle.max_steer_rad)
+
+
+def test_tasks_dir(tmp_path):
+    from sim.tasks import generate_task, save_tasks, split_seeds
+
+    task = generate_task(split_seeds("test", "hybrid")[1], "hybrid", "test", 1)[0]
+    save_tasks([task], tmp_path, "test")
+    env = gym.make("tadpo/OffRoad-hybrid-student-v0", tasks_dir=str(tmp_path))
+    _, info = env.reset(seed=0)
+    assert info["task"] == task.id

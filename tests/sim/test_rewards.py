@@ -1,0 +1,74 @@
+import math
+
+import numpy as np
+import pytest
+
+from sim.config import RewardConfig
+from sim.controllers import PurePursuit
+from sim.rewards import TERMS, WaypointTracker, reward_terms
+from sim.scenarios import barrel, scenario_env
+
+
+def test_terms_by_hand():
+    cfg = RewardConfig()
+    t = reward_terms(cfg, progress_m=2.5, collided=True, dv=3.0, action=np.array([1.0, 0.0]),
+                     prev_action=np.array([0.0, 0.0]), dt=0.1, reached=1)
+    assert t["progress"] == pytest.approx(2.5)  # c1 * 2.5 m
+    assert t["collision"] == -2.0  # c2
+    assert t["damage"] == pytest.approx(-2.5)  # c3 * (3.0 - 0.5 free) m/s
+    assert t["jerk"] == pytest.approx(-0.03)  # c4 * ||(1, 0)|| / 0.1 s = -0.003 * 10
+    assert t["success"] == 1.0  # c5 * one waypoint
+    calm = reward_terms(cfg, 0.0, False, 0.4, np.array([0.3, 0.3]), np.array([0.3, 0.3]), 0.1, 0)
+    assert all(v == 0 for v in calm.values())
+
+
+def test_tracker_progress_and_advance():
+    tr = WaypointTracker((0, 0), np.array([[10.0, 0.0], [20.0, 0.0]]), radius=3.0, goal_radius=2.0)
+    p, r = tr.update(np.array([0.0, 0.0]), np.array([4.0, 0.0]))
+    assert p == pytest.approx(4.0) and r == 0
+    p, r = tr.update(np.array([4.0, 0.0]), np.array([7.5, 0.0]))  # within 3 m of the first
+    assert p == pytest.approx(3.5) and r == 1 and tr.index == 1
+    p, r = tr.update(np.array([7.5, 0.0]), np.array([7.5, 5.0]))  # sideways: away from (20, 0)
+    assert p == pytest.approx(12.5 - math.hypot(12.5, 5.0))
+    p, r = tr.update(np.array([7.5, 5.0]), np.array([19.0, 0.5]))
+    assert r == 1 and tr.done and tr.update(np.array([19, 0.5]), np.array([30, 0]))[0] == 0.0
+
+
+def test_passing_a_waypoint_wide_still_advances():
+    tr = WaypointTracker((0, 0), np.array([[10.0, 0.0], [30.0, 0.0]]), radius=3.0, goal_radius=2.0)
+    tr.update(np.array([0.0, 4.0]), np.array([11.0, 4.0]))  # 4.1 m off, but past it
+    assert tr.index == 1
+
+
+def test_driving_into_a_barrel_costs_collision_and_damage():
+    env = scenario_env([(40.0, 100.0), (160.0, 100.0)], [barrel(58.0, 100.0)])
+    env.reset(seed=0)
+    hits = []
+    for _ in range(60):
+        _, _, term, trunc, info = env.step(np.array([0.7, 0.0], np.float32))
+        hits.append(info["reward_terms"])
+        if term or trunc:
+            break
+    assert any(h["collision"] == -2.0 for h in hits)
+    assert min(h["damage"] for h in hits) < -1.0  # a real knock, not a graze
+    first = next(i for i, h in enumerate(hits) if h["collision"])
+    assert all(h["collision"] == 0 and h["damage"] == 0 for h in hits[:first])
+
+
+def test_driving_the_route_earns_its_length_in_progress():
+    route = [(30.0, 60.0), (70.0, 70.0), (110.0, 100.0), (150.0, 110.0)]
+    env = scenario_env(route)
+    env.reset(seed=0)
+    ctrl = PurePursuit(env.cfg, avoid=False)
+    obs, _ = env.reset(seed=0)
+    while True:
+        obs, _, term, trunc, info = env.step(ctrl.act(obs))
+        if term or trunc:
+            break
+    ep = info["episode"]
+    assert ep["reason"] == "goal" and ep["sr"] == 1.0 and ep["collisions"] == 0
+    length = sum(math.dist(a, b) for a, b in zip(route, route[1:]))
+    final = math.dist((env.car_state["x"], env.car_state["y"]), route[-1])
+    assert ep["progress"] == pytest.approx(length - final, rel=0.05)
+    assert ep["success"] == len(env.task.sparse)  # one c5 per sparse waypoint, the goal included
+    assert ep["return"] == pytest.approx(sum(ep[k] for k in TERMS))

@@ -1,0 +1,75 @@
+import json
+
+import numpy as np
+import pytest
+
+from sim.tasks import SPLIT_SIZES, TaskFileError, generate_task, load_task, load_tasks, save_tasks, split_seeds
+
+
+def test_split_sizes_and_disjoint_seeds():
+    for split, sizes in (("train", (15, 15, 20)), ("test", (8, 8, 15))):
+        assert tuple(SPLIT_SIZES[split].values()) == sizes
+    train = {s for c in ("obstacles", "slopes", "hybrid") for s in split_seeds("train", c)}
+    test = {s for c in ("obstacles", "slopes", "hybrid") for s in split_seeds("test", c)}
+    assert len(train) == 50 and len(test) == 31 and not train & test
+
+
+@pytest.fixture(scope="module")
+def two_tasks():
+    return [generate_task(s, c, "test", i)[0] for i, (s, c) in enumerate(
+        [(split_seeds("test", "obstacles")[0], "obstacles"), (split_seeds("test", "slopes")[0], "slopes")])]
+
+
+def test_generation_is_deterministic(two_tasks):
+    t = two_tasks[0]
+    again, terrain = generate_task(t.seed, t.category, "test", 0)
+    assert again.start == t.start and np.array_equal(again.sparse, t.sparse) and again.checksum == t.checksum
+    # sparse waypoints about 40 m apart, ending at the goal; start and goal clear of obstacles
+    gaps = np.linalg.norm(np.diff(np.vstack([t.start[:2], t.sparse]), axis=0), axis=1)
+    assert np.allclose(t.sparse[-1], t.goal) and 25 < gaps.mean() < 60
+    for o in terrain.obstacles:
+        assert np.hypot(o.x - t.start[0], o.y - t.start[1]) > 10 - 1e-9
+
+
+def test_round_trip(tmp_path, two_tasks):
+    save_tasks(two_tasks, tmp_path, "test")
+    back = load_tasks(tmp_path)
+    assert [t.id for t in back] == [t.id for t in two_tasks]
+    for a, b in zip(back, two_tasks):
+        assert a.seed == b.seed and a.start == b.start and a.checksum == b.checksum
+        assert np.allclose(a.sparse, b.sparse, atol=1e-4) and np.allclose(a.dense, b.dense, atol=1e-4)
+    assert load_tasks(tmp_path, categories=("slopes",))[0].category == "slopes"
+
+
+def _write_and_corrupt(tmp_path, task, edit):
+    save_tasks([task], tmp_path, "test")
+    f = tmp_path / f"{task.id}.json"
+    f.write_text(edit(f.read_text()))
+    return f
+
+
+@pytest.mark.parametrize("edit, problem", [
+    (lambda s: s[: len(s) // 2], "not valid JSON"),
+    (lambda s: json.dumps({**json.loads(s), "format": "something-else"}), "not a tadpo-task file"),
+    (lambda s: json.dumps({**json.loads(s), "version": 99}), "version 99"),
+    (lambda s: json.dumps({k: v for k, v in json.loads(s).items() if k != "goal"}), "goal"),
+    (lambda s: json.dumps({**json.loads(s), "sparse": [[1, 2, 3]]}), "sparse"),
+    (lambda s: json.dumps({**json.loads(s), "seed": json.loads(s)["seed"] + 1}), "checksum"),
+])
+def test_corrupt_or_foreign_files_are_refused_naming_the_file(tmp_path, two_tasks, edit, problem):
+    f = _write_and_corrupt(tmp_path, two_tasks[0], edit)
+    with pytest.raises(TaskFileError, match=problem) as err:
+        load_tasks(tmp_path)
+    assert str(f) in str(err.value)
+
+
+def test_missing_index_and_missing_file(tmp_path, two_tasks):
+    with pytest.raises(TaskFileError, match="index.json: file not found"):
+        load_tasks(tmp_path)
+    save_tasks(two_tasks, tmp_path, "test")
+    (tmp_path / f"{two_tasks[1].id}.json").unlink()
+    with pytest.raises(TaskFileError, match=f"{two_tasks[1].id}.json: file not found"):
+        load_tasks(tmp_path)
+    with pytest.raises(TaskFileError, match="not valid JSON"):
+        (tmp_path / "bad.json").write_bytes(b"\xff\xfe")
+        load_task(tmp_path / "bad.json")
