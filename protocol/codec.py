@@ -17,7 +17,8 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from protocol.schema import ALLOWED_DTYPES, FLOAT_DTYPES, KINDS, SCHEMA_VERSION, Field
+from protocol.msgview import MalformedError, unpackb_views
+from protocol.schema import ALLOWED_DTYPES, KINDS, SCHEMA_VERSION, Field
 
 REASONS = (
     "too_large",  # message bytes over Limits.max_message_bytes
@@ -65,6 +66,7 @@ class Limits:
 
 
 DEFAULT_LIMITS = Limits()
+VIEWS_MIN_BYTES = 64 * 1024  # bytes messages this big decode with protocol.msgview: array data is not copied
 
 
 @dataclass
@@ -85,17 +87,22 @@ class Message:
 # --- encoding -------------------------------------------------------------------------------------------------
 
 
+# wire dtype -> its name; on a little-endian host these are the native dtypes, so the lookup is the whole check
+_WIRE_NAMES = {np.dtype(name).newbyteorder("<"): name for name in ALLOWED_DTYPES}
+
+
 def _pack_array(arr: np.ndarray) -> dict[str, Any]:
-    if arr.dtype.name not in ALLOWED_DTYPES:
-        raise TypeError(f"dtype {arr.dtype} is not allowed on the wire (allowed: {', '.join(ALLOWED_DTYPES)})")
-    wire = arr.dtype.newbyteorder("<")
-    if arr.dtype != wire:  # big-endian data (or a big-endian host): the wire is little-endian
-        arr = arr.astype(wire)
+    name = _WIRE_NAMES.get(arr.dtype)
+    if name is None:
+        name = arr.dtype.name
+        if name not in ALLOWED_DTYPES:
+            raise TypeError(f"dtype {arr.dtype} is not allowed on the wire (allowed: {', '.join(ALLOWED_DTYPES)})")
+        arr = arr.astype(arr.dtype.newbyteorder("<"))  # big-endian data (or a big-endian host)
     shape = list(arr.shape)
     if not arr.flags.c_contiguous:
         arr = np.ascontiguousarray(arr)  # never on a 0-d array: ascontiguousarray would make it 1-d
     data = memoryview(arr).cast("B") if arr.size else b""
-    return {"dtype": arr.dtype.name, "shape": shape, "data": data}
+    return {"dtype": name, "shape": shape, "data": data}
 
 
 def _default(obj: Any) -> Any:
@@ -106,43 +113,121 @@ def _default(obj: Any) -> Any:
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 
+def _bin_header(n: int) -> bytes:
+    if n < 0x100:
+        return b"\xc4" + n.to_bytes(1, "big")
+    if n < 0x10000:
+        return b"\xc5" + n.to_bytes(2, "big")
+    return b"\xc6" + n.to_bytes(4, "big")
+
+
+def _map_header(n: int) -> bytes:
+    if n < 16:
+        return bytes((0x80 | n,))
+    if n < 0x10000:
+        return b"\xde" + n.to_bytes(2, "big")
+    return b"\xdf" + n.to_bytes(4, "big")
+
+
+def _packb(value: Any) -> bytes:
+    return msgpack.packb(value, default=_default, use_bin_type=True)
+
+
+def _append(value: Any, parts: list) -> None:
+    """Append the msgpack encoding of ``value`` to ``parts``; array data goes in as memoryviews, uncopied."""
+    if isinstance(value, np.ndarray):
+        arr = _pack_array(value)
+        data = arr["data"]
+        parts.append(b"\x83\xa5dtype" + _packb(arr["dtype"]) + b"\xa5shape" + _packb(arr["shape"])
+                     + b"\xa4data" + _bin_header(len(data)))
+        parts.append(data)
+    elif type(value) is dict and all(type(k) is str for k in value):
+        parts.append(_map_header(len(value)))
+        for key, item in value.items():
+            parts.append(_packb(key))
+            _append(item, parts)
+    else:
+        parts.append(_packb(value))
+
+
 def encode(kind: str, **body: Any) -> bytes:
-    """Encode one message. Arrays go through memoryviews; shapes are checked on decode, not here."""
+    """Encode one message. Arrays go through memoryviews; shapes are checked on decode, not here.
+
+    The bytes equal ``msgpack.packb(msg, use_bin_type=True)`` with each array as its map, but array data is copied
+    once, straight into the result (msgpack's own packer grows its buffer and copies the result once more).
+    """
+    return b"".join(_parts(kind, body))
+
+
+def _parts(kind: str, body: dict[str, Any]) -> list:
     if kind not in KINDS:
         raise ValueError(f"unknown kind {kind!r}")
     msg = {"v": SCHEMA_VERSION, "kind": kind}
     msg.update(body)
-    return msgpack.packb(msg, default=_default, use_bin_type=True)
+    parts: list = []
+    _append(msg, parts)
+    return parts
+
+
+class Encoder:
+    """Encodes into one reusable buffer, for a publisher that sends big messages in a loop (rollout chunks).
+
+    A fresh multi-MiB bytes object per message costs page faults that dwarf the copy itself (see docs/BENCHMARKS.md);
+    reusing one buffer avoids them. The returned bytearray is overwritten by the next ``encode``: put it first
+    (Zenoh copies a bytearray payload during ``put``) and do not keep it. Not thread-safe: one per sending thread.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    def encode(self, kind: str, **body: Any) -> bytearray:
+        parts = _parts(kind, body)
+        total = sum(len(p) for p in parts)
+        buf = self._buf
+        if total > len(buf):
+            buf.extend(bytes(total - len(buf)))
+        else:
+            del buf[total:]  # keeps the allocation
+        with memoryview(buf) as view:
+            pos = 0
+            for p in parts:
+                n = len(p)
+                view[pos:pos + n] = p
+                pos += n
+        return buf
 
 
 # --- decoding -------------------------------------------------------------------------------------------------
 
 
-def _unpack_array(name: str, obj: Any, limits: Limits) -> np.ndarray:
-    if not isinstance(obj, dict) or set(obj) != {"dtype", "shape", "data"}:
+_ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
+_WIRE_DTYPES = {name: np.dtype(name).newbyteorder("<") for name in ALLOWED_DTYPES}
+
+
+def _unpack_array(name: str, obj: Any, limits: Limits, allowed: tuple[str, ...] = ALLOWED_DTYPES) -> np.ndarray:
+    """One array map -> a read-only view of its data bytes. ``allowed``: the field's dtype allow-list."""
+    if type(obj) is not dict or obj.keys() != _ARRAY_KEYS:
         raise DecodeError("bad_array", f"{name}: an array is a map with exactly dtype, shape, data")
     dtype, shape, data = obj["dtype"], obj["shape"], obj["data"]
-    if not isinstance(dtype, str) or dtype not in ALLOWED_DTYPES:
+    if type(dtype) is not str or dtype not in _WIRE_DTYPES:
         raise DecodeError("bad_dtype", f"{name}: dtype {dtype!r} not allowed")
-    if (
-        not isinstance(shape, list)
-        or len(shape) > 8
-        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape)
-    ):
+    if dtype not in allowed:
+        raise DecodeError("bad_dtype", f"{name}: dtype {dtype} not in {', '.join(allowed)}")
+    if type(shape) is not list or len(shape) > 8 or not all(type(s) is int and s >= 0 for s in shape):
         raise DecodeError("bad_array", f"{name}: shape must be a list of at most 8 non-negative ints")
-    if not isinstance(data, bytes | bytearray):
+    if not isinstance(data, bytes | bytearray | memoryview):
         raise DecodeError("bad_array", f"{name}: data must be bin")
     if any(s > limits.max_array_elements for s in shape):  # also guards reshape when another dimension is 0
         raise DecodeError("too_many_elements", f"{name}: dimension {max(shape)} > {limits.max_array_elements}")
     count = math.prod(shape)
     if count > limits.max_array_elements:
         raise DecodeError("too_many_elements", f"{name}: {count} elements > {limits.max_array_elements}")
-    item = np.dtype(dtype).itemsize
-    if count * item != len(data):
-        raise DecodeError("bad_array", f"{name}: shape {shape} x {item} B != {len(data)} data bytes")
+    wire = _WIRE_DTYPES[dtype]
+    if count * wire.itemsize != len(data):
+        raise DecodeError("bad_array", f"{name}: shape {shape} x {wire.itemsize} B != {len(data)} data bytes")
     if dtype == "bool" and count and np.frombuffer(data, dtype=np.uint8).max() > 1:
         raise DecodeError("bad_value", f"{name}: bool bytes must be 0 or 1")
-    return np.frombuffer(data, dtype=np.dtype(dtype).newbyteorder("<")).reshape(shape)
+    return np.frombuffer(data, dtype=wire).reshape(shape)
 
 
 def _check_shape(name: str, arr: np.ndarray, pattern: tuple[str, ...], dims: dict[str, int]) -> None:
@@ -160,8 +245,31 @@ def _check_shape(name: str, arr: np.ndarray, pattern: tuple[str, ...], dims: dic
 
 
 def _check_finite(name: str, arr: np.ndarray) -> None:
-    if arr.dtype.name in FLOAT_DTYPES and arr.size and not np.isfinite(arr).all():
+    if arr.dtype.kind == "f" and arr.size and not np.isfinite(arr).all():
         raise DecodeError("non_finite", f"{name}: contains NaN or inf")
+
+
+def _tn(x: Any) -> str:
+    """Type name for messages: a zero-copy bin (memoryview) is reported as the bytes it stands for."""
+    return "bytes" if isinstance(x, memoryview) else type(x).__name__
+
+
+def _short(x: Any) -> str:
+    if isinstance(x, memoryview):
+        x = x.tobytes()
+    text = repr(x)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _plain(x: Any) -> Any:
+    """Free-form values: zero-copy bins become bytes, so a "map" field never holds views of the payload."""
+    if isinstance(x, memoryview):
+        return x.tobytes()
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_plain(v) for v in x]
+    return x
 
 
 def _is_int(x: Any) -> bool:
@@ -171,19 +279,19 @@ def _is_int(x: Any) -> bool:
 def _check_scalar(f: Field, value: Any, limits: Limits) -> Any:
     if f.type == "int":
         if not _is_int(value):
-            raise DecodeError("bad_type", f"{f.name}: expected int, got {type(value).__name__}")
+            raise DecodeError("bad_type", f"{f.name}: expected int, got {_tn(value)}")
     elif f.type == "float":
         if not (_is_int(value) or isinstance(value, float)):
-            raise DecodeError("bad_type", f"{f.name}: expected float, got {type(value).__name__}")
+            raise DecodeError("bad_type", f"{f.name}: expected float, got {_tn(value)}")
         value = float(value)
         if not math.isfinite(value):
             raise DecodeError("non_finite", f"{f.name}: {value}")
     elif f.type == "bool":
         if not isinstance(value, bool):
-            raise DecodeError("bad_type", f"{f.name}: expected bool, got {type(value).__name__}")
+            raise DecodeError("bad_type", f"{f.name}: expected bool, got {_tn(value)}")
     elif f.type == "str":
         if not isinstance(value, str):
-            raise DecodeError("bad_type", f"{f.name}: expected str, got {type(value).__name__}")
+            raise DecodeError("bad_type", f"{f.name}: expected str, got {_tn(value)}")
         if len(value) > limits.max_str_len:
             raise DecodeError("bad_value", f"{f.name}: string of {len(value)} chars > {limits.max_str_len}")
         if f.choices and value not in f.choices:
@@ -193,7 +301,7 @@ def _check_scalar(f: Field, value: Any, limits: Limits) -> Any:
 
 def _check_map(f: Field, value: Any, limits: Limits) -> dict:
     if not isinstance(value, dict):
-        raise DecodeError("not_a_map", f"{f.name}: expected a map, got {type(value).__name__}")
+        raise DecodeError("not_a_map", f"{f.name}: expected a map, got {_tn(value)}")
     if len(value) > limits.max_map_len:
         raise DecodeError("bad_value", f"{f.name}: {len(value)} entries > {limits.max_map_len}")
     for key in value:
@@ -206,9 +314,7 @@ def _check_field(f: Field, value: Any, limits: Limits, dims: dict[str, int]) -> 
     if f.type in ("int", "float", "bool", "str"):
         return _check_scalar(f, value, limits)
     if f.type == "array":
-        arr = _unpack_array(f.name, value, limits)
-        if arr.dtype.name not in f.dtypes:
-            raise DecodeError("bad_dtype", f"{f.name}: dtype {arr.dtype.name} not in {', '.join(f.dtypes)}")
+        arr = _unpack_array(f.name, value, limits, f.dtypes)
         _check_shape(f.name, arr, f.shape, dims)
         if f.finite:
             _check_finite(f.name, arr)
@@ -218,9 +324,7 @@ def _check_field(f: Field, value: Any, limits: Limits, dims: dict[str, int]) -> 
         out = {}
         for key, item in value.items():
             name = f"{f.name}.{key}"
-            arr = _unpack_array(name, item, limits)
-            if arr.dtype.name not in f.dtypes:
-                raise DecodeError("bad_dtype", f"{name}: dtype {arr.dtype.name} not in {', '.join(f.dtypes)}")
+            arr = _unpack_array(name, item, limits, f.dtypes)
             _check_shape(name, arr, f.shape, dims)
             if f.finite:
                 _check_finite(name, arr)
@@ -238,7 +342,7 @@ def _check_field(f: Field, value: Any, limits: Limits, dims: dict[str, int]) -> 
             if isinstance(item, float) and not math.isfinite(item):
                 raise DecodeError("non_finite", f"{f.name}.{key}: {item}")
         return value
-    return value  # "map": free-form plain values
+    return _plain(value)  # "map": free-form plain values
 
 
 def decode(buf: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIMITS,
@@ -247,23 +351,27 @@ def decode(buf: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIMITS,
     nbytes = len(buf)
     if nbytes > limits.max_message_bytes:
         raise DecodeError("too_large", f"{nbytes} bytes > {limits.max_message_bytes}")
+    max_str_len = max(limits.max_str_len, 1 << 16)
     try:
-        raw = msgpack.unpackb(
-            buf, raw=False, use_list=True, strict_map_key=False,
-            max_str_len=max(limits.max_str_len, 1 << 16),  # other max_*_len default to len(buf)
-        )
+        if type(buf) is bytes and nbytes >= VIEWS_MIN_BYTES:
+            raw = unpackb_views(buf, max_str_len)  # array data stays in ``buf``: no copy
+        else:
+            raw = msgpack.unpackb(buf, raw=False, use_list=True, strict_map_key=False,
+                                  max_str_len=max_str_len)  # other max_*_len default to len(buf)
+    except MalformedError as err:
+        raise DecodeError("not_msgpack", " ".join(str(err).split())[:120]) from None
     except Exception as err:  # msgpack raises several types (ExtraData, ValueError, FormatError, ...)
         text = " ".join(str(err).split())[:120] or "malformed data"
         raise DecodeError("not_msgpack", f"{type(err).__name__}: {text}") from None
     if not isinstance(raw, dict):
-        raise DecodeError("not_a_map", f"top level is {type(raw).__name__}")
+        raise DecodeError("not_a_map", f"top level is {_tn(raw)}")
     version = raw.get("v")
     if not _is_int(version) or version != SCHEMA_VERSION:
-        raise DecodeError("bad_version", f"v={version!r}, this decoder speaks v={SCHEMA_VERSION}")
+        raise DecodeError("bad_version", f"v={_short(version)}, this decoder speaks v={SCHEMA_VERSION}")
     kind = raw.get("kind")
     if not isinstance(kind, str) or kind not in KINDS or (kinds is not None and kind not in kinds):
         allowed = kinds if kinds is not None else tuple(KINDS)
-        raise DecodeError("unknown_kind", f"kind={str(kind)[:40]!r}, expected one of {', '.join(allowed)}")
+        raise DecodeError("unknown_kind", f"kind={_short(kind)}, expected one of {', '.join(allowed)}")
     body: dict[str, Any] = {}
     dims: dict[str, int] = {}
     for f in KINDS[kind]:

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from wire_samples import BODIES
 
-from protocol import schema
+from protocol import codec, msgview, schema
 from protocol.codec import REASONS, DecodeError, Limits, Message, decode, encode
 
 FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -399,3 +399,102 @@ def test_structured_mutations_only_raise_decode_error(data: st.DataObject) -> No
         if not _paths(raw):
             break
     _decode_or_reject(msgpack.packb(raw, use_bin_type=True))
+
+
+# --- the zero-copy reader (protocol.msgview) agrees with msgpack ------------------------------------------------
+
+
+def _outcome(buf: bytes, views: bool) -> Any:
+    """decode's result through msgview (views=True) or msgpack.unpackb, as comparable plain data."""
+    old = codec.VIEWS_MIN_BYTES
+    codec.VIEWS_MIN_BYTES = 0 if views else 1 << 62
+    try:
+        msg = decode(buf)
+    except DecodeError as err:
+        return ("rejected", err.reason)
+    finally:
+        codec.VIEWS_MIN_BYTES = old
+
+    def plain(x: Any) -> Any:
+        if isinstance(x, np.ndarray):
+            return ("array", x.dtype.str, x.shape, x.tobytes())
+        if isinstance(x, dict):
+            return {k: plain(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [plain(v) for v in x]
+        return repr(x) if isinstance(x, float) else x  # NaN == NaN
+
+    return ("accepted", msg.kind, plain(msg.body))
+
+
+def _repack(x: Any) -> bytes:
+    return msgpack.packb(x, use_bin_type=True, default=lambda o: bytes(o) if isinstance(o, memoryview) else str(o))
+
+
+def test_big_messages_decode_as_views_of_the_payload() -> None:
+    body = BODIES["weights"](size=1 << 16)
+    buf = encode("weights", **body)
+    assert len(buf) >= codec.VIEWS_MIN_BYTES
+    arr = decode(buf)["params"]["pi.weight"]
+    assert arr.base is not None and not arr.flags.writeable
+    assert np.shares_memory(arr, np.frombuffer(buf, np.uint8)), "expected a view into the payload bytes"
+    np.testing.assert_array_equal(arr, body["params"]["pi.weight"])
+
+
+def test_free_form_maps_hold_bytes_not_views() -> None:
+    body = BODIES["weights"]()
+    body["spec"] = {"blob": b"x" * 5000, "nested": [{"b": b"y" * 2000}]}
+    buf = encode("weights", **body)
+    for views in (True, False):
+        assert _outcome(buf, views)[2]["spec"] == {"blob": b"x" * 5000, "nested": [{"b": b"y" * 2000}]}
+    codec.VIEWS_MIN_BYTES, old = 0, codec.VIEWS_MIN_BYTES
+    try:
+        assert type(decode(buf)["spec"]["blob"]) is bytes
+    finally:
+        codec.VIEWS_MIN_BYTES = old
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_msgview_and_msgpack_agree_on_valid_and_mutated_messages(data: st.DataObject) -> None:
+    buf = bytearray(data.draw(st.sampled_from(_VALID)))
+    for _ in range(data.draw(st.integers(0, 3))):
+        pos = data.draw(st.integers(0, len(buf) - 1))
+        buf[pos] = data.draw(st.integers(0, 255))
+    assert _outcome(bytes(buf), True) == _outcome(bytes(buf), False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(value=_plain)
+def test_msgview_reads_any_msgpack_value_like_msgpack(value: Any) -> None:
+    buf = msgpack.packb(value, use_bin_type=True)
+    got, expected = msgview.unpackb_views(buf, max_str_len=1 << 16), msgpack.unpackb(buf, strict_map_key=False)
+    assert _repack(got) == _repack(expected)  # compares NaN too
+
+
+@settings(max_examples=300, deadline=None)
+@given(buf=st.binary(max_size=64))
+def test_msgview_rejects_what_msgpack_rejects(buf: bytes) -> None:
+    try:
+        expected = msgpack.unpackb(buf, strict_map_key=False, max_str_len=1 << 16)
+    except Exception:
+        with pytest.raises(msgview.MalformedError):
+            msgview.unpackb_views(buf, max_str_len=1 << 16)
+    else:
+        assert _repack(msgview.unpackb_views(buf, max_str_len=1 << 16)) == _repack(expected)
+
+
+def test_encoder_reuses_one_buffer_and_matches_encode() -> None:
+    encoder = codec.Encoder()
+    small, big = BODIES["stats"](), BODIES["weights"](size=1 << 12)
+    for body, kind in ((big, "weights"), (small, "stats"), (big, "weights")):
+        out = encoder.encode(kind, **body)
+        assert isinstance(out, bytearray) and bytes(out) == encode(kind, **body)
+    assert encoder.encode("stats", **small) is out, "one buffer, reused"
+
+
+def test_encode_is_byte_identical_to_msgpack_packb() -> None:
+    for kind, make in BODIES.items():
+        body = make()
+        assert encode(kind, **body) == msgpack.packb({"v": 1, "kind": kind, **body}, default=codec._default,
+                                                     use_bin_type=True)
