@@ -68,7 +68,7 @@ class ImageEncoder(nn.Module):
             self.out_dim = int(self.net(torch.zeros(1, *shape)).shape[1])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x.float() * (1.0 / 255.0))
+        return self.net(x.to(torch.float32, copy=True).mul_(1.0 / 255.0))  # one copy, scaled in place
 
 
 class Encoder(nn.Module):
