@@ -176,7 +176,7 @@ def place_obstacles(category: str, seed: int, heights: np.ndarray, cell_m: float
     rng = np.random.default_rng([seed, 2])
     n = heights.shape[0]
     L = (n - 1) * cell_m
-    counts = {"obstacles": (220, 90), "slopes": (30, 6), "hybrid": (120, 45)}[category]
+    counts = {"obstacles": (220, 45), "slopes": (30, 6), "hybrid": (120, 25)}[category]
     mix = {"obstacles": [0.35, 0.2, 0.25, 0.08, 0.12], "slopes": [0.8, 0.05, 0.15, 0.0, 0.0],
            "hybrid": [0.4, 0.15, 0.25, 0.08, 0.12]}[category]
 
@@ -195,7 +195,7 @@ def place_obstacles(category: str, seed: int, heights: np.ndarray, cell_m: float
         else:
             (ax, ay), (bx, by) = corridor
             t = rng.uniform(0.05, 0.95)
-            off = rng.normal(0.0, 7.0)
+            off = rng.normal(0.0, 9.0)
             d = np.hypot(bx - ax, by - ay) + 1e-9
             x = ax + t * (bx - ax) - off * (by - ay) / d
             y = ay + t * (by - ay) + off * (bx - ax) / d
