@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from deploy.common import env_policy_spec, parse_kv, setup_logging
+from deploy.common import apply_config_file, env_policy_spec, parse_kv, setup_logging
 from protocol.session import DEFAULT_ENDPOINT, add_session_args, session_config_from_args
 
 DEFAULT_ENV = "Pendulum-v1"
@@ -65,6 +65,8 @@ def add_actor_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE.json", help="option values from a JSON file (flags given here win)")
+    p.set_defaults(_parser=p)
     p.add_argument("--run", default="default", help="run name: the key namespace tadpo/RUN/... (default default)")
     p.add_argument("--env", default=DEFAULT_ENV, help=f"gymnasium env id (default {DEFAULT_ENV})")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -75,6 +77,7 @@ def add_common(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_learner(args: argparse.Namespace) -> int:
+    apply_config_file(args, args._parser)
     setup_logging(args.log_level)
     from learner.service import run_learner
 
@@ -84,6 +87,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
 
 
 def cmd_actor(args: argparse.Namespace) -> int:
+    apply_config_file(args, args._parser)
     setup_logging(args.log_level)
     from actors.config import ActorConfig
     from actors.worker import run_actor
@@ -104,6 +108,7 @@ def cmd_actor(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    apply_config_file(args, args._parser)
     setup_logging(args.log_level)
     from deploy.supervisor import run_fleet
 

@@ -41,3 +41,25 @@ def env_policy_spec(env_id: str, env_kwargs: dict[str, Any] | None = None):
         return PolicySpec.from_spaces(env.observation_space, env.action_space)
     finally:
         env.close()
+
+
+def apply_config_file(args: Any, parser: Any) -> None:
+    """``--config FILE.json``: option values by their long name (``batch_steps`` or ``batch-steps``); flags given
+    on the command line win over the file. Unknown keys are refused, naming the file."""
+    path = getattr(args, "config", None)
+    if not path:
+        return
+    try:
+        with open(path) as f:
+            values = json.load(f)
+    except (OSError, json.JSONDecodeError) as err:
+        raise SystemExit(f"tadpo: config {path}: {err}") from None
+    if not isinstance(values, dict):
+        raise SystemExit(f"tadpo: config {path}: expected a JSON object of option values")
+    known = {k for k in vars(args) if not k.startswith("_") and k not in ("func", "config")}
+    for key, value in values.items():
+        dest = key.replace("-", "_")
+        if dest not in known:
+            raise SystemExit(f"tadpo: config {path}: unknown option {key!r} (known: {', '.join(sorted(known))})")
+        if getattr(args, dest) == parser.get_default(dest):
+            setattr(args, dest, value)
