@@ -70,6 +70,9 @@ class LearnerService:
         self.paused = False
         self._ready: queue.Queue[Message] = queue.Queue(maxsize=cfg.inbox_capacity)
         self._inbox = Inbox(cfg.inbox_capacity)
+        self._stats_lock = threading.Lock()
+        self._last_values: dict[str, float] = {}
+        self._last_published = time.monotonic()
         if cfg.resume:
             self._resume()
 
@@ -219,6 +222,19 @@ class LearnerService:
         values.update(self.last_metrics)
         return values
 
+    def _publish(self, member: FleetMember, values: dict[str, float]) -> None:
+        with self._stats_lock:
+            self._last_values, self._last_published = values, time.monotonic()
+            member.publish_stats(self.version, values)
+
+    def _heartbeat(self, member: FleetMember) -> None:
+        """An update can take many seconds: keep stats flowing (last values, plus how long the update has run)."""
+        while not member.sleep(self.cfg.stats_every_s):
+            with self._stats_lock:
+                idle = time.monotonic() - self._last_published
+                if idle > 1.5 * self.cfg.stats_every_s and self._last_values:
+                    member.publish_stats(self.version, {**self._last_values, "busy_s": idle})
+
     # --- main loop --------------------------------------------------------------------------------------------
     def run(self) -> int:
         cfg = self.cfg
@@ -229,6 +245,8 @@ class LearnerService:
             member.on_close(broadcaster.close)
             ingest = threading.Thread(target=self._ingest, args=(member,), name="ingest", daemon=True)
             ingest.start()
+            heartbeat = threading.Thread(target=self._heartbeat, args=(member,), name="heartbeat", daemon=True)
+            heartbeat.start()
             broadcaster.publish(self.weights_payload())
             log.info("learner %s (%s) on %s: version %d, batch %d steps, listening on %s", cfg.run, self.algo.name,
                      self.env_id or "?", self.version, cfg.batch_steps, cfg.session.listen)
@@ -253,7 +271,7 @@ class LearnerService:
                         updates_this_run += 1
                 now = time.monotonic()
                 if now >= next_stats:
-                    member.publish_stats(self.version, self.stats_values(member, now - last_stats_t, prev))
+                    self._publish(member, self.stats_values(member, now - last_stats_t, prev))
                     last_stats_t, prev, next_stats = now, dict(self.counters), now + cfg.stats_every_s
                 if now >= next_ckpt:
                     self.checkpoint()
