@@ -155,17 +155,20 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
 def cmd_router(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
-    import time
+    import signal
+    import threading
 
     from protocol.session import SessionConfig, open_session
 
     cfg = SessionConfig(mode="router", listen=args.listen or [DEFAULT_ENDPOINT], connect=args.connect or [],
                         config_file=args.zenoh_config)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with open_session(cfg):
         print(f"zenoh router listening on {', '.join(cfg.listen)}; Ctrl-C to stop", flush=True)
         try:
-            while True:
-                time.sleep(1.0)
+            while not stop.wait(1.0):
+                pass
         except KeyboardInterrupt:
             pass
     return 0

@@ -105,3 +105,24 @@ def test_scale_changes_a_running_fleet_while_the_learner_trains(tmp_path):
         kill_group(fleet)
     assert code == 0, log.read_text()[-3000:]
     assert "students: 3" in log.read_text()
+
+
+def test_fleet_through_a_router_learner_and_actor_connect_to_it(tmp_path):
+    run, port = "routed", free_port()
+    log = tmp_path / "routed.log"
+    router = tadpo("router", "--listen", endpoint(port), log=log)
+    learner = tadpo("learner", "--run", run, "--env", ENV, "--algo", "trivial", "--batch-steps", "128",
+                    "--listen", "tcp/127.0.0.1:0", "--connect", endpoint(port),
+                    "--checkpoint-dir", str(tmp_path / "ckpt"), log=log)
+    actor = tadpo("actor", "--run", run, "--env", ENV, "--num-envs", "2", "--chunk-steps", "32",
+                  "--connect", endpoint(port), log=log)
+    watcher = Watcher(run, port)  # the watcher, too, only knows the router
+    try:
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= 3 and watcher.actor("student-0").get("version", 0)
+                     >= 1, 90, "training through the router")
+    finally:
+        watcher.close()
+        codes = [stop(p) for p in (actor, learner, router)]
+        for p in (actor, learner, router):
+            kill_group(p)
+    assert codes == [0, 0, 0], log.read_text()[-3000:]
