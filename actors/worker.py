@@ -48,6 +48,13 @@ class _Rates:
         return r
 
 
+def student_reward(info: dict, reward: float) -> float:
+    """Teacher chunks carry the STUDENT's reward: sim reports both views' rewards in info["reward_by_view"]; other
+    envs have one reward."""
+    by_view = info.get("reward_by_view")
+    return float(by_view["student"]) if isinstance(by_view, dict) and "student" in by_view else float(reward)
+
+
 def episode_message(cfg: ActorConfig, ep: EpisodeEnd, version: int) -> bytes:
     info = ep.info.get("episode", {}) if isinstance(ep.info.get("episode"), dict) else {}
     metrics = {k: float(v) for k, v in info.items() if isinstance(v, int | float) and not isinstance(v, bool)}
@@ -188,7 +195,7 @@ def _teacher_loop(cfg, member, envs, pub, ep_pub, teacher: Teacher) -> int:
         action = (mean + std * rng.standard_normal(mean.shape)).astype(np.float32)
         logp = gaussian_log_prob(torch.from_numpy(action), torch.from_numpy(mean), torch.from_numpy(std)).numpy()
         res = envs.step(np.clip(action, envs.action_space.low, envs.action_space.high))
-        rewards = np.array([info.get("student_reward", r) for info, r in zip(res.infos, res.rewards)], np.float32)
+        rewards = np.array([student_reward(info, r) for info, r in zip(res.infos, res.rewards)], np.float32)
         buf.add(student_obs, action, logp, mean, std, rewards)
         for ep in res.episodes:
             boot = 0.0 if ep.terminated else bootstrap(res.final_obs[ep.index])
