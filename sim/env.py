@@ -259,8 +259,10 @@ class OffRoadEnv(gym.Env):
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
-        a = np.clip(np.asarray(action, dtype=np.float32).reshape(2), -1.0, 1.0)
-        a = np.nan_to_num(a, nan=0.0)
+        a = np.asarray(action, dtype=np.float32).reshape(2)
+        if not np.isfinite(a).all():
+            a = np.nan_to_num(a, nan=0.0)
+        a = np.minimum(np.maximum(a, -1.0), 1.0)
         prev_xy = self._xy
         self._apply_action(a)
         collided, dv = self._physics()
@@ -378,7 +380,7 @@ class OffRoadEnv(gym.Env):
         vb = self._R.T @ self._qvel[0:3]
         p = np.array([vb[0] / 10, vb[1] / 10, vb[2] / 10, self._qvel[5], self._roll, self._pitch,
                       self._prev_action[0], self._prev_action[1]], dtype=np.float32)
-        return np.clip(p, -10.0, 10.0)
+        return np.minimum(np.maximum(p, -10.0), 10.0)
 
     # ------------------------------------------------------------------------------------------------ extras
 

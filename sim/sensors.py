@@ -18,6 +18,10 @@ import numpy as np
 
 from sim.config import ObsConfig
 
+# The sensor images are tiny: OpenCV's worker threads only add synchronisation (and contend with the other actors on
+# a shared core). This sets OpenCV's process-wide thread count.
+cv2.setNumThreads(1)
+
 
 def map_gains(elevation_range_m: float, obstacle_range_m: float) -> np.ndarray:
     """Per-channel scale from metres (elevation, obstacle height) and friction to uint8 levels."""
@@ -46,9 +50,8 @@ class MapSensor:
                       [-c * k, -sn * k, (y + self.s * (sn * rc + c * cc)) / self.res]], dtype=np.float64)
         out = cv2.warpAffine(scaled_maps, m, (self.px, self.px), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=self.border)
-        out[:, :, 0] += 127.5 - z * self.g0
-        np.clip(out, 0.0, 255.0, out=out)
-        return np.ascontiguousarray(out.astype(np.uint8).transpose(2, 0, 1))
+        q = cv2.add(out, (127.5 - z * self.g0, 0.0, 0.0, 0.0), dtype=cv2.CV_8U)  # saturating to 0..255
+        return np.ascontiguousarray(q.transpose(2, 0, 1))
 
 
 class DepthSensor:
@@ -84,7 +87,7 @@ class DepthSensor:
         surf -= z
         surf *= self.inv_dist_col
         slope = np.maximum.accumulate(surf, axis=0).T + self.col_offset[:, None]  # [W, K]
-        t = np.tan(np.clip(self.elev + pitch, -1.4, 1.4)) + self.col_offset  # [H, W]
+        t = np.tan(self.elev + max(-0.7, min(0.7, pitch))) + self.col_offset  # [H, W]; |elev| < 0.8 rad
         first = np.searchsorted(slope.ravel(), t.ravel()) - self.col_base  # [H * W] sample index of the first hit
         depth = self.dist_ext[np.minimum(first, self.dist.size)]
         return (depth * (255.0 / self.max)).astype(np.uint8).reshape(1, self.h, self.w)

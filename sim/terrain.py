@@ -77,12 +77,11 @@ class Terrain:
         out = top * (1 - ty) + bot * ty
         return float(out) if out.ndim == 0 else out
 
-    def friction_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Nearest-sample friction at world (x, y) arrays."""
-        n = self.friction.shape[0]
-        ix = np.clip(np.rint(np.asarray(x) / self.cell_m), 0, n - 1).astype(np.int64)
-        iy = np.clip(np.rint(np.asarray(y) / self.cell_m), 0, n - 1).astype(np.int64)
-        return self.friction[iy, ix]
+    def friction_at(self, x, y) -> np.ndarray:
+        """Nearest-sample friction at world (x, y) sequences (a handful of points: plain Python is fastest)."""
+        n1, c, f = self.friction.shape[0] - 1, self.cell_m, self.friction
+        return np.array([f[min(n1, max(0, int(yy / c + 0.5))), min(n1, max(0, int(xx / c + 0.5)))]
+                         for xx, yy in zip(x, y)], dtype=np.float32)
 
     def rasters(self) -> tuple[np.ndarray, np.ndarray]:
         """(maps float32 [R, R, 3]: ground elevation, obstacle height above ground, friction;
