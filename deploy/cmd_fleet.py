@@ -222,6 +222,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--teacher-env", help="env id of the teacher actors (default: --env with -student -> -teacher)")
     p.add_argument("--duration", type=float, default=0.0, help="stop the fleet after this many seconds (0: never)")
     p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help=f"learner endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--hang-timeout", type=float, default=60.0,
+                   help="a process whose stats stop for this many seconds is killed and restarted (default 60)")
     p.add_argument("--max-restarts", type=int, default=5,
                    help="a process that dies this many times within 5 minutes is given up on (default 5)")
     p.set_defaults(func=cmd_run)

@@ -15,9 +15,13 @@ import logging
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
+import zenoh
+
+from protocol import keys
 from protocol.member import FleetMember
 from protocol.session import member_config
 
@@ -91,6 +95,39 @@ class Supervisor:
         self.t0 = time.monotonic()
         self.env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
         self._resume_learner = bool(args.resume)
+        self._seen_lock = threading.Lock()
+        self._last_seen: dict[str, float] = {}  # child name -> monotonic time of its last stats message
+
+    # --- liveness ---------------------------------------------------------------------------------------------
+    def on_stats(self, sample: zenoh.Sample) -> None:
+        """Zenoh thread: note when each child last reported."""
+        try:
+            _, _, rest = keys.parse(str(sample.key_expr))
+        except ValueError:
+            return
+        if len(rest) == 2:
+            name = "learner" if rest[0] == "learner" else rest[1]
+            with self._seen_lock:
+                self._last_seen[name] = time.monotonic()
+
+    def check_silent(self) -> None:
+        """A child that reported once and then went silent for --hang-timeout s is hung: kill it (it restarts)."""
+        now = time.monotonic()
+        for child in self.children.values():
+            proc = child.proc
+            if proc is None or proc.returncode is not None:
+                continue
+            with self._seen_lock:
+                seen = self._last_seen.get(child.name)
+            if seen is not None and now - seen > self.args.hang_timeout:
+                print(f"[supervisor] {child.name} silent for {now - seen:.0f} s (no stats; hung?): killing it",
+                      flush=True)
+                with self._seen_lock:
+                    self._last_seen.pop(child.name, None)
+                try:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
 
     # --- children ---------------------------------------------------------------------------------------------
     def _add(self, child: Child) -> None:
@@ -141,6 +178,8 @@ class Supervisor:
         backoff = 1.0
         while child.wanted and not self.stopping.is_set():
             started = time.monotonic()
+            with self._seen_lock:
+                self._last_seen.pop(child.name, None)
             child.proc = await asyncio.create_subprocess_exec(
                 *child.argv_for(child.restarts), stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
                 env=self.env, start_new_session=True,
@@ -212,6 +251,8 @@ class Supervisor:
         member = FleetMember(member_config(args.endpoint), args.run, "supervisor", "0",
                              control_targets=("supervisor",), handle_signals=False)
         member.__enter__()
+        stats_sub = member.session.declare_subscriber(keys.stats_all(args.run), self.on_stats)
+        member.on_close(stats_sub.undeclare)
         try:
             # the member queue is filled on Zenoh's threads; poll it from the loop
             self.add_learner()
@@ -244,6 +285,7 @@ class Supervisor:
                     break
                 if time.monotonic() >= next_stats:
                     next_stats = time.monotonic() + 1.0
+                    self.check_silent()
                     member.publish_stats(0, {
                         "students": self.count("student"), "teachers": self.count("teacher"),
                         "restarts": sum(c.restarts for c in self.children.values()),

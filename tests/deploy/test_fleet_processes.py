@@ -67,27 +67,33 @@ def test_learner_and_two_actors_exchange_chunks_and_weights_and_a_late_joiner_ge
     assert (tmp_path / "ckpt" / "latest.pt").is_file()
 
 
-def test_supervisor_restarts_a_sigkilled_actor_while_the_learner_keeps_training(tmp_path, procs):
+def test_supervisor_restarts_a_sigkilled_and_a_hung_actor_while_the_learner_keeps_training(tmp_path, procs):
     run, port = "restart", free_port()
     log = tmp_path / "run.log"
     procs.append(tadpo("run", "--run", run, "--env", ENV, "--algo", "trivial", "--students", "2",
                        "--batch-steps", "128", "--num-envs", "2", "--chunk-steps", "32", "--endpoint", endpoint(port),
-                       "--checkpoint-dir", str(tmp_path / "ckpt"), log=log))
+                       "--checkpoint-dir", str(tmp_path / "ckpt"), "--hang-timeout", "4", log=log))
     watcher = Watcher(run, port)
     try:
         watcher.wait(lambda: watcher.learner().get("version", 0) >= 3
-                     and watcher.actor("student-0").get("pid"), 120, "fleet up")
+                     and watcher.actor("student-0").get("pid") and watcher.actor("student-1").get("pid"), 120,
+                     "fleet up")
         victim = int(watcher.actor("student-0")["pid"])
         v_kill = watcher.learner()["version"]
         os.kill(victim, signal.SIGKILL)
         watcher.wait(lambda: watcher.actor("student-0").get("pid", victim) != victim, 60, "student-0 restarted")
         watcher.wait(lambda: watcher.learner().get("version", 0) >= v_kill + 5, 60, "learner version increasing")
         watcher.wait(lambda: "student/student-0" in watcher.alive, 10, "restarted actor's liveliness token")
+        # a hung actor (SIGSTOP: alive, silent) is named, killed and restarted
+        hung = int(watcher.actor("student-1")["pid"])
+        os.kill(hung, signal.SIGSTOP)
+        watcher.wait(lambda: watcher.actor("student-1").get("pid", hung) != hung, 60, "hung student-1 replaced")
     finally:
         watcher.close()
     assert stop(procs[0], timeout=60) == 0
     text = log.read_text()
     assert "student-0 exited with code -9; restarting" in text, text[-3000:]
+    assert "student-1 silent for" in text
     assert "fleet stopped" in text
 
 
