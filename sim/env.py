@@ -43,24 +43,45 @@ def split_tasks(split: str, categories: tuple[str, ...], cfg: WorldConfig) -> li
 
 
 class _World:
-    """A task's compiled model, data and sensors (built once per task and kept)."""
+    """A task's compiled model, rasters and sensors: built once per process and shared by its envs.
+
+    Sharing the MjModel is safe because every env writes the per-step model fields it uses (tyre friction, the hull
+    gate) right before its own substeps; step the envs of one process from one thread at a time.
+    """
 
     def __init__(self, task: Task, cfg: WorldConfig, terrain: Terrain | None = None):
         self.task = task
         self.terrain: Terrain = terrain if terrain is not None else task.terrain()
         self.car: CarModel = build_model(self.terrain, cfg.vehicle, cfg.sim)
-        self.data = mujoco.MjData(self.car.model)
-        self.maps, self.surface = self.terrain.rasters()
+        maps, self.surface = self.terrain.rasters()
+        self.terrain._rasters = None  # the scaled copy below is what the sensors use; pictures re-derive
         res = self.terrain.raster_m_per_px
         o = cfg.obs
         border = float(self.terrain.heights.min()) - 10.0
         gains = map_gains(o.elevation_range_m, o.obstacle_range_m)
-        self.scaled_maps = np.ascontiguousarray(self.maps * gains)
+        self.scaled_maps = np.ascontiguousarray(maps * gains)
+        del maps
         self.map_sensors = {
             "student": MapSensor(o.student_map_px, o.student_map_m_per_px, o.map_forward_frac, res, gains, border),
             "teacher": MapSensor(o.teacher_map_px, o.teacher_map_m_per_px, o.map_forward_frac, res, gains, border),
         }
         self.depth = DepthSensor(o, res, self.terrain.raster_px)
+
+
+_WORLDS: OrderedDict = OrderedDict()  # process-wide LRU of shared worlds
+MAX_SHARED_WORLDS = 64  # about 8 MB each (rasters 4 MB, model, data)
+
+
+def shared_world(task: Task, cfg: WorldConfig, terrain: Terrain | None = None) -> _World:
+    key = (task.id, task.checksum, cfg.terrain, cfg.vehicle, cfg.sim, cfg.obs, id(terrain) if terrain else None)
+    w = _WORLDS.get(key)
+    if w is None:
+        w = _WORLDS[key] = _World(task, cfg, terrain)
+        while len(_WORLDS) > MAX_SHARED_WORLDS:
+            _WORLDS.popitem(last=False)
+    else:
+        _WORLDS.move_to_end(key)
+    return w
 
 
 class OffRoadEnv(gym.Env):
@@ -70,7 +91,7 @@ class OffRoadEnv(gym.Env):
 
     def __init__(self, category: str = "obstacles", view: str = "student", split: str = "train",
                  tasks_dir: str | None = None, config: dict | WorldConfig | None = None,
-                 tasks: list[Task] | None = None, render_mode: str | None = None, max_cached_worlds: int = 64,
+                 tasks: list[Task] | None = None, render_mode: str | None = None, max_cached_worlds: int = 16,
                  terrains: dict[str, Terrain] | None = None):
         if category != "mixed" and category not in CATEGORIES:
             raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES} or 'mixed'")
@@ -90,7 +111,7 @@ class OffRoadEnv(gym.Env):
         if not self.tasks:
             raise ValueError(f"no tasks for category {category!r} in split {split!r}")
         self._terrains = dict(terrains or {})  # task id -> hand-made terrain (scenarios and tests)
-        self._worlds: OrderedDict[str, _World] = OrderedDict()
+        self._datas: OrderedDict[int, tuple[_World, mujoco.MjData]] = OrderedDict()
         self._max_worlds = max_cached_worlds
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = self.observation_space_for(view)
@@ -114,15 +135,19 @@ class OffRoadEnv(gym.Env):
     # ------------------------------------------------------------------------------------------------ episode
 
     def _world_for(self, task: Task) -> _World:
-        w = self._worlds.get(task.id)
-        if w is None:
-            w = _World(task, self.cfg, self._terrains.get(task.id))
-            self._worlds[task.id] = w
-            if len(self._worlds) > self._max_worlds:
-                self._worlds.popitem(last=False)
+        return shared_world(task, self.cfg, self._terrains.get(task.id))
+
+    def _data_for(self, world: _World) -> mujoco.MjData:
+        """This env's MjData for a world (kept for the most recent tasks)."""
+        key = id(world.car.model)
+        d = self._datas.get(key)
+        if d is None or d[0] is not world:
+            d = self._datas[key] = (world, mujoco.MjData(world.car.model))
+            if len(self._datas) > self._max_worlds:
+                self._datas.popitem(last=False)
         else:
-            self._worlds.move_to_end(task.id)
-        return w
+            self._datas.move_to_end(key)
+        return d[1]
 
     def _pick_task(self, options: dict | None) -> Task:
         choice = (options or {}).get("task")
@@ -140,7 +165,10 @@ class OffRoadEnv(gym.Env):
         task = self._pick_task(options)
         self.task = task
         w = self.world = self._world_for(task)
-        m, d = w.car.model, w.data
+        m = w.car.model
+        d = self.data = self._data_for(w)
+        m.geom_conaffinity[w.car.terrain_geom] = 6
+        m.geom_friction[w.car.tyre_geoms, 0] = self.cfg.terrain.ground_mu
         place_car(w.car, d, w.terrain, task.start[0], task.start[1], task.start[2], self.cfg.vehicle)
         self._qpos, self._qvel, self._qacc, self._xmat = d.qpos, d.qvel, d.qacc, d.xmat
         self._sens = d.sensordata
@@ -186,7 +214,7 @@ class OffRoadEnv(gym.Env):
 
     def _apply_action(self, a: np.ndarray) -> None:
         w, v = self.world, self.cfg.vehicle
-        d = w.data
+        d = self.data
         vx = float(self._R[:, 0] @ self._qvel[0:3])  # forward speed
         thr = float(a[0])
         if thr >= 0.0:
@@ -240,7 +268,7 @@ class OffRoadEnv(gym.Env):
     def _physics(self) -> tuple[bool, float]:
         """Run the substeps; (hull touched an obstacle, chassis delta-v from contacts in m/s)."""
         w = self.world
-        m, d, car = w.car.model, w.data, w.car
+        m, d, car = w.car.model, self.data, w.car
         qacc, sens, adr = self._qacc, self._sens, car.hull_touch_adr
         dt = m.opt.timestep
         collided, dv = False, 0.0

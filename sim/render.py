@@ -99,16 +99,15 @@ def episode_frame(env, window_m: float = 70.0, px: int = 360) -> np.ndarray:
     w = env.world
     if getattr(w, "_render_base", None) is None:
         w._render_base = draw_task(terrain_image(w.terrain, 1600), env.task, w.terrain.size_m)
-        w._render_path = []
     base = w._render_base
     s = env.car_state
-    if s["t"] == 0:
-        w._render_path = []
-    w._render_path = (w._render_path + [(s["x"], s["y"])])[-2000:]
+    if s["t"] == 0 or getattr(env, "_render_path", None) is None:
+        env._render_path = []
+    env._render_path = (env._render_path + [(s["x"], s["y"])])[-2000:]
     to = TopDown(w.terrain.size_m, base.shape[0])
     img = base.copy()
-    if len(w._render_path) > 1:
-        cv2.polylines(img, [to.poly(w._render_path)], False, (0, 140, 255), 2, cv2.LINE_AA)
+    if len(env._render_path) > 1:
+        cv2.polylines(img, [to.poly(env._render_path)], False, (0, 140, 255), 2, cv2.LINE_AA)
     c, sn = math.cos(s["yaw"]), math.sin(s["yaw"])
     body = [(2.35, 1.0), (2.35, -1.0), (-2.35, -1.0), (-2.35, 1.0)]
     car = [(s["x"] + c * u - sn * v, s["y"] + sn * u + c * v) for u, v in body]

@@ -121,6 +121,7 @@ def world_xml(terrain: Terrain, vcfg: VehicleConfig, scfg: SimConfig) -> str:
     return f"""<mujoco model="tadpo_offroad">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{scfg.timestep}" integrator="implicitfast"/>
+  <size memory="3M"/>
   <visual><global offwidth="640" offheight="480"/></visual>
   <asset>
     <hfield name="terrain" nrow="{n}" ncol="{n}" size="{half} {half} {relief} 2"/>

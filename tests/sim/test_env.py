@@ -139,8 +139,8 @@ def test_actions_are_clipped():
     env = OffRoadEnv("obstacles", "student", split="test")
     env.reset(seed=0)
     env.step(np.array([50.0, -7.0]))
-    assert env.world.data.ctrl[1] == pytest.approx(1.0)
-    assert env.world.data.ctrl[0] == pytest.approx(-env.cfg.vehicle.max_steer_rad)
+    assert env.data.ctrl[1] == pytest.approx(1.0)
+    assert env.data.ctrl[0] == pytest.approx(-env.cfg.vehicle.max_steer_rad)
 
 
 def test_tasks_dir(tmp_path):

@@ -11,7 +11,7 @@ from sim.scenarios import cliff_heights, drive, scenario_env
 
 def test_rests_on_its_suspension(flat_env):
     drive(flat_env, [0, 0], 20)
-    d = flat_env.world.data
+    d = flat_env.data
     travel = [float(d.joint(f"susp_{w}").qpos[0]) for w in ("fl", "fr", "rl", "rr")]
     assert all(abs(t) < 0.05 for t in travel)  # preloaded springs rest near zero travel, inside +-0.15 m
     s = flat_env.car_state
@@ -58,7 +58,7 @@ def test_loses_traction_on_sand():
         env = scenario_env([(40.0, 100.0), (160.0, 100.0)], friction=np.full((n, n), mu, np.float32))
         env.reset(seed=0)
         drive(env, [1.0, 0.0], 15)
-        d = env.world.data
+        d = env.data
         wheel_v = np.mean([d.joint(f"spin_{w}").qvel[0] for w in ("fl", "fr", "rl", "rr")]) * cfg.vehicle.wheel_radius_m
         v = env.car_state["vx"]
         return (wheel_v - v) / max(v, 0.1), v
@@ -84,7 +84,7 @@ def test_heightfield_matches_the_terrain_heights():
     env = scenario_env([(40.0, 100.0), (160.0, 100.0)], heights=cliff_heights() + 0.5 * np.sin(
         np.arange(256)[None, :] * 0.8 / 7.0).astype(np.float32))
     env.reset(seed=0)
-    m, d = env.world.car.model, env.world.data
+    m, d = env.world.car.model, env.data
     rng = np.random.default_rng(0)
     geomgroup = np.array([1, 0, 0, 0, 0, 0], np.uint8)  # group 0: terrain (car geoms are group 0 too: aim away)
     for x, y in rng.uniform(10, 190, size=(20, 2)):
