@@ -5,8 +5,11 @@ The trivial update keeps these fast; the algorithms are tested in tests/learner.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import msgpack
@@ -55,6 +58,14 @@ def test_learner_and_two_actors_exchange_chunks_and_weights_and_a_late_joiner_ge
         lr = watcher.learner()
         assert lr["student_chunks"] >= 4 and lr["rejects"] == 0 and lr["trained_steps"] >= 4 * 128
         assert watcher.alive >= {"learner/0", "student/student-0", "student/student-1"}
+
+        # `tadpo monitor --json` sees the same fleet from its own session
+        out = subprocess.run([sys.executable, "-m", "deploy.cli", "monitor", "--run", run, "--connect", endpoint(port),
+                              "--json", "--count", "2"], capture_output=True, text=True, timeout=60, check=True)
+        snap = json.loads(out.stdout.strip().splitlines()[-1])
+        assert snap["alive"] == {"learner": 1, "student": 2}
+        assert snap["learner"]["version"] >= 4 and set(snap["actors"]) == {"student-0", "student-1"}
+        assert all(a["env_steps_s"] > 0 and a["lag"] >= 0 for a in snap["actors"].values())
 
         v_join = watcher.learner()["version"]
         procs.append(tadpo(*actor_args(run, port, "student-late", "--seed", "9"), log=log))
