@@ -266,9 +266,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="A short `tadpo run` with a monitor, then a summary of versions, episodes, "
                                    "throughput and rejects.")
     p.add_argument("--env", help="env id (default: the off-road world when present, else Pendulum-v1)")
-    p.add_argument("--algo", choices=ALGOS, default="ppo")
+    p.add_argument("--algo", choices=ALGOS, help="default: tadpo with an MPPI teacher on the off-road world, "
+                                                  "ppo on a Gymnasium task")
     p.add_argument("--students", type=int, default=2)
-    p.add_argument("--teachers", type=int, default=0)
+    p.add_argument("--teachers", type=int, help="MPPI teacher actors (default 1 with tadpo, else 0)")
     p.add_argument("--duration", type=float, default=60.0, help="seconds of training (default 60)")
     p.add_argument("--run", default="demo")
     p.add_argument("--log-level", default="WARNING")

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from deploy.monitor import FleetView
+from deploy.monitor import FleetView, fmt
 from protocol import keys
 from protocol.session import member_config, open_session
 
@@ -30,21 +30,48 @@ def default_env() -> str:
     return OFFROAD_ENV if OFFROAD_ENV in gym.registry else FALLBACK_ENV
 
 
+def planner_teacher_available() -> bool:
+    try:
+        from teacher.teachers import make_planner_teacher  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def demo_plan(args: argparse.Namespace) -> tuple[str, str, int, list[str]]:
+    """(env, algo, teachers, extra run flags): TADPO with an MPPI teacher on the off-road world when both exist."""
+    env = args.env or default_env()
+    teachers = args.teachers
+    algo = args.algo
+    extra: list[str] = []
+    if algo is None:
+        algo = "tadpo" if env == OFFROAD_ENV and planner_teacher_available() else "ppo"
+    if algo == "tadpo" and teachers is None:
+        teachers = 1
+    teachers = teachers or 0
+    if teachers:
+        extra += ["--teacher", "mppi"]
+    if algo in ("tadpo", "ppo", "ppo-bc"):
+        extra += ["--set", "n_epochs=4"]  # a short demo: fewer passes per batch, more versions to watch
+    return env, algo, teachers, extra
+
+
 def _mean(xs: list[float]) -> float | None:
     return sum(xs) / len(xs) if xs else None
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    env = args.env or default_env()
+    env, algo, teachers, extra = demo_plan(args)
     run_dir = Path("runs") / args.run
     run_dir.mkdir(parents=True, exist_ok=True)
     log_path = run_dir / "fleet.log"
     batch = "1024" if env == FALLBACK_ENV else "512"
-    cmd = [sys.executable, "-m", "deploy.cli", "run", "--run", args.run, "--env", env, "--algo", args.algo,
-           "--students", str(args.students), "--teachers", str(args.teachers), "--duration", str(args.duration),
+    cmd = [sys.executable, "-m", "deploy.cli", "run", "--run", args.run, "--env", env, "--algo", algo,
+           "--students", str(args.students), "--teachers", str(teachers), "--duration", str(args.duration),
            "--batch-steps", batch, "--num-envs", "4", "--chunk-steps", "64", "--checkpoint-dir", str(run_dir),
-           "--log-level", "INFO"]
-    print(f"tadpo demo: {args.students} student actors + learner ({args.algo}) on {env} for {args.duration:.0f} s")
+           "--log-level", "INFO", *extra]
+    who = f"{args.students} student actors" + (f" + {teachers} MPPI teacher actors" if teachers else "")
+    print(f"tadpo demo: {who} + learner ({algo}) on {env} for {args.duration:.0f} s")
     print(f"  fleet log: {log_path}   watch live from another shell: tadpo monitor --run {args.run}")
     view = FleetView()
     first_returns: list[float] = []
@@ -89,5 +116,12 @@ def run_demo(args: argparse.Namespace) -> int:
         print(f"  episodes {eps.get('total', 0)}: mean return of the first 20 {first:.1f} -> last 50 {last:.1f}")
     if eps.get("sr") is not None:
         print(f"  success rate (last 50 episodes): {eps['sr']:.2f}")
+    teach = snap["episodes"].get("teacher")
+    if teach:
+        print(f"  teacher episodes {teach['total']}: sr {fmt(teach['sr'])}, teacher transitions in the buffer "
+              f"{lr.get('teacher_buffer', 0):.0f}")
+    tadpo_metrics = {k: v for k, v in lr.items() if k.startswith("tadpo/")}
+    if tadpo_metrics:
+        print("  " + "  ".join(f"{k} {v:.3g}" for k, v in sorted(tadpo_metrics.items())))
     print(f"  checkpoint: {run_dir / 'latest.pt'}")
     return code

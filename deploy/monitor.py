@@ -96,7 +96,7 @@ class FleetView:
                     "bad_messages": self.bad_messages}
 
 
-def _fmt(x: Any, spec: str = ".3g") -> str:
+def fmt(x: Any, spec: str = ".3g") -> str:
     if x is None:
         return "-"
     if isinstance(x, float):
@@ -111,16 +111,16 @@ def render(snap: dict[str, Any], run: str) -> str:
     lr = snap["learner"]
     if lr:
         lines.append("")
-        lines.append(f"learner  iteration {int(lr['version'])}  samples/s {_fmt(lr.get('samples_s'), '.0f')}  "
-                     f"received/s {_fmt(lr.get('received_steps_s'), '.0f')}  pending {_fmt(lr.get('pending_steps'))}"
-                     f"  teacher buffer {_fmt(lr.get('teacher_buffer'))}")
-        lines.append(f"         dropped stale {_fmt(lr.get('dropped_stale'))}  rejects {_fmt(lr.get('rejects'))}  "
-                     f"version diff min/avg/max {_fmt(lr.get('version_diff_min'))}/"
-                     f"{_fmt(lr.get('version_diff_avg'))}/{_fmt(lr.get('version_diff_max'))}  "
-                     f"update errors {_fmt(lr.get('update_errors'))}  rss {_fmt(lr.get('rss_mb'), '.0f')} MB")
+        lines.append(f"learner  iteration {int(lr['version'])}  samples/s {fmt(lr.get('samples_s'), '.0f')}  "
+                     f"received/s {fmt(lr.get('received_steps_s'), '.0f')}  pending {fmt(lr.get('pending_steps'))}"
+                     f"  teacher buffer {fmt(lr.get('teacher_buffer'))}")
+        lines.append(f"         dropped stale {fmt(lr.get('dropped_stale'))}  rejects {fmt(lr.get('rejects'))}  "
+                     f"version diff min/avg/max {fmt(lr.get('version_diff_min'))}/"
+                     f"{fmt(lr.get('version_diff_avg'))}/{fmt(lr.get('version_diff_max'))}  "
+                     f"update errors {fmt(lr.get('update_errors'))}  rss {fmt(lr.get('rss_mb'), '.0f')} MB")
         losses = {k: v for k, v in lr.items() if k.startswith(("losses/", "tadpo/", "hparams/"))}
         if losses:
-            items = [f"{k} {_fmt(v)}" for k, v in sorted(losses.items())]
+            items = [f"{k} {fmt(v)}" for k, v in sorted(losses.items())]
             for i in range(0, len(items), 4):
                 lines.append("         " + "  ".join(items[i:i + 4]))
     if snap["actors"]:
@@ -128,10 +128,10 @@ def render(snap: dict[str, Any], run: str) -> str:
         for pid, a in snap["actors"].items():
             stale = "  (silent)" if a["stale"] else ""
             lines.append(f"{pid:<14}{a['role']:<9}{a['env_steps_s']:>9.0f}{a['version']:>9}"
-                         f"{_fmt(a['lag']):>5}{a['episodes']:>10}{stale}")
+                         f"{fmt(a['lag']):>5}{a['episodes']:>10}{stale}")
     for role, e in snap["episodes"].items():
         lines.append(f"episodes {role}: {e['total']} total; last {e['recent']}: mean return "
-                     f"{_fmt(e['mean_return'], '.2f')}  sr {_fmt(e['sr'], '.2f')}")
+                     f"{fmt(e['mean_return'], '.2f')}  sr {fmt(e['sr'], '.2f')}")
     if snap["bad_messages"]:
         lines.append(f"undecodable stats/episode messages seen: {snap['bad_messages']}")
     return "\n".join(lines)
