@@ -89,7 +89,7 @@ def task_png(task: Task, out_path: str | Path, path=None, px: int = 800, extra: 
     img = legend(draw_task(terrain_image(terrain, px), task, terrain.size_m, path=path), task, extra)
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out_path), img):
+    if not cv2.imwrite(str(out_path), img, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
         raise OSError(f"could not write {out_path}")
     return out_path
 
@@ -116,22 +116,22 @@ def episode_frame(env, window_m: float = 70.0, px: int = 360) -> np.ndarray:
     half = int(window_m / 2 * to.k)
     pad = cv2.copyMakeBorder(img, half, half, half, half, cv2.BORDER_CONSTANT, value=(0, 0, 0))
     crop = cv2.resize(pad[cy:cy + 2 * half, cx:cx + 2 * half], (px, px), interpolation=cv2.INTER_AREA)
-    depth = env.observe("student")["depth"][-1]
-    dimg = cv2.applyColorMap(255 - depth, cv2.COLORMAP_INFERNO)
+    obs = env.observe("student")
+    depth = obs["depth"][-1]
+    dimg = cv2.applyColorMap(255 - depth, cv2.COLORMAP_INFERNO)  # near is bright, nothing within range is black
     dimg = cv2.resize(dimg, (px, px * depth.shape[0] // depth.shape[1]), interpolation=cv2.INTER_NEAREST)
-    smap = env.observe("student")["map"][-3:]
-    mimg = cv2.resize(np.ascontiguousarray(smap.transpose(1, 2, 0)), (px // 2, px // 2),
-                      interpolation=cv2.INTER_NEAREST)
-    right = np.zeros((px, px, 3), np.uint8)
-    right[:dimg.shape[0]] = dimg
-    right[px - px // 2:, :px // 2] = mimg
+    mid = np.zeros((px, px, 3), np.uint8)
+    top = (px - dimg.shape[0]) // 2
+    mid[top:top + dimg.shape[0]] = dimg
+    smap = np.ascontiguousarray(obs["map"][-3:].transpose(1, 2, 0))  # newest frame: B elevation, G obstacles, R mu
+    mimg = cv2.resize(smap, (px, px), interpolation=cv2.INTER_NEAREST)
+    frame = np.concatenate([crop, mid, mimg], axis=1)
     text = f"t {s['t'] / 10:.1f} s  v {s['vx']:.1f} m/s  roll {math.degrees(s['roll']):.0f}  pitch " \
            f"{math.degrees(s['pitch']):.0f}"
-    frame = np.concatenate([crop, right], axis=1)
-    cv2.putText(frame, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-    cv2.putText(frame, "forward depth", (px + 8, dimg.shape[0] + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                (255, 255, 255), 1, cv2.LINE_AA)
-    cv2.putText(frame, "student map (elev, obst, mu)", (px + 8, px - px // 2 - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(frame, text, (8, 18), font, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(frame, "forward depth (student view)", (px + 8, 18), font, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(frame, "student map: elevation, obstacles, friction", (2 * px + 8, 18), font, 0.45,
                 (255, 255, 255), 1, cv2.LINE_AA)
     return frame
 
