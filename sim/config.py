@@ -85,6 +85,7 @@ class SimConfig:
 
     timestep: float = 0.01  # MuJoCo step (s); implicitfast
     substeps: int = 10  # physics steps per control step (10 Hz control)
+    gate_hull_terrain: bool = True  # skip hull-ground collision tests while the hull provably cannot touch ground
 
 
 @dataclass(frozen=True)

@@ -239,6 +239,9 @@ class OffRoadEnv(gym.Env):
         one control step, so every contact that would exist is still made.
         """
         w = self.world
+        if not self.cfg.sim.gate_hull_terrain:
+            w.car.model.geom_conaffinity[w.car.terrain_geom] = 6
+            return
         ter = w.terrain
         q, r = self._qpos, self._R
         hx, hy, hz = CHASSIS_HALF

@@ -4,8 +4,10 @@
     print(markdown_table([result]))
 
 A controller is any object with ``act(obs_dict) -> action`` (a bare callable is wrapped), an optional ``view``
-attribute ("student" by default: every method gets the same sparse waypoints) and an optional ``reset()`` called at
-each episode start. A policy must act with the MODE of its distribution; that is the policy loader's job.
+attribute ("student" by default: every method gets the same sparse waypoints), an optional ``reset()`` called at
+each episode start and an optional ``attach(env)`` called before it, which gives planners the world (``env.task``,
+``env.world.terrain``, ``env.car_state``). A policy must act with the MODE of its distribution; that is the policy
+loader's job.
 
 Metrics (thesis 5.4): sr = final position within r_accept of the goal; cp = 1 - min_t d(p_t, goal) / d(p_0, goal),
 clipped to [0, 1]; ms = path length / (tau * T); ti = controller seconds per control step (wall clock of ``act``).
@@ -46,6 +48,8 @@ def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0,
     """One episode of ``controller`` on ``task_id``; returns info["episode"] plus ti (and the path if asked)."""
     view = getattr(controller, "view", "student")
     obs, _ = env.reset(seed=seed, options={"task": task_id})
+    if hasattr(controller, "attach"):
+        controller.attach(env)  # planners: the world (env.world.terrain, env.task, env.car_state) before each episode
     if hasattr(controller, "reset"):
         controller.reset()
     act_s, steps, path = 0.0, 0, []

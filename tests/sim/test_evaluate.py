@@ -53,3 +53,26 @@ def test_policy_controller_resolves_through_load_controller(monkeypatch):
     monkeypatch.setitem(sys.modules, "policy", fake)
     ctrl, name = make_controller(argparse.Namespace(controller="policy", checkpoint="runs/a/latest.pt", config=None))
     assert ctrl == ("loaded", "runs/a/latest.pt") and "latest.pt" in name
+
+
+def test_planners_are_attached_to_the_env_before_each_episode():
+    class Planner:
+        view = "teacher"
+
+        def __init__(self):
+            self.seen = []
+
+        def attach(self, env):
+            self.env = env
+
+        def reset(self):
+            self.seen.append(self.env.task.id)
+
+        def act(self, obs):
+            assert obs["waypoints"].shape == (10,)  # it asked for the teacher view
+            return np.array([0.0, 0.0], np.float32)
+
+    p = Planner()
+    res = evaluate(p, "planner", split="test", categories=("hybrid",), max_tasks=2,
+                   config={"episode": {"stuck_s": 1.0}})
+    assert p.seen == ["hybrid-test-000", "hybrid-test-001"] and res["categories"]["hybrid"]["episodes"] == 2

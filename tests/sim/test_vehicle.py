@@ -93,3 +93,26 @@ def test_heightfield_matches_the_terrain_heights():
         dist = mujoco.mj_ray(m, d, np.array([x, y, 50.0]), np.array([0, 0, -1.0]), geomgroup, 1, -1,
                              np.zeros(1, np.int32))
         assert 50.0 - dist == pytest.approx(env.world.terrain.height_at(x, y), abs=0.05)
+
+
+@pytest.mark.parametrize("heights", ["cliff", "bumps"])
+def test_hull_ground_gating_changes_nothing(heights):
+    # the gate only skips collision tests that cannot produce a contact: trajectories must match the ungated ones
+    n = 256
+    if heights == "cliff":
+        h, route = cliff_heights(), [(60.0, 70.0), (110.0, 156.6)]
+    else:
+        x = np.arange(n) * 0.8
+        h = (0.9 * np.sin(x / 1.7)[None, :] * np.cos(x / 2.1)[:, None]).astype(np.float32)
+        route = [(40.0, 100.0), (160.0, 100.0)]
+    runs = []
+    for gate in (True, False):
+        env = scenario_env(route, heights=h, config={"sim": {"gate_hull_terrain": gate}})
+        env.reset(seed=0)
+        touched = 0
+        for i in range(80):
+            env.step_physics_only(np.array([1.0 if i < 30 else 0.0, 0.2], np.float32))
+            touched += env.data.sensordata[env.world.car.hull_touch_adr] > 0
+        runs.append((env.data.qpos.copy(), touched))
+    assert runs[0][1] > 0  # the hull did hit the ground in this scenario
+    assert np.array_equal(runs[0][0], runs[1][0])
