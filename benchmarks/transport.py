@@ -11,8 +11,9 @@ Everything runs on loopback in one invocation (about a minute). Helper processes
 3. weights: a WeightsBroadcaster in this process publishes a 4 MiB model every ``--weights-period`` seconds to 4
    spawned receivers that poll, decode and ``load_state_dict`` into a torch model; latency is the publisher's
    ``time`` field (stamped before encoding) to "loaded" on the receiver's clock (same host).
-4. late join: a spawned process repeatedly opens a session, declares a WeightsReceiver, waits for the latest weights
-   and loads them; late_join_ms is the median from opening the session to loaded.
+4. late join: while the 4 receivers still run, a spawned process repeatedly opens a session, declares a
+   WeightsReceiver, waits for the latest weights and loads them; late_join_ms is the median from opening the
+   session to loaded (the split is in ``weights``).
 5. memory: resident set size (psutil) of a weights receiver after its phase (torch + zenoh + the model) and of this
    process (the publishing side). The real `tadpo actor` / `tadpo learner` processes are measured instead once they
    exist (``--fleet-rss``), see the ``note`` field.
@@ -27,6 +28,7 @@ import multiprocessing as mp
 import os
 import platform
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -275,7 +277,7 @@ def _load(model, msg) -> None:
     model.load_state_dict({k: torch.from_numpy(v) for k, v in msg["params"].items()})
 
 
-def _weights_receiver(endpoint: str, conn, stop_version: int) -> None:
+def _weights_receiver(endpoint: str, conn) -> None:
     import warnings
 
     import torch
@@ -291,7 +293,7 @@ def _weights_receiver(endpoint: str, conn, stop_version: int) -> None:
         receiver = WeightsReceiver(session, RUN)
         conn.send("ready")
         deadline = time.monotonic() + 300
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not conn.poll():  # runs until told to stop
             msg = receiver.poll()
             if msg is None:
                 time.sleep(0.0005)
@@ -299,8 +301,6 @@ def _weights_receiver(endpoint: str, conn, stop_version: int) -> None:
             _load(model, msg)
             latencies.append((time.time() - msg["time"]) * 1e3)
             versions.append(msg["version"])
-            if msg["version"] >= stop_version:
-                break
         receiver.close()
     conn.send({"latencies_ms": latencies, "versions": versions, "rss_mb": _rss_mb(),
                "rejects": receiver.rejects.total})
@@ -356,7 +356,7 @@ def bench_weights(receivers: int, versions: int, period: float, late_joins: int,
         pipes, procs = [], []
         for _ in range(receivers):
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_weights_receiver, args=(endpoint, child, versions), daemon=True)
+            proc = ctx.Process(target=_weights_receiver, args=(endpoint, child), daemon=True)
             proc.start()
             pipes.append(parent)
             procs.append(proc)
@@ -370,13 +370,24 @@ def bench_weights(receivers: int, versions: int, period: float, late_joins: int,
             broadcaster.publish(weights(version))
             publish_ms.append((time.perf_counter() - t0) * 1e3)
             time.sleep(period)
+        time.sleep(0.5)  # the last version lands
+        # a new actor joins the running fleet (the 4 receivers are still up)
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_late_joiner, args=(endpoint, child, late_joins), daemon=True)
+        proc.start()
+        assert parent.poll(120), "late joiner did not report"
+        joins = parent.recv()
+        proc.join(timeout=20)
+        assert all(j["version"] == versions for j in joins), f"late joiner got a stale version: {joins}"
         reports = []
+        for p in pipes:
+            p.send("stop")
         for p in pipes:
             assert p.poll(60), "a weights receiver did not report"
             reports.append(p.recv())
         for proc in procs:
             proc.join(timeout=20)
-        lat = sorted(x for r, in zip(reports) for x, v in zip(r["latencies_ms"], r["versions"]) if v >= 1)
+        lat = sorted(x for r in reports for x, v in zip(r["latencies_ms"], r["versions"]) if v >= 1)
         received = [len({v for v in r["versions"] if v >= 1}) for r in reports]
         out.update({
             "weights_p50_ms": round(float(np.percentile(lat, 50)), 2),
@@ -386,17 +397,10 @@ def bench_weights(receivers: int, versions: int, period: float, late_joins: int,
             "publish_p50_ms": round(statistics.median(publish_ms), 2), "publish_max_ms": round(max(publish_ms), 2),
             "receiver_rss_mb": [round(r["rss_mb"], 1) for r in reports],
             "rejects": sum(r["rejects"] for r in reports),
+            "late_join_ms": round(statistics.median(j["total_ms"] for j in joins), 2),
+            "late_join_declare_to_loaded_ms": round(statistics.median(j["declare_to_loaded_ms"] for j in joins), 2),
+            "late_join_open_ms": round(statistics.median(j["open_ms"] for j in joins), 2),
         })
-        parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_late_joiner, args=(endpoint, child, late_joins), daemon=True)
-        proc.start()
-        assert parent.poll(120), "late joiner did not report"
-        joins = parent.recv()
-        proc.join(timeout=20)
-        assert all(j["version"] == versions for j in joins), f"late joiner got a stale version: {joins}"
-        out["late_join_ms"] = round(statistics.median(j["total_ms"] for j in joins), 2)
-        out["late_join_declare_to_loaded_ms"] = round(statistics.median(j["declare_to_loaded_ms"] for j in joins), 2)
-        out["late_join_open_ms"] = round(statistics.median(j["open_ms"] for j in joins), 2)
         broadcaster.close()
     out["publisher_rss_mb"] = round(_rss_mb(), 1)
     return out
@@ -413,34 +417,42 @@ def _has_command(name: str) -> bool:
     return res.returncode == 0
 
 
-def fleet_rss(seconds: float) -> dict[str, Any] | None:
+def fleet_rss(seconds: float, endpoint: str) -> dict[str, Any] | None:
     """RSS of a real `tadpo actor` and `tadpo learner` after ``seconds`` of `tadpo run`; None until they exist."""
     if seconds <= 0 or not all(_has_command(c) for c in ("learner", "actor", "run")):
         return None
+    import tempfile
+
     import psutil
 
     exe = shutil.which("tadpo") or os.path.join(os.path.dirname(sys.executable), "tadpo")
-    proc = subprocess.Popen([exe, "run", "--students", "1", "--teachers", "0"], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    try:
-        time.sleep(seconds)
-        found: dict[str, float] = {}
-        for child in psutil.Process(proc.pid).children(recursive=True):
-            try:
-                cmd = " ".join(child.cmdline())
-                rss = child.memory_info().rss / MiB
-            except psutil.Error:
-                continue
-            for role in ("actor", "learner"):
-                if f" {role}" in cmd:
-                    found[role] = max(found.get(role, 0.0), rss)
-        return found if {"actor", "learner"} <= set(found) else None
-    finally:
-        proc.send_signal(2)
+    with tempfile.TemporaryDirectory(prefix="tadpo-bench-") as tmp:
+        cmd = [exe, "run", "--run", "bench-rss", "--students", "1", "--teachers", "0", "--algo", "ppo",
+               "--endpoint", endpoint, "--checkpoint-dir", tmp, "--duration", str(seconds + 30)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp)
         try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+            time.sleep(seconds)
+            found: dict[str, float] = {}
+            for child in psutil.Process(proc.pid).children(recursive=True):
+                try:
+                    argv = child.cmdline()
+                    rss = child.memory_info().rss / MiB
+                except psutil.Error:
+                    continue
+                for role in ("actor", "learner"):
+                    if role in argv:
+                        found[role] = max(found.get(role, 0.0), rss)
+            if {"actor", "learner"} <= set(found):
+                found["command"] = " ".join(["tadpo", *cmd[1:]]).replace(tmp, "TMPDIR")
+                return found
+            return None
+        finally:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
 
 
 # --- main -------------------------------------------------------------------------------------------------------
@@ -456,7 +468,7 @@ def main(args: argparse.Namespace) -> int:
     weights = bench_weights(args.receivers, args.weights_versions, args.weights_period, args.late_joins,
                             _endpoint(next(ports)))
     print(f"weights: {json.dumps(weights)}", flush=True)
-    fleet = fleet_rss(args.fleet_rss)
+    fleet = fleet_rss(args.fleet_rss, _endpoint(next(ports)))
     worst = min(throughput.values(), key=lambda r: r["ratio"])
     result: dict[str, Any] = {
         "protocol_mb_s": worst["protocol_mb_s"],
@@ -470,15 +482,14 @@ def main(args: argparse.Namespace) -> int:
     }
     if fleet:
         result.update(actor_rss_mb=round(fleet["actor"], 1), learner_rss_mb=round(fleet["learner"], 1),
-                      note=f"RSS of the real `tadpo actor` and `tadpo learner` after {args.fleet_rss:g} s of "
-                           "`tadpo run --students 1 --teachers 0`")
+                      note=f"RSS (psutil) of the real `tadpo actor` and `tadpo learner` processes after "
+                           f"{args.fleet_rss:g} s of `{fleet['command']}`")
     else:
         result.update(
             actor_rss_mb=max(weights["receiver_rss_mb"]), learner_rss_mb=weights["publisher_rss_mb"],
-            note="`tadpo actor` / `tadpo learner` do not exist yet: actor_rss_mb is the largest weights-receiver "
-                 "process (python + torch + zenoh + a 4 MiB model, no environment) after the weights phase; "
-                 "learner_rss_mb is the benchmark's publishing process (torch + zenoh + codec buffers), "
-                 "not a minute of training",
+            note="not the real processes (`tadpo actor`/`learner` missing or --fleet-rss 0): actor_rss_mb is the "
+                 "largest weights-receiver process (python + torch + zenoh + a 4 MiB model, no environment); "
+                 "learner_rss_mb is the benchmark's publishing process",
         )
     result.update({
         "by_size": {k: {**throughput[k], **codec[k]} for k in throughput},
