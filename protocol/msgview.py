@@ -121,6 +121,10 @@ class _Reader:
     def _map(self, pos: int, n: int, depth: int) -> tuple[dict, int]:
         if depth >= MAX_DEPTH:
             raise MalformedError(f"nested deeper than {MAX_DEPTH}")
+        if n == 3 and depth + 2 < MAX_DEPTH and self.buf.startswith(b"\xa5dtype", pos):
+            fast = self._array_map(pos + 6)
+            if fast is not None:
+                return fast
         self._need(pos, 2 * n)
         out: dict = {}
         read = self.read
@@ -134,6 +138,52 @@ class _Reader:
             except TypeError as err:  # list or dict as a key
                 raise MalformedError(f"TypeError: {err}") from None
         return out, pos
+
+    def _array_map(self, pos: int) -> tuple[dict, int] | None:
+        """``{"dtype": fixstr, "shape": [small uints], "data": bin}`` as tadpo writes it, read in one go; None means
+        "not in that exact form", and the generic reader takes over (and reports any error)."""
+        buf = self.buf
+        try:
+            b = buf[pos]
+            if not 0xA0 <= b <= 0xBF:
+                return None
+            end = pos + 1 + (b & 0x1F)
+            dtype = buf[pos + 1:end].decode("ascii")
+            if len(dtype) != b & 0x1F or not buf.startswith(b"\xa5shape", end):
+                return None
+            pos = end + 6
+            b = buf[pos]
+            if not 0x90 <= b <= 0x9F:
+                return None
+            pos += 1
+            shape = []
+            for _ in range(b & 0x0F):
+                c = buf[pos]
+                if c <= 0x7F:
+                    shape.append(c)
+                    pos += 1
+                elif c == 0xCC:
+                    shape.append(buf[pos + 1])
+                    pos += 2
+                elif c == 0xCD:
+                    shape.append(_U16.unpack_from(buf, pos + 1)[0])
+                    pos += 3
+                elif c == 0xCE:
+                    shape.append(_U32.unpack_from(buf, pos + 1)[0])
+                    pos += 5
+                else:
+                    return None
+            if not buf.startswith(b"\xa4data", pos):
+                return None
+            b = buf[pos + 5]
+            if not 0xC4 <= b <= 0xC6:
+                return None
+            n, pos = self._length(pos + 6, 1 << (b - 0xC4))
+            end = self._need(pos, n)
+        except (IndexError, UnicodeDecodeError, struct.error, MalformedError):
+            return None
+        data = self.view[pos:end] if n >= VIEW_MIN_BIN else buf[pos:end]
+        return {"dtype": dtype, "shape": shape, "data": data}, end
 
 
 _FIXED = {
