@@ -8,7 +8,9 @@ Measures in one run, per category and overall:
 - reset_ms: env.reset onto a task whose model is cached (the common case in training), reset_cold_ms: the first reset
   onto a task (terrain generation + MJCF compile);
 - teacher_view_ms: the extra cost per step of also taking the teacher's view (what teacher actors do).
-Run it with OMP_NUM_THREADS=1 (the command sets it if unset, before numpy loads).
+The *_per_cpu_s figures divide by this process's CPU time instead of wall time: on a shared machine they say what
+one core would do if it were ours alone (wall-clock figures are the ones the targets name). Run it with
+OMP_NUM_THREADS=1 (the command sets it if unset; numpy may already be loaded by then).
 """
 
 from __future__ import annotations
@@ -47,13 +49,14 @@ def _measure(category: str, steps: int) -> dict:
         warm.append(time.perf_counter() - t0)
     # full observation, recording actions and states so physics-only replays the same work
     obs, _ = env.reset(seed=0, options={"task": 0})
-    actions, step_s, n = [], 0.0, 0
+    actions, step_s, step_cpu, n = [], 0.0, 0.0, 0
     task = 0
     while n < steps:
         a = ctrl.act(obs)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         obs, _, term, trunc, _ = env.step(a)
         step_s += time.perf_counter() - t0
+        step_cpu += time.process_time() - c0
         actions.append((task, a))
         n += 1
         if term or trunc:
@@ -61,14 +64,15 @@ def _measure(category: str, steps: int) -> dict:
             obs, _ = env.reset(seed=0, options={"task": task})
     # physics only: same actions, same episodes
     env.reset(seed=0, options={"task": 0})
-    cur, phys_s = 0, 0.0
+    cur, phys_s, phys_cpu = 0, 0.0, 0.0
     for task, a in actions:
         if task != cur:
             cur = task
             env.reset(seed=0, options={"task": task})
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         env.step_physics_only(a)
         phys_s += time.perf_counter() - t0
+        phys_cpu += time.process_time() - c0
     # extra cost of the teacher view per step
     env.reset(seed=0, options={"task": 0})
     tv, m = 0.0, 0
@@ -83,6 +87,7 @@ def _measure(category: str, steps: int) -> dict:
     full = steps / step_s
     phys = steps / phys_s
     return {"full_obs_steps_s": full, "physics_steps_s": phys, "ratio": full / phys,
+            "full_obs_steps_per_cpu_s": steps / step_cpu, "physics_steps_per_cpu_s": steps / phys_cpu,
             "reset_ms": 1000 * float(np.median(warm)), "reset_cold_ms": 1000 * float(np.median(cold)),
             "teacher_view_ms": 1000 * tv / max(m, 1), "steps": steps}
 
@@ -110,6 +115,8 @@ def main(args: argparse.Namespace) -> int:
     out = {
         "full_obs_steps_s": hmean("full_obs_steps_s"),
         "physics_steps_s": hmean("physics_steps_s"),
+        "full_obs_steps_per_cpu_s": hmean("full_obs_steps_per_cpu_s"),
+        "physics_steps_per_cpu_s": hmean("physics_steps_per_cpu_s"),
         "reset_ms": sum(p["reset_ms"] for p in per.values()) / n,
         "reset_cold_ms": sum(p["reset_cold_ms"] for p in per.values()) / n,
         "teacher_view_ms": sum(p["teacher_view_ms"] for p in per.values()) / n,

@@ -153,7 +153,7 @@ def generate_ground(category: str, seed: int, cfg: TerrainConfig) -> tuple[np.nd
             sand |= (np.abs(v) < 3 * width) & (win > 0.5) & (rng.uniform() < 0.7)
 
     if category in ("slopes", "hybrid"):
-        k = 1.0 if category == "slopes" else 0.6
+        k = 1.0 if category == "slopes" else 0.8
         hills(int(round(10 * k)), (4.0, 10.0), (8.0, 20.0))
         ditches(int(round(5 * k)))
         cliffs(int(round(4 * k)))
@@ -175,7 +175,7 @@ def place_obstacles(category: str, seed: int, heights: np.ndarray, cell_m: float
     rng = np.random.default_rng([seed, 2])
     n = heights.shape[0]
     L = (n - 1) * cell_m
-    counts = {"obstacles": (220, 45), "slopes": (30, 6), "hybrid": (120, 25)}[category]
+    counts = {"obstacles": (220, 45), "slopes": (30, 6), "hybrid": (170, 35)}[category]
     mix = {"obstacles": [0.35, 0.2, 0.25, 0.08, 0.12], "slopes": [0.8, 0.05, 0.15, 0.0, 0.0],
            "hybrid": [0.4, 0.15, 0.25, 0.08, 0.12]}[category]
 
