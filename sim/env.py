@@ -397,14 +397,20 @@ class OffRoadEnv(gym.Env):
         o = self.cfg.obs
         k, scale = ((o.student_waypoints, o.student_waypoint_scale_m) if view == "student"
                     else (o.teacher_waypoints, o.teacher_waypoint_scale_m))
-        rel = self._trackers[view].upcoming(k) - self._xy
-        c, s = math.cos(self._yaw), math.sin(self._yaw)
-        body = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1) / scale
+        tr = self._trackers[view]
+        last = len(tr.points) - 1
+        c, s = math.cos(self._yaw) / scale, math.sin(self._yaw) / scale
+        x0, y0 = float(self._xy[0]), float(self._xy[1])
+        wps = []
+        for j in range(k):  # a handful of points: plain Python beats numpy's per-call overhead here
+            px, py = tr.points_list[min(tr.index + j, last)]
+            dx, dy = px - x0, py - y0
+            wps += (max(-10.0, min(10.0, c * dx + s * dy)), max(-10.0, min(10.0, c * dy - s * dx)))
         return {
             "map": np.concatenate(maps, axis=0),
             "depth": np.concatenate(depths, axis=0),
             "proprio": self._proprio(),
-            "waypoints": np.clip(body.ravel(), -10.0, 10.0).astype(np.float32),
+            "waypoints": np.array(wps, dtype=np.float32),
         }
 
     def _proprio(self) -> np.ndarray:

@@ -26,6 +26,7 @@ class WaypointTracker:
 
     def __init__(self, start_xy, points: np.ndarray, radius: float, goal_radius: float):
         self.points = np.asarray(points, dtype=np.float64)
+        self.points_list = [(float(x), float(y)) for x, y in self.points]
         self.start = np.asarray(start_xy, dtype=np.float64)
         self.radius = radius
         self.goal_radius = goal_radius
