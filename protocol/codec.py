@@ -3,9 +3,11 @@
 Wire envelope: one msgpack map ``{"v": SCHEMA_VERSION, "kind": str, ...fields}``; every numpy array is a map
 ``{"dtype": str, "shape": [int, ...], "data": bin}`` in C order, little-endian. Nothing is pickled.
 
-Encoding packs arrays through byte memoryviews (no ``tobytes`` copy). Decoding turns each array into a read-only
-``np.frombuffer`` view of the bytes msgpack produced, then validates the message against ``protocol.schema``:
-a bad message raises ``DecodeError`` with a short reason code and a one-line detail.
+Encoding packs arrays through byte memoryviews (no ``tobytes`` copy) and copies each array's bytes once, into the
+message; ``Encoder`` reuses one buffer for a publisher that sends big messages in a loop. Decoding turns each array
+into a read-only ``np.frombuffer`` view: of the payload itself for bytes payloads of ``VIEWS_MIN_BYTES`` or more
+(``protocol.msgview``), of the bin copies msgpack makes for smaller ones. It then validates the message against
+``protocol.schema``: a bad message raises ``DecodeError`` with a short reason code and a one-line detail.
 """
 
 from __future__ import annotations
