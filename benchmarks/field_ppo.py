@@ -6,8 +6,10 @@ Modes for tadpo (``--tadpo-mode``):
 - local: the actors' own code (``actors.envs.VecEnv``, ``actors.chunks.StudentChunk``, the same ``ActorCritic.act``)
   produces rollout chunks in this process and ``learner.ppo.PPO.update`` consumes them; no wire, no lag. It checks
   the algorithm.
-- fleet: ``tadpo run`` (learner + student actor processes over Zenoh on loopback) until the step budget's number of
+- fleet: ``tadpo run`` (learner + one student actor process over Zenoh on loopback) until the step budget's number of
   updates, then the final checkpoint is evaluated. It checks the algorithm inside the real runtime (policy lag > 0).
+  The step budget counts samples TRAINED ON (updates x batch, ``max_batch_steps`` caps each update at the newest
+  batch); the free-running actor steps more than that, and what it steps beyond is dropped as stale.
 Both are evaluated like SB3: ``--eval-episodes`` episodes with the MODE action, seeds 10_000 + i. Wall clock covers
 training only. Stable-Baselines3 is an optional dependency (``pip install stable-baselines3``); without it its rows
 are skipped and said so.
@@ -113,7 +115,8 @@ def run_tadpo_fleet(env_id: str, steps: int, seed: int, hp: dict[str, Any], net:
     cmd = [sys.executable, "-m", "deploy", "run", "--run", run, "--env", env_id, "--seed", str(seed),
            "--algo", "ppo", "--students", "1", "--num-envs", str(hp["n_envs"]), "--chunk-steps", "256",
            "--batch-steps", str(batch), "--max-updates", str(updates), "--checkpoint-dir", str(ckpt_dir),
-           "--duration", str(int(timeout_s)), "--endpoint", f"tcp/127.0.0.1:{17447 + seed}"]
+           "--duration", str(int(timeout_s)), "--endpoint", f"tcp/127.0.0.1:{17447 + seed}",
+           "--torch-threads", "1", "--set", f"max_batch_steps={batch}"]
     for k, v in _ppo_options(hp).items():
         cmd += ["--set", f"{k}={v}"]
     for k, v in net.items():

@@ -46,6 +46,7 @@ class PPOConfig:
     normalize_advantage: bool = True  # per-minibatch advantage normalisation
     target_kl: float = 0.0  # stop the epochs early once an epoch's mean approx_kl exceeds this; 0 = off
     adam_eps: float = 1e-5  # Adam epsilon
+    max_batch_steps: int = 0  # train on at most this many samples per update (the newest chunks); 0 = all given
 
     def __post_init__(self) -> None:
         if self.lr <= 0 or self.n_epochs < 1 or self.batch_size < 1:
@@ -53,6 +54,8 @@ class PPOConfig:
                              f"{self.batch_size})")
         if not (0.0 <= self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0):
             raise ValueError("gamma and gae_lambda must lie in [0, 1]")
+        if self.max_batch_steps < 0:
+            raise ValueError("max_batch_steps must be >= 0")
         if self.clip_range <= 0 or self.clip_range_vf < 0 or self.max_grad_norm <= 0:
             raise ValueError("need clip_range > 0, clip_range_vf >= 0, max_grad_norm > 0")
 
@@ -97,6 +100,23 @@ class StudentBatch:
                    logp=torch.from_numpy(np.concatenate([flat(m["logp"]) for m in batch])),
                    values=torch.from_numpy(np.concatenate([flat(m["values"]) for m in batch])),
                    advantages=torch.cat(adv), returns=torch.cat(ret), extras=ex)
+
+
+def newest_chunks(batch: list[Message], max_steps: int) -> list[Message]:
+    """The newest chunks (highest version, then latest in the list) holding at most ``max_steps`` samples (at least
+    one chunk); all of them when ``max_steps`` is 0. A fleet whose actors outrun the learner hands over more than
+    one batch; on-policy updates want the freshest samples and a fixed batch size."""
+    if max_steps <= 0:
+        return batch
+    order = sorted(range(len(batch)), key=lambda i: (batch[i]["version"], i), reverse=True)
+    keep, total = [], 0
+    for i in order:
+        n = batch[i]["actions"].shape[0] * batch[i]["actions"].shape[1]
+        if keep and total + n > max_steps:
+            break
+        keep.append(i)
+        total += n
+    return [batch[i] for i in sorted(keep)]
 
 
 def minibatches(n: int, batch_size: int, rng: np.random.Generator) -> Iterator[np.ndarray]:
@@ -223,7 +243,8 @@ class PPO(GradientAlgorithm):
         return self._finish(acc, len(data))
 
     def prepare(self, batch: list[Message]) -> StudentBatch:
-        return StudentBatch.from_messages(batch, self.cfg.gamma, self.cfg.gae_lambda)
+        return StudentBatch.from_messages(newest_chunks(batch, self.cfg.max_batch_steps), self.cfg.gamma,
+                                          self.cfg.gae_lambda)
 
     def _begin_update(self) -> None:
         """Hook: called once per update before the first minibatch."""

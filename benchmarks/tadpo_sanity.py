@@ -1,0 +1,310 @@
+"""TADPO sanity experiment on a standard task: an expert teacher, a student with a degraded view, p = 0.5 vs PPO.
+
+    python -m benchmarks.tadpo_sanity --seeds 0 1 2 --json docs/figures/tadpo_sanity.json \
+        --png docs/figures/tadpo_sanity.png
+
+Task: Pendulum-v1. The TEACHER sees the full observation (cos th, sin th, th_dot) and is a tadpo PPO policy trained
+first for ``--teacher-steps``. The STUDENT sees a degraded view: (cos, sin) of the current and the previous angle, no
+angular velocity (it must infer it), the same reward. Per student update the teacher also acts for
+``--teacher-steps-per-update`` steps (sampling its Gaussian) and streams, for each step, the STUDENT's view, its
+action, log mu(a|s_mu), mean, std and R = the discounted return of its trajectory under the student's reward (gamma of
+the student, zero bootstrap at the 200-step time limit: with gamma = 0.9 that cut weighs 0.9^k). These go to a FIFO
+teacher buffer of ``--teacher-buffer`` transitions, exactly as the fleet's teacher actors feed the learner. Student
+env steps are on the x-axis; teacher steps come on top, as in the thesis.
+
+Everything runs in this process with the actors' code (``actors.envs.VecEnv``, ``actors.chunks.StudentChunk``) and the
+learner's algorithms; the fleet version needs a two-view wrapper registered as an env id (see docs/RESULTS.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from benchmarks.field_ppo import NET, PENDULUM, _ppo_options, evaluate_policy_fn, run_tadpo_local
+
+STUDENT_ENV = "tadpo-bench/PendulumTwoFrame-v1"
+
+
+class TwoFrameView(gym.Wrapper):
+    """Pendulum whose observation is (cos, sin) of the last two angles; ``teacher_obs`` keeps the full one."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.teacher_obs = np.zeros(3, np.float32)
+        self._prev = np.zeros(2, np.float32)
+
+    def _view(self, obs: np.ndarray) -> np.ndarray:
+        out = np.concatenate([obs[:2], self._prev]).astype(np.float32)
+        self._prev = obs[:2].astype(np.float32).copy()
+        self.teacher_obs = obs.astype(np.float32)
+        return out
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._prev = obs[:2].astype(np.float32).copy()
+        return self._view(obs), info
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        return self._view(obs), r, term, trunc, info
+
+
+def _make_two_frame(**kwargs) -> gym.Env:
+    return TwoFrameView(gym.make("Pendulum-v1", **kwargs))
+
+
+if STUDENT_ENV not in gym.registry:
+    gym.register(STUDENT_ENV, entry_point=_make_two_frame)
+
+
+def discounted(rewards: list[float], gamma: float) -> np.ndarray:
+    out, acc = np.zeros(len(rewards), np.float32), 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        acc = rewards[t] + gamma * acc
+        out[t] = acc
+    return out
+
+
+class TeacherRunner:
+    """Runs the teacher on its own env; yields teacher-chunk dicts ([n, 1] fields) of finished episodes."""
+
+    def __init__(self, teacher, gamma: float, seed: int):
+        import torch
+
+        self.teacher, self.gamma = teacher, gamma
+        self.env = gym.make(STUDENT_ENV)
+        self.gen = torch.Generator().manual_seed(10_000 + seed)
+        self.seed = seed
+        self.steps = 0
+        self._episode = 0
+
+    def collect(self, n_steps: int) -> list[dict[str, Any]]:
+        import torch
+
+        from policy.networks import gaussian_log_prob
+
+        out, done_steps = [], 0
+        while done_steps < n_steps:
+            s_obs, _ = self.env.reset(seed=self.seed * 100_000 + self._episode)
+            self._episode += 1
+            ep: dict[str, list] = {"obs": [], "actions": [], "logp_mu": [], "mu_mean": [], "mu_std": [],
+                                   "rewards": []}
+            done = False
+            while not done:
+                t_obs = self.env.get_wrapper_attr("teacher_obs")
+                with torch.no_grad():
+                    mean, std, _ = self.teacher({"obs": torch.as_tensor(t_obs)[None]})
+                    a = mean + std * torch.randn(mean.shape, generator=self.gen)
+                    logp = gaussian_log_prob(a, mean, std)
+                ep["obs"].append(s_obs)
+                ep["actions"].append(a[0].numpy())
+                ep["logp_mu"].append(float(logp[0]))
+                ep["mu_mean"].append(mean[0].numpy())
+                ep["mu_std"].append(std[0].numpy())
+                s_obs, r, term, trunc, _ = self.env.step(self.teacher.clip_action(a)[0].numpy())
+                ep["rewards"].append(float(r))
+                done = term or trunc
+            n = len(ep["rewards"])
+            done_steps += n
+            self.steps += n
+            out.append({
+                "version": 0, "obs": {"obs": np.stack(ep["obs"])[:, None]},
+                "actions": np.stack(ep["actions"])[:, None], "logp_mu": np.array(ep["logp_mu"], np.float32)[:, None],
+                "mu_mean": np.stack(ep["mu_mean"])[:, None], "mu_std": np.stack(ep["mu_std"])[:, None],
+                "returns": discounted(ep["rewards"], self.gamma)[:, None],
+                "rewards": np.array(ep["rewards"], np.float32)[:, None],
+            })
+        return out
+
+
+def run_student(algo_name: str, options: dict[str, Any], teacher, seed: int, steps: int, hp: dict[str, Any],
+                teacher_steps_per_update: int, teacher_buffer: int, eval_every: int,
+                eval_episodes: int) -> dict[str, Any]:
+    import torch
+
+    from actors.chunks import StudentChunk
+    from actors.envs import VecEnv
+    from learner.algorithm import make_algorithm
+    from learner.buffers import TeacherBuffer
+    from policy.mixing import dagger_beta
+    from policy.networks import ActorCritic, NetConfig, obs_to_torch
+    from policy.spec import PolicySpec
+
+    torch.manual_seed(seed)
+    envs = VecEnv(STUDENT_ENV, hp["n_envs"], seed)
+    spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
+    model = ActorCritic(spec, NetConfig.from_dict(NET))
+    opts = {**(_ppo_options(hp) if algo_name != "dagger" else {"lr": hp["lr"], "batch_size": hp["batch_size"]}),
+            **options}
+    algo = make_algorithm(algo_name, model, opts, seed=seed)
+    buffer = TeacherBuffer(teacher_buffer)
+    runner = TeacherRunner(teacher, hp["gamma"], seed) if algo_name in ("tadpo", "ppo-bc") else None
+    gen = torch.Generator().manual_seed(seed)
+    mix_rng = np.random.default_rng(seed)
+    obs = envs.reset()
+    chunk = StudentChunk(hp["n_steps"], hp["n_envs"], spec.action_dim, obs)
+    labels_mean = np.zeros((hp["n_steps"], hp["n_envs"], spec.action_dim), np.float32)
+    labels_std = np.zeros_like(labels_mean)
+    curve: list[dict[str, float]] = []
+    last_metrics: dict[str, float] = {}
+    next_eval, t0 = 0, time.perf_counter()
+
+    def evaluate() -> float:
+        def act(o):
+            with torch.no_grad():
+                mean, _, _ = model({"obs": torch.as_tensor(o, dtype=torch.float32)[None]})
+                return model.clip_action(mean)[0].numpy()
+
+        return float(np.mean(evaluate_policy_fn(act, STUDENT_ENV, eval_episodes)))
+
+    while True:
+        if envs.total_steps >= next_eval:
+            curve.append({"steps": envs.total_steps, "return": evaluate(),
+                          "teacher_steps": runner.steps if runner else 0,
+                          **{k: last_metrics[k] for k in ("tadpo/share", "tadpo/delta_pos_frac", "losses/bc_kl",
+                                                          "losses/dagger_loss") if k in last_metrics}})
+            next_eval += eval_every
+        if envs.total_steps >= steps:
+            break
+        if runner is not None and chunk.t == 0:
+            for tchunk in runner.collect(teacher_steps_per_update):
+                buffer.add(tchunk)
+        action, logp, value = model.act(obs_to_torch(obs), generator=gen)
+        executed = model.clip_action(action).numpy()
+        if algo_name == "dagger":  # the teacher labels every visited state; beta-mixture decides who drives
+            t_obs = np.stack([e.get_wrapper_attr("teacher_obs") for e in envs.envs])
+            with torch.no_grad():
+                t_mean, t_std, _ = teacher({"obs": torch.as_tensor(t_obs)})
+            labels_mean[chunk.t], labels_std[chunk.t] = t_mean.numpy(), t_std.numpy()
+            use_teacher = mix_rng.random(hp["n_envs"]) < dagger_beta(algo.updates)
+            executed = np.where(use_teacher[:, None], teacher.clip_action(t_mean).numpy(), executed)
+        res = envs.step(executed)
+        chunk.add(obs, action.numpy(), logp.numpy(), value.numpy(), res.rewards, res.terminated, res.truncated)
+        for i, fo in res.final_obs.items():
+            with torch.no_grad():
+                chunk.set_trunc_value(i, float(model.value(obs_to_torch({k: v[None] for k, v in fo.items()}))[0]))
+        obs = res.obs
+        if chunk.full:
+            with torch.no_grad():
+                boot = model.value(obs_to_torch(obs)).numpy()
+            msg = copy.deepcopy({"version": algo.updates, **chunk.fields(boot)})
+            if algo_name == "dagger":
+                msg["teacher_mean"], msg["teacher_std"] = labels_mean.copy(), labels_std.copy()
+            last_metrics = algo.update([msg], buffer)
+    envs.close()
+    return {"algo": algo_name, "options": options, "seed": seed, "train_s": time.perf_counter() - t0,
+            "curve": curve, "final_return": curve[-1]["return"],
+            "teacher_steps": runner.steps if runner else 0}
+
+
+def train_teacher(steps: int, seed: int, hp: dict[str, Any], cache: Path):
+    """A PPO teacher on full-observation Pendulum (cached by steps and seed)."""
+    import torch
+
+    from policy.checkpoint import load_policy, policy_payload
+
+    path = cache / f"pendulum_teacher_{steps}_{seed}.pt"
+    if path.is_file():
+        return load_policy(path)[0], 0.0
+    model, dt = run_tadpo_local("Pendulum-v1", steps, seed, hp, NET)
+    cache.mkdir(parents=True, exist_ok=True)
+    torch.save(policy_payload(model, "ppo", 0), path)
+    return model.eval(), dt
+
+
+def plot(results: list[dict[str, Any]], path: Path, teacher_return: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    labels = sorted({r["label"] for r in results})
+    for i, label in enumerate(labels):
+        runs = [r for r in results if r["label"] == label]
+        steps = np.array([c["steps"] for c in runs[0]["curve"]])
+        rets = np.array([[c["return"] for c in r["curve"]] for r in runs])
+        m, s = rets.mean(0), rets.std(0)
+        ax.plot(steps, m, label=f"{label} ({len(runs)} seeds)", color=f"C{i}")
+        ax.fill_between(steps, m - s, m + s, alpha=0.2, color=f"C{i}")
+    ax.axhline(teacher_return, color="k", ls="--", lw=1, label="teacher (full observation)")
+    ax.set_xlabel("student env steps")
+    ax.set_ylabel("return of the mode policy (10 episodes)")
+    ax.set_title("Pendulum-v1, student without angular velocity: TADPO vs PPO")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--steps", type=int, default=61_440, help="student env steps per run (default 61440)")
+    ap.add_argument("--teacher-steps", type=int, default=102_400, help="PPO steps to train the teacher")
+    ap.add_argument("--teacher-steps-per-update", type=int, default=2048)
+    ap.add_argument("--teacher-buffer", type=int, default=16_384, help="N_mu (FIFO)")
+    ap.add_argument("--algos", default="ppo,tadpo",
+                    help="comma-separated, of ppo, tadpo, ppo-bc, dagger (default ppo,tadpo)")
+    ap.add_argument("--p", type=float, default=0.5, help="TADPO p (default 0.5)")
+    ap.add_argument("--eval-every", type=int, default=8192)
+    ap.add_argument("--eval-episodes", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--cache", default="/tmp/tadpo_sanity_cache", help="where the teacher checkpoint is cached")
+    ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--png", metavar="FILE")
+    args = ap.parse_args(argv)
+
+    import torch
+
+    torch.set_num_threads(args.threads)
+    hp = dict(PENDULUM)
+    teacher, teacher_s = train_teacher(args.teacher_steps, 0, hp, Path(args.cache))
+
+    def t_act(o):
+        with torch.no_grad():
+            mean, _, _ = teacher({"obs": torch.as_tensor(o, dtype=torch.float32)[None]})
+            return teacher.clip_action(mean)[0].numpy()
+
+    teacher_return = float(np.mean(evaluate_policy_fn(t_act, "Pendulum-v1", args.eval_episodes)))
+    print(json.dumps({"teacher_return": teacher_return, "teacher_train_s": teacher_s}), flush=True)
+    options = {"ppo": {}, "tadpo": {"p": args.p}, "ppo-bc": {}, "dagger": {}}
+    results = []
+    for seed in args.seeds:
+        for name in args.algos.split(","):
+            r = run_student(name, options[name], teacher, seed, args.steps, hp, args.teacher_steps_per_update,
+                            args.teacher_buffer, args.eval_every, args.eval_episodes)
+            r["label"] = name if name != "tadpo" else f"tadpo p={args.p}"
+            results.append(r)
+            print(json.dumps({k: r[k] for k in ("label", "seed", "final_return", "train_s", "teacher_steps")}),
+                  flush=True)
+    summary = {}
+    for label in sorted({r["label"] for r in results}):
+        finals = [r["final_return"] for r in results if r["label"] == label]
+        summary[label] = {"final_return_mean": float(np.mean(finals)), "final_return_std": float(np.std(finals)),
+                          "seeds": len(finals)}
+    out = {"student_env": STUDENT_ENV, "teacher_return": teacher_return, "teacher_steps": args.teacher_steps,
+           "steps": args.steps, "hparams": hp, "net": NET, "summary": summary, "runs": results,
+           "argv": sys.argv[1:] if argv is None else argv}
+    print(json.dumps(summary, indent=1))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    if args.png:
+        plot(results, Path(args.png), teacher_return)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
