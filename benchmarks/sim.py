@@ -1,4 +1,4 @@
-"""`tadpo bench sim`: control steps/s of the off-road world on one core.
+"""`tadpo bench sim`: control steps/s of the off-road world on one core (one thread; --pin to pin it).
 
 Measures in one run, per category and overall:
 - full_obs_steps_s: env.step with the full student observation (maps, depth, stacked frames, rewards), driven by the
@@ -7,7 +7,8 @@ Measures in one run, per category and overall:
 - ratio = full_obs_steps_s / physics_steps_s;
 - reset_ms: env.reset onto a task whose model is cached (the common case in training), reset_cold_ms: the first reset
   onto a task (terrain generation + MJCF compile);
-- teacher_view_ms: the extra cost per step of also taking the teacher's view (what teacher actors do).
+- teacher_view_ms: the extra cost per step of also taking the teacher's view (what teacher actors do);
+- *_best_round: the same rates over the fastest of ``--rounds`` equal slices of the run.
 The *_per_cpu_s figures divide by this process's CPU time instead of wall time: on a shared machine they say what
 one core would do if it were ours alone (wall-clock figures are the ones the targets name). Run it with
 OMP_NUM_THREADS=1 (the command sets it if unset; numpy may already be loaded by then).
@@ -24,11 +25,17 @@ import time
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=3000, help="control steps per category (default 3000)")
+    parser.add_argument("--pin", action="store_true",
+                        help="pin the process to its lowest allowed core (single-threaded either way; on a shared "
+                             "machine pinning can put it on the busiest core)")
+    parser.add_argument("--rounds", type=int, default=5,
+                        help="slices of the run reported separately: best_round figures are the fastest slice "
+                             "(a shared machine's neighbours slow some slices down; default 5)")
     parser.add_argument("--categories", nargs="+", default=["obstacles", "slopes", "hybrid"],
                         choices=["obstacles", "slopes", "hybrid"], help="categories to measure")
 
 
-def _measure(category: str, steps: int) -> dict:
+def _measure(category: str, steps: int, rounds: int) -> dict:
     import numpy as np
 
     from sim.controllers import PurePursuit
@@ -47,32 +54,31 @@ def _measure(category: str, steps: int) -> dict:
         t0 = time.perf_counter()
         env.reset(seed=i, options={"task": i % 3})
         warm.append(time.perf_counter() - t0)
-    # full observation, recording actions and states so physics-only replays the same work
+    # full observation, recording actions so that physics-only replays the same work
     obs, _ = env.reset(seed=0, options={"task": 0})
-    actions, step_s, step_cpu, n = [], 0.0, 0.0, 0
+    actions, full_t, full_c = [], [], []
     task = 0
-    while n < steps:
+    while len(actions) < steps:
         a = ctrl.act(obs)
         t0, c0 = time.perf_counter(), time.process_time()
         obs, _, term, trunc, _ = env.step(a)
-        step_s += time.perf_counter() - t0
-        step_cpu += time.process_time() - c0
+        full_t.append(time.perf_counter() - t0)
+        full_c.append(time.process_time() - c0)
         actions.append((task, a))
-        n += 1
         if term or trunc:
             task = (task + 1) % 3
             obs, _ = env.reset(seed=0, options={"task": task})
     # physics only: same actions, same episodes
     env.reset(seed=0, options={"task": 0})
-    cur, phys_s, phys_cpu = 0, 0.0, 0.0
+    cur, phys_t, phys_c = 0, [], []
     for task, a in actions:
         if task != cur:
             cur = task
             env.reset(seed=0, options={"task": task})
         t0, c0 = time.perf_counter(), time.process_time()
         env.step_physics_only(a)
-        phys_s += time.perf_counter() - t0
-        phys_cpu += time.process_time() - c0
+        phys_t.append(time.perf_counter() - t0)
+        phys_c.append(time.process_time() - c0)
     # extra cost of the teacher view per step
     env.reset(seed=0, options={"task": 0})
     tv, m = 0.0, 0
@@ -84,10 +90,18 @@ def _measure(category: str, steps: int) -> dict:
         m += 1
         if term or trunc:
             env.reset(seed=0, options={"task": 0})
-    full = steps / step_s
-    phys = steps / phys_s
+
+    def rates(times):  # steps/s over the whole run and in each of `rounds` equal slices (the same steps for both)
+        chunks = np.array_split(np.asarray(times), rounds)
+        per = [len(c) / c.sum() for c in chunks]
+        return len(times) / float(np.sum(times)), per
+
+    full, full_r = rates(full_t)
+    phys, phys_r = rates(phys_t)
     return {"full_obs_steps_s": full, "physics_steps_s": phys, "ratio": full / phys,
-            "full_obs_steps_per_cpu_s": steps / step_cpu, "physics_steps_per_cpu_s": steps / phys_cpu,
+            "full_obs_steps_s_best_round": max(full_r), "physics_steps_s_best_round": max(phys_r),
+            "ratio_best_rounds": max(full_r) / max(phys_r),
+            "full_obs_steps_per_cpu_s": rates(full_c)[0], "physics_steps_per_cpu_s": rates(phys_c)[0],
             "reset_ms": 1000 * float(np.median(warm)), "reset_cold_ms": 1000 * float(np.median(cold)),
             "teacher_view_ms": 1000 * tv / max(m, 1), "steps": steps}
 
@@ -95,14 +109,14 @@ def _measure(category: str, steps: int) -> dict:
 def main(args: argparse.Namespace) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     core, before = None, None
-    if hasattr(os, "sched_setaffinity"):
+    if args.pin and hasattr(os, "sched_setaffinity"):
         before = os.sched_getaffinity(0)
         core = min(before)
         os.sched_setaffinity(0, {core})  # one core, as the targets are stated
     per = {}
     try:
         for cat in args.categories:
-            per[cat] = _measure(cat, args.steps)
+            per[cat] = _measure(cat, args.steps, args.rounds)
             print(f"{cat:10s} " + "  ".join(f"{k} {v:.2f}" for k, v in per[cat].items()), flush=True)
     finally:
         if before is not None:
@@ -115,6 +129,8 @@ def main(args: argparse.Namespace) -> int:
     out = {
         "full_obs_steps_s": hmean("full_obs_steps_s"),
         "physics_steps_s": hmean("physics_steps_s"),
+        "full_obs_steps_s_best_round": hmean("full_obs_steps_s_best_round"),
+        "physics_steps_s_best_round": hmean("physics_steps_s_best_round"),
         "full_obs_steps_per_cpu_s": hmean("full_obs_steps_per_cpu_s"),
         "physics_steps_per_cpu_s": hmean("physics_steps_per_cpu_s"),
         "reset_ms": sum(p["reset_ms"] for p in per.values()) / n,
@@ -127,6 +143,7 @@ def main(args: argparse.Namespace) -> int:
         "targets": {"full_obs_steps_s": 1500, "ratio": 0.5},
     }
     out["ratio"] = out["full_obs_steps_s"] / out["physics_steps_s"]
+    out["ratio_best_rounds"] = out["full_obs_steps_s_best_round"] / out["physics_steps_s_best_round"]
     print(json.dumps({k: v for k, v in out.items() if k != "per_category"}, indent=1))
     if getattr(args, "json", None):
         with open(args.json, "w") as f:
