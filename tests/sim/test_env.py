@@ -151,3 +151,10 @@ def test_tasks_dir(tmp_path):
     env = gym.make("tadpo/OffRoad-hybrid-student-v0", tasks_dir=str(tmp_path))
     _, info = env.reset(seed=0)
     assert info["task"] == task.id
+
+
+def test_mixed_draws_from_every_category():
+    env = gym.make("tadpo/OffRoad-mixed-student-v0", split="test")
+    cats = {env.reset(seed=s)[1]["category"] for s in range(40)}
+    assert cats == {"obstacles", "slopes", "hybrid"}
+    assert len(env.unwrapped.tasks) == 31

@@ -73,3 +73,15 @@ def test_missing_index_and_missing_file(tmp_path, two_tasks):
     with pytest.raises(TaskFileError, match="not valid JSON"):
         (tmp_path / "bad.json").write_bytes(b"\xff\xfe")
         load_task(tmp_path / "bad.json")
+
+
+def test_dense_waypoints_written_by_a_teacher_round_trip(tmp_path, two_tasks):
+    from sim.tasks import save_task
+
+    t = two_tasks[0]
+    dense = np.vstack([t.dense[:-1] + 0.5, t.dense[-1:]])
+    mppi = t.with_dense(dense, source="mppi")
+    save_task(mppi, tmp_path / "t.json")
+    back = load_task(tmp_path / "t.json")
+    assert back.dense_source == "mppi" and np.allclose(back.dense, dense, atol=1e-4)
+    assert back.checksum == t.checksum  # the terrain is unchanged: dense waypoints are not part of it
