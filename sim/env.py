@@ -26,11 +26,11 @@ from gymnasium import spaces
 from sim.config import CATEGORIES, VIEWS, WorldConfig
 from sim.rewards import TERMS, WaypointTracker, reward_terms
 from sim.sensors import DepthSensor, MapSensor, map_gains
+from sim.spec import action_space, observation_space
 from sim.tasks import Task, generate_split, load_tasks
 from sim.terrain import Terrain
 from sim.vehicle import CAMERA_FORWARD, CHASSIS_HALF, CarModel, build_model, place_car, ride_height
 
-PROPRIO = ("vx/10", "vy/10", "vz/10", "yaw_rate", "roll", "pitch", "prev_throttle", "prev_steer")
 _SPLIT_CACHE: dict = {}
 
 
@@ -113,7 +113,7 @@ class OffRoadEnv(gym.Env):
         self._terrains = dict(terrains or {})  # task id -> hand-made terrain (scenarios and tests)
         self._datas: OrderedDict[int, tuple[_World, mujoco.MjData]] = OrderedDict()
         self._max_worlds = max_cached_worlds
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_space = action_space()
         self.observation_space = self.observation_space_for(view)
         self.world: _World | None = None
         self._dt = self.cfg.control_dt
@@ -122,15 +122,7 @@ class OffRoadEnv(gym.Env):
 
     def observation_space_for(self, view: str) -> spaces.Dict:
         """The Dict space of a view: map [3F, P, P] uint8, depth [F, H, W] uint8, proprio [8], waypoints [2K]."""
-        o = self.cfg.obs
-        px = o.student_map_px if view == "student" else o.teacher_map_px
-        k = o.student_waypoints if view == "student" else o.teacher_waypoints
-        return spaces.Dict({
-            "map": spaces.Box(0, 255, (3 * o.frames, px, px), np.uint8),
-            "depth": spaces.Box(0, 255, (o.frames, o.depth_h, o.depth_w), np.uint8),
-            "proprio": spaces.Box(-10.0, 10.0, (len(PROPRIO),), np.float32),
-            "waypoints": spaces.Box(-10.0, 10.0, (2 * k,), np.float32),
-        })
+        return observation_space(view, self.cfg)
 
     # ------------------------------------------------------------------------------------------------ episode
 

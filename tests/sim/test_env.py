@@ -158,3 +158,12 @@ def test_mixed_draws_from_every_category():
     cats = {env.reset(seed=s)[1]["category"] for s in range(40)}
     assert cats == {"obstacles", "slopes", "hybrid"}
     assert len(env.unwrapped.tasks) == 31
+
+
+def test_specs_without_a_world():
+    from sim.spec import action_space, observation_space
+
+    env = OffRoadEnv("slopes", "teacher", split="test", config={"obs": {"student_map_px": 64}})
+    for view in ("student", "teacher"):
+        assert observation_space(view, {"obs": {"student_map_px": 64}}) == env.observation_space_for(view)
+    assert action_space() == env.action_space

@@ -1,0 +1,31 @@
+"""Observation and action spaces without building a world (for the policy room: specs only, no MuJoCo)."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from sim.config import VIEWS, WorldConfig
+
+PROPRIO = ("vx/10", "vy/10", "vz/10", "yaw_rate", "roll", "pitch", "prev_throttle", "prev_steer")
+MAP_CHANNELS = ("elevation", "obstacle", "friction")  # per frame; frames stacked oldest first
+
+
+def observation_space(view: str, config: dict | WorldConfig | None = None) -> spaces.Dict:
+    """The Dict space of a view: map [3F, P, P] uint8, depth [F, H, W] uint8, proprio [8], waypoints [2K]."""
+    if view not in VIEWS:
+        raise ValueError(f"unknown view {view!r}; expected one of {VIEWS}")
+    o = WorldConfig.from_dict(config).obs
+    px = o.student_map_px if view == "student" else o.teacher_map_px
+    k = o.student_waypoints if view == "student" else o.teacher_waypoints
+    return spaces.Dict({
+        "map": spaces.Box(0, 255, (len(MAP_CHANNELS) * o.frames, px, px), np.uint8),
+        "depth": spaces.Box(0, 255, (o.frames, o.depth_h, o.depth_w), np.uint8),
+        "proprio": spaces.Box(-10.0, 10.0, (len(PROPRIO),), np.float32),
+        "waypoints": spaces.Box(-10.0, 10.0, (2 * k,), np.float32),
+    })
+
+
+def action_space() -> spaces.Box:
+    """[throttle, steering] in [-1, 1]."""
+    return spaces.Box(-1.0, 1.0, (2,), np.float32)
