@@ -22,7 +22,7 @@ from policy.networks import ActorCritic, gaussian_log_prob, obs_to_torch
 from policy.spec import PolicySpec
 from policy.weights import load_arrays, model_from_weights
 from protocol import keys
-from protocol.codec import Message, encode
+from protocol.codec import Encoder, Message, encode
 from protocol.member import FleetMember, rss_mb
 from protocol.transport import WeightsReceiver, declare_event_publisher, declare_rollout_publisher
 
@@ -114,6 +114,7 @@ def _student_loop(cfg, member, envs, pub, ep_pub) -> int:
     log.info("%s: got weights version %d; stepping %d x %s", cfg.actor_id, version, envs.num_envs, cfg.env_id)
 
     gen = torch.Generator().manual_seed(cfg.seed)
+    encoder = Encoder()  # one reused buffer: Zenoh copies the payload during put
     obs = envs.reset()
     chunk = StudentChunk(cfg.chunk_steps, envs.num_envs, env_spec.action_dim, obs)
     seq, episodes, weight_updates = 0, 0, 0
@@ -140,7 +141,7 @@ def _student_loop(cfg, member, envs, pub, ep_pub) -> int:
         if chunk.full:
             with torch.no_grad():
                 boot = model.value(obs_to_torch(obs)).numpy()
-            pub.put(encode("rollout", actor=cfg.actor_id, seq=seq, version=version, **chunk.fields(boot)))
+            pub.put(encoder.encode("rollout", actor=cfg.actor_id, seq=seq, version=version, **chunk.fields(boot)))
             seq += 1
             new = receiver.poll()
             # any version but ours: a learner resumed from a checkpoint counts down again, and its weights win
@@ -169,6 +170,7 @@ def _teacher_loop(cfg, member, envs, pub, ep_pub, teacher: Teacher) -> int:
     log.info("%s: teacher %s (version %d) on %d x %s; student view from %s", cfg.actor_id, teacher.name, version,
              envs.num_envs, cfg.env_id, "env.observe('student')" if has_views else "the env's own observation")
     rng = np.random.default_rng(cfg.seed)
+    encoder = Encoder()
     buf = TeacherEpisodes(envs.num_envs, cfg.chunk_steps, cfg.gamma, cfg.max_episode_steps)
     obs = envs.reset()
     for i in range(envs.num_envs):
@@ -178,7 +180,7 @@ def _teacher_loop(cfg, member, envs, pub, ep_pub, teacher: Teacher) -> int:
     def send(chunks: list[dict]) -> None:
         nonlocal seq
         for fields in chunks:
-            pub.put(encode("teacher", actor=cfg.actor_id, seq=seq, version=version, **fields))
+            pub.put(encoder.encode("teacher", actor=cfg.actor_id, seq=seq, version=version, **fields))
             seq += 1
 
     def bootstrap(final_obs: dict[str, np.ndarray]) -> float:

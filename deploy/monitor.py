@@ -80,7 +80,10 @@ class FleetView:
             for (role, pid), (t, v) in sorted(self.stats.items()):
                 if role not in ("student", "teacher"):
                     continue
-                lag = learner_version - int(v["version"]) if learner_version is not None and role == "student" else None
+                # stats arrive about once a second from each process: an actor may already hold a version the
+                # learner's last stats did not show yet, so lag is clamped at 0
+                lag = (max(0, learner_version - int(v["version"]))
+                       if learner_version is not None and role == "student" else None)
                 actors[pid] = {"role": role, "env_steps_s": v.get("env_steps_s", 0.0), "version": int(v["version"]),
                                "lag": lag, "episodes": int(v.get("episodes", 0)), "stale": now - t > STALE_S}
             episodes = {}

@@ -91,8 +91,11 @@ def declare_rollout_publisher(session: zenoh.Session, key: str) -> zenoh.Publish
 
 
 def declare_event_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
-    """Stats, episodes and control: small messages, reliable, BLOCK so none is silently lost."""
-    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+    """Stats and episodes: small, reliable, congestion control DROP. A monitor anywhere that stops draining its
+    subscription must never stall an actor or the learner; a stats message lost under congestion is replaced by
+    the next one a second later. (Control messages, rare and sent by the CLI, use BLOCK: see member.send_control.)"""
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
+                                     reliability=zenoh.Reliability.RELIABLE)
 
 
 class WeightsBroadcaster:
