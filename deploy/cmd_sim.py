@@ -153,10 +153,12 @@ def cmd_render_episode(args) -> int:
     controller, _ = make_controller(args)
     view = getattr(controller, "view", "student")
     obs, _ = env.reset(seed=0, options={"task": task_id})
-    frames = [env.render()]
+    from sim.render import episode_frame
+
+    frames = [episode_frame(env)]
     for _ in range(args.max_steps):
         obs, _, term, trunc, info = env.step(controller.act(obs if view == env.view else env.observe(view)))
-        frames.append(env.render())
+        frames.append(episode_frame(env))
         if term or trunc:
             print(f"episode ended: {info['episode']['reason']}")
             break

@@ -432,4 +432,4 @@ class OffRoadEnv(gym.Env):
             return None
         from sim.render import episode_frame
 
-        return episode_frame(self)
+        return np.ascontiguousarray(episode_frame(self)[..., ::-1])  # gymnasium wants RGB; opencv draws BGR

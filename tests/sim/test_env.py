@@ -167,3 +167,11 @@ def test_specs_without_a_world():
     for view in ("student", "teacher"):
         assert observation_space(view, {"obs": {"student_map_px": 64}}) == env.observation_space_for(view)
     assert action_space() == env.action_space
+
+
+def test_render_rgb_array():
+    env = gym.make("tadpo/OffRoad-obstacles-student-v0", split="test", render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(np.array([0.5, 0.0], np.float32))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3 and frame.shape[1] == 3 * frame.shape[0]
