@@ -29,7 +29,7 @@ from sim.sensors import DepthSensor, MapSensor, map_gains
 from sim.spec import action_space, observation_space
 from sim.tasks import Task, generate_split, load_tasks
 from sim.terrain import Terrain
-from sim.vehicle import CAMERA_FORWARD, CHASSIS_HALF, CarModel, build_model, place_car, ride_height
+from sim.vehicle import CAMERA_FORWARD, CHASSIS_HALF, CarModel, ackermann, build_model, place_car, ride_height
 
 _SPLIT_CACHE: dict = {}
 
@@ -215,8 +215,8 @@ class OffRoadEnv(gym.Env):
             u = thr  # brake: the drive pushes against the wheels' spin
         else:
             u = thr * v.reverse_scale if vx > -v.speed_limit_ms * v.reverse_scale else 0.0
-        d.ctrl[0] = float(a[1]) * v.max_steer_rad
-        d.ctrl[1] = u
+        d.ctrl[0], d.ctrl[1] = ackermann(float(a[1]) * v.max_steer_rad, v.wheelbase_m, v.track_m)
+        d.ctrl[2] = u
         self._gate_hull_terrain()
         # sand: each tyre takes the friction under it (tyres have priority, so theirs rules the contact)
         xy = d.geom_xpos[w.car.tyre_geoms]

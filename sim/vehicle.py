@@ -2,9 +2,10 @@
 
 The car (see docs/WORLD.md): a free-joint chassis (box body + cabin, 4.7 x 2.0 x 1.35 m); per wheel a slide suspension
 joint (spring preloaded so it rests near 0), front steer hinges, a spin hinge and a SPHERE tyre with priority 1 so its
-friction rules the contact. Both front steer hinges follow one virtual steering joint through equality polycoef
-(Ackermann, inner wheel q + k q^2 with k = W / 2L). One fixed tendon averages the four wheel speeds and a `general`
-actuator with biastype affine drives it: torque = torque_nm * u - back_emf * mean wheel speed (top speed near 30 m/s).
+friction rules the contact. Each front steer hinge has its own position servo; the env sets their targets from the
+bicycle angle by exact Ackermann geometry (``ackermann``); tying both hinges to a virtual joint by equality polycoef
+works as well and costs the same. One fixed tendon averages the four wheel speeds and a `general` actuator with
+biastype affine drives it: torque = torque_nm * u - back_emf * mean wheel speed (top speed near 30 m/s).
 Contact bits: terrain and obstacles type 1; tyres type 2 touch terrain and obstacles; chassis type 4 likewise; tyres
 and chassis never touch each other.
 """
@@ -55,7 +56,7 @@ def vehicle_xml(vcfg: VehicleConfig) -> str:
                 f'{wheel_inertia / 2}"/></body>')
         if front:
             tyre = (f'<body name="knuckle_{name}"><joint name="steer_{name}" type="hinge" axis="0 0 1" '
-                    f'range="-0.9 0.9" damping="5"/><inertial pos="0 0 0" mass="{KNUCKLE_MASS}" '
+                    f'range="-0.9 0.9" damping="5" armature="1"/><inertial pos="0 0 0" mass="{KNUCKLE_MASS}" '
                     f'diaginertia="0.05 0.05 0.05"/>{tyre}</body>')
         return (f'<body name="corner_{name}" pos="{x} {y} {WHEEL_Z}">'
                 f'<joint name="susp_{name}" type="slide" axis="0 0 1" range="-0.15 0.15" stiffness="{k:.1f}" '
@@ -72,26 +73,20 @@ def vehicle_xml(vcfg: VehicleConfig) -> str:
             mass="{CABIN_MASS}" contype="4" conaffinity="1" rgba="0.3 0.4 0.5 1"/>
       <site name="hull" type="box" size="{hx + 0.05} {hy + 0.05} {hz + CABIN_Z + 0.3}" pos="0 0 0.2" rgba="0 0 0 0"/>
       <site name="camera" pos="{CAMERA_FORWARD} 0 1.2" size="0.05"/>
-      <body name="steer_virtual"><joint name="steer" type="hinge" axis="0 0 1" range="-1 1" armature="1"
-            damping="40"/><inertial pos="0 0 0" mass="0.1" diaginertia="0.01 0.01 0.01"/></body>
       {wheel("fl", L / 2, W / 2, True)}
       {wheel("fr", L / 2, -W / 2, True)}
       {wheel("rl", -L / 2, W / 2, False)}
       {wheel("rr", -L / 2, -W / 2, False)}
     </body>"""
-    ack = W / (2 * L)
     extra = f"""
-  <equality>
-    <joint joint1="steer_fl" joint2="steer" polycoef="0 1 {ack:.5f} 0 0"/>
-    <joint joint1="steer_fr" joint2="steer" polycoef="0 1 {-ack:.5f} 0 0"/>
-  </equality>
   <tendon>
     <fixed name="drive">
       {"".join(f'<joint joint="spin_{w}" coef="0.25"/>' for w in WHEELS)}
     </fixed>
   </tendon>
   <actuator>
-    <position name="steering" joint="steer" kp="4000" kv="200" ctrlrange="{-vcfg.max_steer_rad} {vcfg.max_steer_rad}"/>
+    <position name="steer_left" joint="steer_fl" kp="4000" kv="200" ctrlrange="-0.9 0.9"/>
+    <position name="steer_right" joint="steer_fr" kp="4000" kv="200" ctrlrange="-0.9 0.9"/>
     <general name="throttle" tendon="drive" ctrlrange="-1 1" gainprm="{vcfg.torque_nm}" biastype="affine"
              biasprm="0 0 {-vcfg.back_emf}"/>
   </actuator>
@@ -99,6 +94,15 @@ def vehicle_xml(vcfg: VehicleConfig) -> str:
     <touch name="hull_touch" site="hull"/>
   </sensor>"""
     return body, extra
+
+
+def ackermann(delta: float, wheelbase: float, track: float) -> tuple[float, float]:
+    """(left, right) front wheel angles for a bicycle steering angle ``delta`` (rad, left positive): both wheels
+    point at the same turning centre on the rear axle's line."""
+    if abs(delta) < 1e-6:
+        return delta, delta
+    radius = wheelbase / math.tan(delta)  # signed: left turns have the centre on the left (+y)
+    return math.atan(wheelbase / (radius - track / 2)), math.atan(wheelbase / (radius + track / 2))
 
 
 def obstacle_xml(terrain: Terrain) -> str:
@@ -151,7 +155,6 @@ class CarModel:
     terrain_geom: int
     qpos_root: int  # qpos address of the free joint
     qvel_root: int
-    steer_qpos: int
     total_mass: float
 
 
@@ -162,7 +165,6 @@ def build_model(terrain: Terrain, vcfg: VehicleConfig, scfg: SimConfig) -> CarMo
     model.hfield_data[:] = ((terrain.heights.astype(np.float64) - lo) / relief).ravel()
     gid = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
     root = model.joint("root")
-    steer = model.joint("steer")
     start = gid("obs_0") if terrain.obstacles else model.ngeom
     return CarModel(
         model=model,
@@ -175,7 +177,6 @@ def build_model(terrain: Terrain, vcfg: VehicleConfig, scfg: SimConfig) -> CarMo
         hull_touch_adr=int(model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "hull_touch")]),
         qpos_root=int(root.qposadr[0]),
         qvel_root=int(root.dofadr[0]),
-        steer_qpos=int(steer.qposadr[0]),
         total_mass=float(model.body_subtreemass[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "chassis")]),
     )
 

@@ -139,8 +139,12 @@ def test_actions_are_clipped():
     env = OffRoadEnv("obstacles", "student", split="test")
     env.reset(seed=0)
     env.step(np.array([50.0, -7.0]))
-    assert env.data.ctrl[1] == pytest.approx(1.0)
-    assert env.data.ctrl[0] == pytest.approx(-env.cfg.vehicle.max_steer_rad)
+    assert env.data.ctrl[2] == pytest.approx(1.0)  # throttle
+    v = env.cfg.vehicle
+    left, right = env.data.ctrl[0], env.data.ctrl[1]  # full right: the right wheel is the inner one
+    assert right < -v.max_steer_rad < left < 0
+    radius = v.wheelbase_m / np.tan(v.max_steer_rad)
+    assert np.tan(-right) == pytest.approx(v.wheelbase_m / (radius - v.track_m / 2))
 
 
 def test_tasks_dir(tmp_path):
