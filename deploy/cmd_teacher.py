@@ -1,0 +1,186 @@
+"""Teacher commands: `tadpo teacher calibrate | dense | eval` (planners and dense waypoints, teacher/).
+
+Heavy imports (torch, mujoco) stay inside the handlers so that `tadpo --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+CATS = ("obstacles", "slopes", "hybrid")
+
+
+def _config(args) -> dict | None:
+    if not getattr(args, "config", None):
+        return None
+    try:
+        return json.loads(Path(args.config).read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise SystemExit(f"tadpo: cannot read world config {args.config}: {err}") from None
+
+
+def _threads() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def cmd_calibrate(args) -> int:
+    _threads()
+    from teacher.calibrate import calibrate
+
+    r = calibrate(seed=args.seed, out=args.out)
+    for key in ("errors_val", "errors_val_uncalibrated", "errors_train"):
+        e = r[key]
+        print(f"{key:26s} 1 s: mean {e['1s']['mean_m']:.2f} m p90 {e['1s']['p90_m']:.2f} m   "
+              f"3 s: mean {e['3s']['mean_m']:.2f} m p90 {e['3s']['p90_m']:.2f} m")
+    print(f"params -> {args.out}")
+    return 0
+
+
+def cmd_dense(args) -> int:
+    _threads()
+    from sim.config import WorldConfig
+    from sim.tasks import TaskFileError, generate_split, load_tasks, save_tasks
+    from teacher.dense import densify, report
+
+    cfg = WorldConfig.from_dict(_config(args))
+    splits = ("train", "test") if args.split == "all" else (args.split,)
+    for split in splits:
+        out = Path(args.out) / split if args.split == "all" else Path(args.out)
+        try:
+            # resume: tasks already in OUT keep their dense waypoints unless redone
+            tasks = load_tasks(out, verify=False) if (out / "index.json").exists() else \
+                load_tasks(args.tasks_dir, verify=True) if args.tasks_dir else generate_split(split, CATS, cfg)
+        except TaskFileError as err:
+            print(f"tadpo: {err}", file=sys.stderr)
+            return 1
+        chosen, per_cat = [], {}
+        for t in tasks:
+            if t.category not in args.categories or (args.ids and t.id not in args.ids):
+                continue
+            if args.skip_done and t.dense_source == args.planner:
+                continue
+            per_cat[t.category] = per_cat.get(t.category, 0) + 1
+            if args.max_tasks is None or per_cat[t.category] <= args.max_tasks:
+                chosen.append(t)
+        print(f"{split}: {len(chosen)} of {len(tasks)} tasks to drive with {args.planner} ({args.budget})", flush=True)
+
+        def show(row):
+            print(f"  {row['task']:22s} {'reached' if row['reached'] else 'FAILED ':8s} {row['reason']:13s} "
+                  f"cp {row['cp']:.2f} ms {row['ms']:.2f} dense {row['dense']:3d} plan {row['plan_ms']:.0f} ms "
+                  f"wall {row['wall_s']:.0f} s", flush=True)
+
+        done, rep = densify(chosen, spacing_m=args.spacing, planner=args.planner, budget=args.budget,
+                            seed=args.seed, config=cfg, progress=show)
+        by_id = {t.id: t for t in done}
+        merged = [by_id.get(t.id, t) for t in tasks]
+        save_tasks(merged, out, split)
+        rpath = out / "dense_report.json"
+        old = json.loads(rpath.read_text())["tasks"] if rpath.exists() else []
+        rows = {r["task"]: r for r in old}
+        rows.update({r["task"]: r for r in rep["tasks"]})
+        full = report([rows[t.id] for t in merged if t.id in rows], args.spacing, args.planner, args.budget)
+        full["not_driven"] = [t.id for t in merged if t.id not in rows]
+        rpath.write_text(json.dumps(full, indent=1) + "\n")
+        for c, m in full["categories"].items():
+            print(f"{split} {c:9s}: reached {m['reached']}/{m['tasks']} ({m['reach_rate']:.2f}); failed: "
+                  f"{', '.join(m['failed']) or '-'}")
+        print(f"{split}: tasks -> {out}, report -> {rpath}; not driven yet: {len(full['not_driven'])}")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    _threads()
+    from sim.evaluate import markdown_table
+    from sim.tasks import TaskFileError
+    from teacher.evaluate import evaluate_planner
+
+    def report(ep):
+        if not args.quiet:
+            print(f"  {ep['task']:24s} {ep['reason']:13s} sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} "
+                  f"steps {ep['length']:.0f} collisions {ep['collisions']:.0f} ti {ep['ti'] * 1e3:.0f} ms", flush=True)
+
+    try:
+        result = evaluate_planner(args.planner, args.budget, split=args.split, categories=tuple(args.categories),
+                                  tasks_dir=args.tasks_dir, config=_config(args),
+                                  episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks,
+                                  track=not args.first_action, task_ids=args.ids, seed=args.seed, progress=report)
+    except TaskFileError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 1
+    table = markdown_table([result])
+    print(table)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=1))
+    if args.markdown:
+        Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.markdown).write_text(table + "\n")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("teacher", help="planners (MPPI, CEM + PID): model calibration, dense waypoints, eval rows",
+                       description="The teacher's planners (teacher/): calibrate their vehicle model against MuJoCo, "
+                                   "drive tasks with non-real-time MPPI to make dense waypoints, evaluate "
+                                   "MPPI + PID and CEM + PID (Table 6.1 rows).")
+    tsub = p.add_subparsers(dest="teacher_cmd", metavar="ACTION")
+
+    c = tsub.add_parser("calibrate", help="log MuJoCo drives, fit the planners' vehicle model, report its error",
+                        description="Drive the MuJoCo car with random smooth controls on flat ground and train "
+                                    "terrains, fit the bicycle model (one-step least squares, then Adam on the 2 s "
+                                    "open-loop error), and write the parameters and the open-loop position errors "
+                                    "after 1 s and 3 s on held-out drives.")
+    c.add_argument("--seed", type=int, default=0, help="seed of the logged drives (default 0)")
+    c.add_argument("--out", default="teacher/calibration.json", help="output JSON (default teacher/calibration.json, "
+                   "which the planners load)")
+    c.set_defaults(func=cmd_calibrate)
+
+    d = tsub.add_parser("dense", help="dense waypoints: drive tasks with non-real-time MPPI + PID, resample the path",
+                        description="For each chosen task, run the planner closed loop in MuJoCo, keep the driven "
+                                    "path, resample it every --spacing metres and store it as the task's dense "
+                                    "waypoints (dense_source 'mppi'); failed tasks keep A* dense waypoints and are "
+                                    "marked 'astar:mppi-failed'. Writes the whole split to OUT (resumable: tasks "
+                                    "already in OUT are kept) and OUT/dense_report.json with per-category reach "
+                                    "rates.")
+    d.add_argument("--split", choices=("train", "test", "all"), default="all", help="split (default all: OUT/train "
+                   "and OUT/test)")
+    d.add_argument("--out", default="tasks", help="task directory to write (default ./tasks)")
+    d.add_argument("--tasks-dir", metavar="DIR", help="read the split from DIR when OUT has none (default: generate)")
+    d.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    d.add_argument("--ids", nargs="+", metavar="TASK", help="only these task ids")
+    d.add_argument("--max-tasks", type=int, help="at most this many tasks per category in this run")
+    d.add_argument("--skip-done", action="store_true", help="skip tasks whose dense waypoints already come from "
+                   "the planner")
+    d.add_argument("--spacing", type=float, default=6.0, help="metres between dense waypoints (default 6)")
+    d.add_argument("--planner", choices=("mppi", "cem"), default="mppi", help="default mppi")
+    d.add_argument("--budget", choices=("rt", "nrt"), default="nrt", help="default nrt (non-real-time)")
+    d.add_argument("--seed", type=int, default=0, help="planner and episode seed (default 0)")
+    d.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
+    d.set_defaults(func=cmd_dense)
+
+    e = tsub.add_parser("eval", help="MPPI + PID / CEM + PID rows of Table 6.1 on a split",
+                        description="Run a planner + PID tracker on every task of a split with the sim's episode "
+                                    "loop and metrics (sr, cp, ms, ti per category; see `tadpo eval`). The planner "
+                                    "reads the true car state and the task's terrain (privileged).")
+    e.add_argument("--planner", choices=("mppi", "cem"), default="mppi", help="default mppi")
+    e.add_argument("--budget", choices=("rt", "nrt"), default="rt", help="rt: fits the 100 ms control period on one "
+                   "core; nrt: large N and H, as long as it takes (default rt)")
+    e.add_argument("--first-action", action="store_true", help="apply the planner's first action instead of "
+                   "tracking its path with PID")
+    e.add_argument("--split", choices=("train", "test"), default="test", help="task split (default test)")
+    e.add_argument("--tasks-dir", metavar="DIR", help="read tasks from DIR (default: generate the split in memory)")
+    e.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
+    e.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    e.add_argument("--ids", nargs="+", metavar="TASK", help="only these task ids")
+    e.add_argument("--episodes-per-task", type=int, default=1, help="episodes per task (default 1)")
+    e.add_argument("--max-tasks", type=int, help="at most this many tasks per category")
+    e.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    e.add_argument("--json", metavar="FILE", help="write per-category metrics and every episode as JSON")
+    e.add_argument("--markdown", metavar="FILE", help="write the Markdown table")
+    e.add_argument("--quiet", action="store_true", help="no per-episode lines")
+    e.set_defaults(func=cmd_eval)

@@ -1,0 +1,80 @@
+"""Planner teachers for teacher actors (`tadpo actor --role teacher --teacher mppi|cem`).
+
+mu(.|s_mu) of a planner teacher is a diagonal Gaussian: its mean is the planner's first planned action, its std the
+planner's sampling spread of that action (MPPI: the importance-weighted spread of the sampled first actions; CEM: the
+final elite std), floored so that log mu stays finite. The teacher actor samples from it and sends log mu exactly.
+
+    teacher = make_planner_teacher("mppi", num_envs=4, seed=0)   # real-time budget by default
+    teacher.check(envs)
+    mean, std = teacher.distribution(obs, envs)                  # [E, 2] each
+
+The planner reads each env's true car state and task (privileged, like a teacher should); the observation is not used.
+It follows the task's sparse waypoints for its cost-to-go (the dense waypoints of a task are MPPI's own driven path,
+so following them or the sparse route gives the same behaviour; the sparse tracker is what ends an episode as stuck).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from teacher.controllers import BUDGETS, PLANNERS, PlannerController, TaskMaps, make_planner
+
+
+class PlannerTeacher:
+    """One planner per env (each keeps its own warm start), a shared cache of task cost maps."""
+
+    version = 0  # planners have no weights; teacher chunks carry version 0
+
+    def __init__(self, kind: str, num_envs: int, seed: int = 0, budget: str = "rt"):
+        if kind not in PLANNERS:
+            raise ValueError(f"unknown planner teacher {kind!r}; expected one of {PLANNERS}")
+        self.kind, self.budget, self.num_envs, self.seed = kind, budget, num_envs, seed
+        self.name = f"{kind} ({budget}, {BUDGETS[(kind, budget)]})"
+        self._planners = [make_planner(kind, budget, seed=seed + i) for i in range(num_envs)]
+        self._maps = TaskMaps(self._planners[0].cost_cfg)
+        self._ctrl: list[PlannerController | None] = [None] * num_envs
+        self._task: list[str | None] = [None] * num_envs
+
+    def check(self, envs) -> None:
+        if envs.num_envs != self.num_envs:
+            raise ValueError(f"planner teacher made for {self.num_envs} envs, got {envs.num_envs}")
+        from sim.env import OffRoadEnv
+
+        for i, env in enumerate(envs.envs):
+            if not isinstance(env.unwrapped, OffRoadEnv):
+                raise ValueError(f"{envs.env_id}: env {i} is not a tadpo off-road env (a planner teacher needs the "
+                                 "true car state and the task)")
+        if envs.action_space.shape != (2,):
+            raise ValueError(f"planner teachers act in [throttle, steer], got action space {envs.action_space}")
+
+    def reset(self, env_index: int) -> None:
+        self._task[env_index] = None  # re-bound (cost map, warm start, waypoint tracker) at the next distribution()
+
+    def _controller(self, i: int, env) -> PlannerController:
+        e = env.unwrapped
+        c = self._ctrl[i]
+        if c is None or c.env is not env:
+            c = self._ctrl[i] = PlannerController(env, self._planners[i], route="sparse", track=False,
+                                                  maps=self._maps)
+            self._task[i] = None
+        if self._task[i] != e.task.id:  # None after reset(i): a new episode, maybe on the same task
+            c.reset()
+            self._task[i] = e.task.id
+        return c
+
+    def distribution(self, obs: dict[str, np.ndarray], envs) -> tuple[np.ndarray, np.ndarray]:
+        means, stds = [], []
+        for i, env in enumerate(envs.envs):
+            c = self._controller(i, env)
+            a = c.act()
+            means.append(np.clip(a, -1.0, 1.0))
+            stds.append(c.last_plan.std)
+        return np.asarray(means, np.float32), np.maximum(np.asarray(stds, np.float32), 1e-3)
+
+    def value(self, obs: dict[str, np.ndarray]) -> float:
+        return 0.0  # a planner has no critic: R bootstraps on 0 at truncation
+
+
+def make_planner_teacher(name: str, num_envs: int = 1, seed: int = 0, budget: str = "rt") -> PlannerTeacher:
+    """The planner teacher ``name`` ("mppi" | "cem") at the real-time budget unless told otherwise."""
+    return PlannerTeacher(name, num_envs=num_envs, seed=seed, budget=budget)
