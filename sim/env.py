@@ -66,6 +66,7 @@ class _World:
             "teacher": MapSensor(o.teacher_map_px, o.teacher_map_m_per_px, o.map_forward_frac, res, gains, border),
         }
         self.depth = DepthSensor(o, res, self.terrain.raster_px)
+        self.sample_xy = np.arange(self.terrain.heights.shape[0]) * self.terrain.cell_m  # sample coordinates (m)
 
 
 _WORLDS: OrderedDict = OrderedDict()  # process-wide LRU of shared worlds
@@ -225,39 +226,44 @@ class OffRoadEnv(gym.Env):
     def _gate_hull_terrain(self) -> None:
         """Switch hull-terrain collision off while the hull cannot reach the ground within this control step.
 
-        Box-heightfield narrowphase costs about as much as the rest of a physics step together, and the hull is
-        clear of the ground almost always. The test is conservative: the highest terrain sample within the car's
-        bounding circle against the hull's lowest point, with a margin for what velocity and rotation can close in
-        one control step, so every contact that would exist is still made.
+        Box-heightfield narrowphase costs about as much as the rest of a physics step, and the hull is clear of the
+        ground almost always. Every test is conservative, with a margin (``reach``) for what vertical speed and roll
+        or pitch rate can close in one control step, so every contact that would exist is still made:
+        1. the highest terrain sample in the square around the car's bounding circle against the hull's lowest point;
+        2. every sample of that square below the hull's bottom PLANE (the heightfield is linear between samples);
+        3. only the samples of the footprint dilated by 1.5 cells below the bottom plane (the exact test).
         """
         w = self.world
         if not self.cfg.sim.gate_hull_terrain:
             w.car.model.geom_conaffinity[w.car.terrain_geom] = 6
             return
         ter = w.terrain
-        q, r = self._qpos, self._R
+        qx, qy, qz = self._qpos[0:3].tolist()
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R.tolist()
         hx, hy, hz = CHASSIS_HALF
         n, c = ter.heights.shape[0], ter.cell_m
-        rad = math.hypot(hx, hy) + 1.5 * c
-        i0, i1 = int(max(0, (q[1] - rad) // c)), int(min(n - 1, (q[1] + rad) // c + 1))
-        j0, j1 = int(max(0, (q[0] - rad) // c)), int(min(n - 1, (q[0] + rad) // c + 1))
+        rad = 3.75  # > hypot(hx, hy) + 1.5 cells
+        i0, i1 = max(0, int((qy - rad) // c)), min(n - 1, int((qy + rad) // c) + 1)
+        j0, j1 = max(0, int((qx - rad) // c)), min(n - 1, int((qx + rad) // c) + 1)
         clear = True
         if i1 >= i0 and j1 >= j0:
-            qv = self._qvel
-            reach = 0.08 + self._dt * (abs(float(qv[2])) + 2.7 * (abs(float(qv[3])) + abs(float(qv[4]))))
+            vz, wx, wy = self._qvel[2:5].tolist()
+            reach = 0.08 + self._dt * (abs(vz) + 2.7 * (abs(wx) + abs(wy)))
             block = ter.heights[i0:i1 + 1, j0:j1 + 1]
-            lowest = q[2] - (abs(r[2, 0]) * hx + abs(r[2, 1]) * hy + abs(r[2, 2]) * hz)
+            lowest = qz - (abs(r20) * hx + abs(r21) * hy + abs(r22) * hz)
             if lowest - float(block.max()) <= reach:
-                # terrain samples in the hull frame: the heightfield is linear between samples, so if every sample
-                # of the footprint dilated by a cell is below the hull's bottom plane by `reach`, so is the surface
-                X = (np.arange(j0, j1 + 1) * c - q[0])[None, :]
-                Y = (np.arange(i0, i1 + 1) * c - q[1])[:, None]
-                H = block - q[2]
-                b0 = r[0, 0] * X + r[1, 0] * Y + r[2, 0] * H
-                b1 = r[0, 1] * X + r[1, 1] * Y + r[2, 1] * H
-                b2 = r[0, 2] * X + r[1, 2] * Y + r[2, 2] * H
-                near = (np.abs(b0) <= hx + 1.5 * c) & (np.abs(b1) <= hy + 1.5 * c)
-                clear = not near.any() or float(b2[near].max()) + hz < -reach
+                # body-frame height of each sample (b2): below the bottom plane when b2 + hz < 0
+                X = w.sample_xy[j0:j1 + 1] - qx
+                Y = w.sample_xy[i0:i1 + 1] - qy
+                b2 = block * r22
+                b2 += (r02 * X)[None, :]
+                b2 += (r12 * Y - r22 * qz)[:, None]
+                if float(b2.max()) + hz >= -reach:
+                    H = block - qz
+                    b0 = r00 * X[None, :] + r10 * Y[:, None] + r20 * H
+                    b1 = r01 * X[None, :] + r11 * Y[:, None] + r21 * H
+                    near = (np.abs(b0) <= hx + 1.5 * c) & (np.abs(b1) <= hy + 1.5 * c)
+                    clear = not near.any() or float(b2[near].max()) + hz < -reach
         w.car.model.geom_conaffinity[w.car.terrain_geom] = 2 if clear else 6
 
     def _physics(self) -> tuple[bool, float]:
