@@ -13,7 +13,10 @@ teacher buffer of ``--teacher-buffer`` transitions, exactly as the fleet's teach
 env steps are on the x-axis; teacher steps come on top, as in the thesis.
 
 Everything runs in this process with the actors' code (``actors.envs.VecEnv``, ``actors.chunks.StudentChunk``) and the
-learner's algorithms; the fleet version needs a two-view wrapper registered as an env id (see docs/RESULTS.md).
+learner's algorithms. The same env runs in the fleet (the teacher actors get the -teacher id)::
+
+    tadpo run --env benchmarks.tadpo_sanity:tadpo-bench/PendulumTwoView-student-v0 --algo tadpo \\
+        --teachers 1 --teacher CKPT
 """
 
 from __future__ import annotations
@@ -31,40 +34,55 @@ import numpy as np
 
 from benchmarks.field_ppo import NET, PENDULUM, _ppo_options, evaluate_policy_fn, run_tadpo_local
 
-STUDENT_ENV = "tadpo-bench/PendulumTwoFrame-v1"
+STUDENT_ENV = "benchmarks.tadpo_sanity:tadpo-bench/PendulumTwoView-student-v0"
+TEACHER_ENV = "benchmarks.tadpo_sanity:tadpo-bench/PendulumTwoView-teacher-v0"
 
 
-class TwoFrameView(gym.Wrapper):
-    """Pendulum whose observation is (cos, sin) of the last two angles; ``teacher_obs`` keeps the full one."""
+class TwoViewPendulum(gym.Env):
+    """Pendulum-v1 with two views of one state, like the off-road world: ``observe(view)``.
 
-    def __init__(self, env: gym.Env):
-        super().__init__(env)
-        self.observation_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
-        self.teacher_obs = np.zeros(3, np.float32)
+    teacher: (cos th, sin th, th_dot), Pendulum's own observation. student: (cos, sin) of the current and the
+    previous angle, no angular velocity. ``step`` returns the view the env was made with; the reward is Pendulum's.
+    The ``module:id`` form of the ids lets every fleet process make it (gymnasium imports this module first).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, view: str = "student"):
+        from gymnasium.envs.classic_control.pendulum import PendulumEnv
+
+        if view not in ("student", "teacher"):
+            raise ValueError(f"unknown view {view!r}")
+        self.view, self.inner = view, PendulumEnv()
+        self.spaces = {"teacher": self.inner.observation_space,
+                       "student": gym.spaces.Box(-1.0, 1.0, (4,), np.float32)}
+        self.observation_space, self.action_space = self.spaces[view], self.inner.action_space
+        self._obs = np.zeros(3, np.float32)
         self._prev = np.zeros(2, np.float32)
 
-    def _view(self, obs: np.ndarray) -> np.ndarray:
-        out = np.concatenate([obs[:2], self._prev]).astype(np.float32)
-        self._prev = obs[:2].astype(np.float32).copy()
-        self.teacher_obs = obs.astype(np.float32)
-        return out
+    def observe(self, view: str) -> np.ndarray:
+        if view == "teacher":
+            return self._obs.copy()
+        return np.concatenate([self._obs[:2], self._prev]).astype(np.float32)
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self._prev = obs[:2].astype(np.float32).copy()
-        return self._view(obs), info
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        obs, info = self.inner.reset(seed=seed, options=options)
+        self._obs = obs.astype(np.float32)
+        self._prev = self._obs[:2].copy()
+        return self.observe(self.view), info
 
     def step(self, action):
-        obs, r, term, trunc, info = self.env.step(action)
-        return self._view(obs), r, term, trunc, info
+        self._prev = self._obs[:2].copy()
+        obs, r, term, trunc, info = self.inner.step(action)
+        self._obs = obs.astype(np.float32)
+        return self.observe(self.view), r, term, trunc, info
 
 
-def _make_two_frame(**kwargs) -> gym.Env:
-    return TwoFrameView(gym.make("Pendulum-v1", **kwargs))
-
-
-if STUDENT_ENV not in gym.registry:
-    gym.register(STUDENT_ENV, entry_point=_make_two_frame)
+for _view in ("student", "teacher"):
+    _id = f"tadpo-bench/PendulumTwoView-{_view}-v0"
+    if _id not in gym.registry:
+        gym.register(_id, entry_point=TwoViewPendulum, kwargs={"view": _view}, max_episode_steps=200)
 
 
 def discounted(rewards: list[float], gamma: float) -> np.ndarray:
@@ -82,7 +100,7 @@ class TeacherRunner:
         import torch
 
         self.teacher, self.gamma = teacher, gamma
-        self.env = gym.make(STUDENT_ENV)
+        self.env = gym.make(TEACHER_ENV)
         self.gen = torch.Generator().manual_seed(10_000 + seed)
         self.seed = seed
         self.steps = 0
@@ -95,13 +113,13 @@ class TeacherRunner:
 
         out, done_steps = [], 0
         while done_steps < n_steps:
-            s_obs, _ = self.env.reset(seed=self.seed * 100_000 + self._episode)
+            t_obs, _ = self.env.reset(seed=self.seed * 100_000 + self._episode)
             self._episode += 1
             ep: dict[str, list] = {"obs": [], "actions": [], "logp_mu": [], "mu_mean": [], "mu_std": [],
                                    "rewards": []}
             done = False
             while not done:
-                t_obs = self.env.get_wrapper_attr("teacher_obs")
+                s_obs = self.env.unwrapped.observe("student")
                 with torch.no_grad():
                     mean, std, _ = self.teacher({"obs": torch.as_tensor(t_obs)[None]})
                     a = mean + std * torch.randn(mean.shape, generator=self.gen)
@@ -111,7 +129,7 @@ class TeacherRunner:
                 ep["logp_mu"].append(float(logp[0]))
                 ep["mu_mean"].append(mean[0].numpy())
                 ep["mu_std"].append(std[0].numpy())
-                s_obs, r, term, trunc, _ = self.env.step(self.teacher.clip_action(a)[0].numpy())
+                t_obs, r, term, trunc, _ = self.env.step(self.teacher.clip_action(a)[0].numpy())
                 ep["rewards"].append(float(r))
                 done = term or trunc
             n = len(ep["rewards"])
@@ -182,7 +200,7 @@ def run_student(algo_name: str, options: dict[str, Any], teacher, seed: int, ste
         action, logp, value = model.act(obs_to_torch(obs), generator=gen)
         executed = model.clip_action(action).numpy()
         if algo_name == "dagger":  # the teacher labels every visited state; beta-mixture decides who drives
-            t_obs = np.stack([e.get_wrapper_attr("teacher_obs") for e in envs.envs])
+            t_obs = np.stack([e.unwrapped.observe("teacher") for e in envs.envs])
             with torch.no_grad():
                 t_mean, t_std, _ = teacher({"obs": torch.as_tensor(t_obs)})
             labels_mean[chunk.t], labels_std[chunk.t] = t_mean.numpy(), t_std.numpy()
