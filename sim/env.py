@@ -25,7 +25,7 @@ from gymnasium import spaces
 
 from sim.config import CATEGORIES, VIEWS, WorldConfig
 from sim.rewards import TERMS, WaypointTracker, reward_terms
-from sim.sensors import DepthSensor, MapSensor, map_gains
+from sim.sensors import DepthSensor, MapSensor, compact_rasters, map_gains
 from sim.spec import action_space, observation_space
 from sim.tasks import Task, generate_split, load_tasks
 from sim.terrain import Terrain
@@ -53,19 +53,19 @@ class _World:
         self.task = task
         self.terrain: Terrain = terrain if terrain is not None else task.terrain()
         self.car: CarModel = build_model(self.terrain, cfg.vehicle, cfg.sim)
-        maps, self.surface = self.terrain.rasters()
-        self.terrain._rasters = None  # the scaled copy below is what the sensors use; pictures re-derive
+        maps, surface = self.terrain.rasters()
+        self.terrain._rasters = None  # the compact copies below are what the sensors use; pictures re-derive
         res = self.terrain.raster_m_per_px
         o = cfg.obs
         border = float(self.terrain.heights.min()) - 10.0
         gains = map_gains(o.elevation_range_m, o.obstacle_range_m)
-        self.scaled_maps = np.ascontiguousarray(maps * gains)
-        del maps
+        self.elev_cm, self.obs_mu, self.surface_cm = compact_rasters(maps, surface, gains)
+        del maps, surface
         self.map_sensors = {
             "student": MapSensor(o.student_map_px, o.student_map_m_per_px, o.map_forward_frac, res, gains, border),
             "teacher": MapSensor(o.teacher_map_px, o.teacher_map_m_per_px, o.map_forward_frac, res, gains, border),
         }
-        self.depth = DepthSensor(o, res, self.terrain.raster_px)
+        self.depth = DepthSensor(o, 2 * res, self.surface_cm.shape[0])
         self.sample_xy = np.arange(self.terrain.heights.shape[0]) * self.terrain.cell_m  # sample coordinates (m)
 
 
@@ -376,9 +376,9 @@ class OffRoadEnv(gym.Env):
             x, y, z, yaw, pitch = pose
             if kind == "depth":
                 cx, cy = x + CAMERA_FORWARD * math.cos(yaw), y + CAMERA_FORWARD * math.sin(yaw)
-                f = w.depth.render(w.surface, cx, cy, z + self.cfg.obs.camera_height_m, yaw, pitch)
+                f = w.depth.render(w.surface_cm, cx, cy, z + self.cfg.obs.camera_height_m, yaw, pitch)
             else:
-                f = w.map_sensors[kind].crop(w.scaled_maps, x, y, z - ride_height(self.cfg.vehicle), yaw)
+                f = w.map_sensors[kind].crop(w.elev_cm, w.obs_mu, x, y, z - ride_height(self.cfg.vehicle), yaw)
             self._frames[key] = f
         return f
 

@@ -28,8 +28,20 @@ def map_gains(elevation_range_m: float, obstacle_range_m: float) -> np.ndarray:
     return np.array([127.5 / elevation_range_m, 255.0 / obstacle_range_m, 255.0 / 1.25], np.float32)
 
 
+def compact_rasters(maps: np.ndarray, surface: np.ndarray, gains: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The sensors' working copies, small so that they stay in cache between physics steps:
+    elevation int16 [R, R] in cm, obstacle and friction uint8 [R, R, 2] already quantised, and for the depth view the
+    surface (ground + obstacle tops) int16 [R/2, R/2] in cm."""
+    elev_cm = np.round(maps[..., 0] * 100.0).astype(np.int16)
+    obs_mu = np.clip(np.round(maps[..., 1:] * gains[1:]), 0, 255).astype(np.uint8)
+    # depth: half resolution, each pixel the max of the 3 x 3 around it (obstacle tops survive, fattened by a pixel);
+    # a 128 KB raster stays in cache where the full one missed on most of the depth view's 1,536 lookups
+    surface_cm = np.round(cv2.dilate(surface, np.ones((3, 3), np.uint8))[::2, ::2] * 100.0).astype(np.int16)
+    return elev_cm, np.ascontiguousarray(obs_mu), np.ascontiguousarray(surface_cm)
+
+
 class MapSensor:
-    """Heading-aligned local crops of a [R, R, 3] raster already multiplied by ``map_gains``."""
+    """Heading-aligned local crops of the compact rasters (see ``compact_rasters``)."""
 
     def __init__(self, px: int, m_per_px: float, forward_frac: float, raster_m_per_px: float,
                  gains: np.ndarray, border_elevation: float):
@@ -39,19 +51,25 @@ class MapSensor:
         self.row_car = forward_frac * px - 0.5
         self.col_car = (px - 1) / 2.0
         self.g0 = float(gains[0])
-        self.border = (float(border_elevation) * self.g0, 0.0, 0.0, 0.0)
+        self.border_cm = float(round(border_elevation * 100.0))
+        self.flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
 
-    def crop(self, scaled_maps: np.ndarray, x: float, y: float, z: float, yaw: float) -> np.ndarray:
+    def crop(self, elev_cm: np.ndarray, obs_mu: np.ndarray, x: float, y: float, z: float, yaw: float) -> np.ndarray:
         """uint8 [3, px, px] around (x, y) facing ``yaw``; elevation relative to ``z`` (128 = level with z)."""
         c, sn = math.cos(yaw), math.sin(yaw)
         k = self.s / self.res
         rc, cc = self.row_car, self.col_car
         m = np.array([[sn * k, -c * k, (x + self.s * (c * rc - sn * cc)) / self.res],
                       [-c * k, -sn * k, (y + self.s * (sn * rc + c * cc)) / self.res]], dtype=np.float64)
-        out = cv2.warpAffine(scaled_maps, m, (self.px, self.px), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                             borderMode=cv2.BORDER_CONSTANT, borderValue=self.border)
-        q = cv2.add(out, (127.5 - z * self.g0, 0.0, 0.0, 0.0), dtype=cv2.CV_8U)  # saturating to 0..255
-        return np.ascontiguousarray(q.transpose(2, 0, 1))
+        size = (self.px, self.px)
+        e = cv2.warpAffine(elev_cm, m, size, flags=self.flags, borderMode=cv2.BORDER_CONSTANT,
+                           borderValue=self.border_cm)
+        om = cv2.warpAffine(obs_mu, m, size, flags=self.flags, borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0))
+        out = np.empty((3, self.px, self.px), np.uint8)
+        # saturating 127.5 + (elevation - z) * gain, in one pass
+        out[0] = cv2.addWeighted(e, self.g0 / 100.0, e, 0.0, 127.5 - z * self.g0, dtype=cv2.CV_8U)
+        out[1:] = om.transpose(2, 0, 1)
+        return out
 
 
 class DepthSensor:
@@ -70,22 +88,23 @@ class DepthSensor:
         self.elev = np.arctan(rows[:, None] / np.sqrt(1 + u[None, :] ** 2))  # [H, W]
         self.dist = np.geomspace(0.8, self.max, cfg.depth_samples)  # [K]
         self.inv_dist = 1.0 / self.dist
-        self.inv_dist_col = self.inv_dist.astype(np.float32)[:, None]
+        self.inv_dist_col_cm = (0.01 * self.inv_dist).astype(np.float32)[:, None]
         self.dist_px = (self.dist / self.res).astype(np.float32)
         # |tan(elevation)| < (relief + margin) / 0.8 m < 200 for any sample: 512 per column keeps the rows apart
         self.col_offset = 512.0 * np.arange(self.w)
         self.col_base = np.tile(np.arange(self.w) * self.dist.size, self.h)  # flat index of each pixel's column
         self.dist_ext = np.append(self.dist, self.max)
 
-    def render(self, surface: np.ndarray, x: float, y: float, z: float, yaw: float, pitch: float) -> np.ndarray:
-        """uint8 [1, H, W] from camera at (x, y, z) looking along ``yaw`` tilted up by ``pitch``."""
+    def render(self, surface_cm: np.ndarray, x: float, y: float, z: float, yaw: float, pitch: float) -> np.ndarray:
+        """uint8 [1, H, W] from camera at (x, y, z) looking along ``yaw`` tilted up by ``pitch``; ``surface_cm`` is
+        the int16 surface raster in centimetres."""
         ang = yaw + self.azimuth  # [W]
         mapx = (x / self.res + np.multiply.outer(self.dist_px, np.cos(ang))).astype(np.float32)  # [K, W]
         mapy = (y / self.res + np.multiply.outer(self.dist_px, np.sin(ang))).astype(np.float32)
-        surf = cv2.remap(surface, mapx, mapy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        surf = cv2.remap(surface_cm, mapx, mapy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
         # running max of tan(elevation) along each ray, offset per column so all columns concatenate sorted
-        surf -= z
-        surf *= self.inv_dist_col
+        surf -= 100.0 * z
+        surf *= self.inv_dist_col_cm
         slope = np.maximum.accumulate(surf, axis=0).T + self.col_offset[:, None]  # [W, K]
         t = np.tan(self.elev + max(-0.7, min(0.7, pitch))) + self.col_offset  # [H, W]; |elev| < 0.8 rad
         first = np.searchsorted(slope.ravel(), t.ravel()) - self.col_base  # [H * W] sample index of the first hit
