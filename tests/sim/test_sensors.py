@@ -34,3 +34,17 @@ def test_depth_sees_a_wall_ahead_and_the_ground_below():
     assert depth[0, 0] == env.cfg.obs.depth_max_m  # sky above the wall's edge
     col = depth[h // 2 + 2:, 2]  # the ground below the horizon gets nearer row by row
     assert np.all(np.diff(col) <= 1e-6) and col[-1] < 5.0
+
+
+def test_depth_still_sees_a_barrel():
+    # a 0.6 m barrel 8 m ahead of the camera: small against the 0.8 m depth raster, kept by its max-pooling
+    from sim.scenarios import barrel
+
+    env = scenario_env([(40.0, 100.0), (160.0, 100.0)], [barrel(50.0, 100.0)])
+    obs, _ = env.reset(seed=0)
+    depth = obs["depth"][-1].astype(float) * env.cfg.obs.depth_max_m / 255
+    h, w = depth.shape
+    # the barrel (0.9 m tall) is below the camera (1.26 m): rows just under the horizon hit its face at ~7.9 m
+    centre = depth[h // 2 + 1:h // 2 + 3, w // 2 - 1:w // 2 + 1]
+    assert np.all(np.abs(centre - 7.9) < 1.0)
+    assert np.all(depth[h // 2 + 1, :4] > 15) and np.all(depth[h // 2 + 1, -4:] > 15)  # ground far beside it
