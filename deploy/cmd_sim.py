@@ -56,7 +56,11 @@ def make_controller(args):
         except ImportError as err:
             raise SystemExit("tadpo: --controller policy needs policy.load_controller(path) -> controller with "
                              f"act(obs) -> action, which this install does not provide yet ({err})") from None
-    return load(args.checkpoint), f"policy {Path(args.checkpoint).name}"
+    try:
+        controller = load(args.checkpoint)
+    except (OSError, ValueError, KeyError) as err:
+        raise SystemExit(f"tadpo: cannot load policy checkpoint {args.checkpoint}: {err}") from None
+    return controller, f"policy {Path(args.checkpoint).name}"
 
 
 # ---------------------------------------------------------------------------------------------------- handlers
