@@ -44,52 +44,83 @@ def cmd_calibrate(args) -> int:
 def cmd_dense(args) -> int:
     _threads()
     from sim.config import WorldConfig
+
+    cfg = WorldConfig.from_dict(_config(args))
+    for split in ("train", "test") if args.split == "all" else (args.split,):
+        rc = _dense_split(args, split, cfg)
+        if rc:
+            return rc
+    return 0
+
+
+def _dense_split(args, split: str, cfg) -> int:
     from sim.tasks import TaskFileError, generate_split, load_tasks, save_tasks
     from teacher.dense import densify, report
 
-    cfg = WorldConfig.from_dict(_config(args))
-    splits = ("train", "test") if args.split == "all" else (args.split,)
-    for split in splits:
-        out = Path(args.out) / split if args.split == "all" else Path(args.out)
-        try:
-            # resume: tasks already in OUT keep their dense waypoints unless redone
-            tasks = load_tasks(out, verify=False) if (out / "index.json").exists() else \
-                load_tasks(args.tasks_dir, verify=True) if args.tasks_dir else generate_split(split, CATS, cfg)
-        except TaskFileError as err:
-            print(f"tadpo: {err}", file=sys.stderr)
-            return 1
-        chosen, per_cat = [], {}
-        for t in tasks:
-            if t.category not in args.categories or (args.ids and t.id not in args.ids):
-                continue
-            if args.skip_done and t.dense_source == args.planner:
-                continue
-            per_cat[t.category] = per_cat.get(t.category, 0) + 1
-            if args.max_tasks is None or per_cat[t.category] <= args.max_tasks:
-                chosen.append(t)
-        print(f"{split}: {len(chosen)} of {len(tasks)} tasks to drive with {args.planner} ({args.budget})", flush=True)
+    out = Path(args.out) / split if args.split == "all" else Path(args.out)
+    try:
+        # resume: tasks already in OUT keep their dense waypoints unless redone
+        tasks = load_tasks(out, verify=False) if (out / "index.json").exists() else \
+            load_tasks(args.tasks_dir, verify=True) if args.tasks_dir else generate_split(split, CATS, cfg)
+    except TaskFileError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 1
+    chosen, per_cat = [], {}
+    for t in tasks:
+        if t.category not in args.categories or (args.ids and t.id not in args.ids):
+            continue
+        if args.skip_done and t.dense_source == args.planner:
+            continue
+        per_cat[t.category] = per_cat.get(t.category, 0) + 1
+        if args.max_tasks is None or per_cat[t.category] <= args.max_tasks:
+            chosen.append(t)
+    print(f"{split}: {len(chosen)} of {len(tasks)} tasks to drive with {args.planner} ({args.budget})", flush=True)
 
-        def show(row):
-            print(f"  {row['task']:22s} {'reached' if row['reached'] else 'FAILED ':8s} {row['reason']:13s} "
-                  f"cp {row['cp']:.2f} ms {row['ms']:.2f} dense {row['dense']:3d} plan {row['plan_ms']:.0f} ms "
-                  f"wall {row['wall_s']:.0f} s", flush=True)
+    rpath = out / "dense_report.json"
+    old = json.loads(rpath.read_text())["tasks"] if rpath.exists() else []
+    rows = {r["task"]: r for r in old}
+    current = {t.id: t for t in tasks}
 
-        done, rep = densify(chosen, spacing_m=args.spacing, planner=args.planner, budget=args.budget,
-                            seed=args.seed, config=cfg, progress=show)
-        by_id = {t.id: t for t in done}
-        merged = [by_id.get(t.id, t) for t in tasks]
+    def write() -> dict:
+        merged = [current[t.id] for t in tasks]
         save_tasks(merged, out, split)
-        rpath = out / "dense_report.json"
-        old = json.loads(rpath.read_text())["tasks"] if rpath.exists() else []
-        rows = {r["task"]: r for r in old}
-        rows.update({r["task"]: r for r in rep["tasks"]})
         full = report([rows[t.id] for t in merged if t.id in rows], args.spacing, args.planner, args.budget)
         full["not_driven"] = [t.id for t in merged if t.id not in rows]
         rpath.write_text(json.dumps(full, indent=1) + "\n")
-        for c, m in full["categories"].items():
-            print(f"{split} {c:9s}: reached {m['reached']}/{m['tasks']} ({m['reach_rate']:.2f}); failed: "
-                  f"{', '.join(m['failed']) or '-'}")
-        print(f"{split}: tasks -> {out}, report -> {rpath}; not driven yet: {len(full['not_driven'])}")
+        return full
+
+    def show(row):
+        print(f"  {row['task']:22s} {'reached' if row['reached'] else 'FAILED ':8s} {row['reason']:13s} "
+              f"cp {row['cp']:.2f} ms {row['ms']:.2f} dense {row['dense']:3d} plan {row['plan_ms']:.0f} ms "
+              f"wall {row['wall_s']:.0f} s", flush=True)
+
+    episodes: list[dict] = []
+
+    def write_eval() -> None:
+        from sim.evaluate import summarize
+
+        name = f"{args.planner.upper()} + PID ({'RT' if args.budget == 'rt' else 'non-RT'})"
+        result = {"controller": name, "split": split, "categories": summarize(episodes), "episodes": episodes}
+        ej = Path(args.eval_json if args.split != "all" else f"{args.eval_json}.{split}")
+        ej.parent.mkdir(parents=True, exist_ok=True)
+        ej.write_text(json.dumps(result, indent=1))
+
+    def task_done(task, row, episode):  # saved after every task, so an interrupted run keeps what it drove
+        current[task.id] = task
+        rows[row["task"]] = row
+        episodes.append(episode)
+        show(row)
+        write()
+        if args.eval_json:
+            write_eval()
+
+    densify(chosen, spacing_m=args.spacing, planner=args.planner, budget=args.budget, seed=args.seed, config=cfg,
+            on_task=task_done)
+    full = write()
+    for c, m in full["categories"].items():
+        print(f"{split} {c:9s}: reached {m['reached']}/{m['tasks']} ({m['reach_rate']:.2f}); failed: "
+              f"{', '.join(m['failed']) or '-'}")
+    print(f"{split}: tasks -> {out}, report -> {rpath}; not driven yet: {len(full['not_driven'])}")
     return 0
 
 
@@ -161,6 +192,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--budget", choices=("rt", "nrt"), default="nrt", help="default nrt (non-real-time)")
     d.add_argument("--seed", type=int, default=0, help="planner and episode seed (default 0)")
     d.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
+    d.add_argument("--eval-json", metavar="FILE", help="also write this run's episodes as a `tadpo teacher eval` "
+                   "result (the drive is the planner's eval episode: same controller, seed and tasks)")
     d.set_defaults(func=cmd_dense)
 
     e = tsub.add_parser("eval", help="MPPI + PID / CEM + PID rows of Table 6.1 on a split",

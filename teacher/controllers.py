@@ -23,9 +23,9 @@ from teacher.planners import CEM, MPPI, CEMConfig, MPPIConfig
 
 BUDGETS = {
     ("mppi", "rt"): MPPIConfig(samples=1024, horizon=50, iterations=1),
-    ("mppi", "nrt"): MPPIConfig(samples=2048, horizon=60, iterations=3),
-    ("cem", "rt"): CEMConfig(samples=512, horizon=50, iterations=2, elites=48),
-    ("cem", "nrt"): CEMConfig(samples=1024, horizon=60, iterations=5, elites=64),
+    ("mppi", "nrt"): MPPIConfig(samples=2048, horizon=60, iterations=2),
+    ("cem", "rt"): CEMConfig(samples=384, horizon=40, iterations=2, elites=32),
+    ("cem", "nrt"): CEMConfig(samples=1024, horizon=60, iterations=3, elites=64),
 }
 PLANNERS = ("mppi", "cem")
 

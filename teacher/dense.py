@@ -32,13 +32,15 @@ def dense_from_path(path_xy: np.ndarray, goal_xy, spacing_m: float = 6.0) -> np.
 
 
 def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", budget: str = "nrt", seed: int = 0,
-            config=None, progress: Callable[[dict], None] | None = None) -> tuple[list[Task], dict]:
-    """Drive each task once (seed ``seed``) and return the tasks with dense waypoints and a report."""
+            config=None, on_task: Callable[[Task, dict, dict], None] | None = None) -> tuple[list[Task], dict]:
+    """Drive each task once (seed ``seed``) and return the tasks with dense waypoints and a report (with the episodes
+    in sim.evaluate's format: the same closed loop as `tadpo teacher eval --budget nrt`, so on the test split it is
+    that row too)."""
     from sim.env import OffRoadEnv
     from sim.evaluate import run_episode
     from teacher.controllers import make_controller
 
-    out, rows = [], []
+    out, rows, episodes = [], [], []
     by_cat: dict[str, list[Task]] = {}
     for t in tasks:
         by_cat.setdefault(t.category, []).append(t)
@@ -49,6 +51,7 @@ def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", bu
             t0 = time.perf_counter()
             ep = run_episode(env, ctrl, t.id, seed=seed, record_path=True)
             ok = ep["reason"] == "goal"
+            episodes.append({k: v for k, v in ep.items() if k != "path"})
             nt = t.with_dense(dense_from_path(ep["path"], t.goal, spacing_m), planner) if ok else \
                 t.with_dense(t.dense, FAILED_SOURCE)
             out.append(nt)
@@ -56,12 +59,14 @@ def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", bu
                    "ms": ep["ms"], "collisions": ep["collisions"], "steps": ep["length"], "path_m": ep["path_m"],
                    "dense": len(nt.dense), "wall_s": time.perf_counter() - t0, "plan_ms": ep["ti"] * 1e3}
             rows.append(row)
-            if progress:
-                progress(row)
+            if on_task:
+                on_task(nt, row, episodes[-1])
         env.close()
     order = {t.id: i for i, t in enumerate(tasks)}
     out.sort(key=lambda t: order[t.id])
-    return out, report(rows, spacing_m, planner, budget)
+    rep = report(rows, spacing_m, planner, budget)
+    rep["episodes"] = episodes  # sim.evaluate episode dicts: the drive is also the planner's non-RT eval row
+    return out, rep
 
 
 def report(rows: list[dict], spacing_m: float, planner: str, budget: str) -> dict:
