@@ -60,7 +60,7 @@ def make_controller(args):
         controller = load(args.checkpoint)
     except (OSError, ValueError, KeyError) as err:
         raise SystemExit(f"tadpo: cannot load policy checkpoint {args.checkpoint}: {err}") from None
-    return controller, f"policy {Path(args.checkpoint).name}"
+    return controller, getattr(controller, "name", None) or f"policy {Path(args.checkpoint).name}"
 
 
 # ---------------------------------------------------------------------------------------------------- handlers
