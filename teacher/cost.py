@@ -46,6 +46,7 @@ class CostConfig:
     band_m: float = 50.0  # the cost-to-go is computed within this of the route (beyond: a flat high value)
     field_spacing_m: float = 30.0  # route points closer than this are merged for the cost-to-go fields
     switch_radius_m: float = 6.0  # a rollout moves on to the next waypoint's field within this (env: 8 m)
+    goal_radius_m: float = 4.0  # a rollout is done within this of the goal (env: 5 m)
     edge_margin_m: float = 6.0  # closer than this to the map edge counts as a crash (the env ends at 3 m)
     hit_radius_m: float = 1.25  # obstacle closer than this to a body point = crash (car half width 1.0 + margin)
     soft_radius_m: float = 2.0  # soft obstacle cost inside this
@@ -262,4 +263,10 @@ def trajectory_cost(cfg: CostConfig, cmap: CostMap, grid: TerrainGrid, S: torch.
     J = J + cfg.w_progress_run * c2g
     du = torch.diff(U, dim=1, prepend=u_prev.expand(U.shape[0], 1, 2))
     J = J + cfg.w_du * (du ** 2).sum(-1)
-    return J.sum(1) + cfg.w_progress * c2g[:, -1]
+    # the goal ends the episode: a rollout that got there costs nothing afterwards (else orbiting it beats passing
+    # through it, which the horizon would see as moving away again)
+    g = cmap.goal
+    at_goal = ((x - g[0]) ** 2 + (y - g[1]) ** 2) < cfg.goal_radius_m ** 2
+    done = torch.cummax(at_goal.to(torch.uint8), dim=1).values.bool()
+    alive = torch.cat([torch.ones_like(done[:, :1]), ~done[:, :-1]], dim=1).float()
+    return (J * alive).sum(1) + cfg.w_progress * c2g[:, -1] * (~done[:, -1]).float()
