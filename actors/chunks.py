@@ -1,8 +1,10 @@
 """Rollout chunk assembly, apart from the process that runs it.
 
 ``StudentChunk``: T steps of E envs in preallocated [T, E, ...] arrays, the fields of a ``rollout`` message.
-``TeacherEpisodes``: per-env episode buffers that emit ``teacher`` chunks only once an episode has ended, so the
+``TeacherEpisodes``: per-env episode buffers that emit ``teacher`` chunks once an episode has ended, so the
 discounted return R of every step is exact across chunk boundaries (chunks are [T, 1] slices of finished episodes).
+A slow teacher (a real-time planner drives about 10 steps/s) may instead flush the head of a running episode with
+n-step returns bootstrapped on a value of its newest state (``head_ready`` / ``flush_head``).
 """
 
 from __future__ import annotations
@@ -100,6 +102,42 @@ class TeacherEpisodes:
     def pending_steps(self, env: int) -> int:
         return len(self.episodes[env].rewards)
 
+    def head_ready(self, env: int, horizon: int) -> bool:
+        """Enough steps buffered that the first chunk_steps of them each see ``horizon`` real rewards."""
+        return len(self.episodes[env].rewards) >= horizon + self.chunk_steps
+
+    def flush_head(self, env: int, bootstrap: float) -> dict[str, Any]:
+        """Emit the first chunk_steps steps of a running episode with n-step returns: every reward buffered after
+        them, then ``bootstrap`` (a value of the newest state). The rest stays buffered."""
+        ep = self.episodes[env]
+        n = self.chunk_steps
+        returns = discounted_returns(np.asarray(ep.rewards, np.float32), self.gamma, bootstrap)[:n]
+        out = self._fields(ep, slice(0, n), returns, terminated=False, last=False)
+        for k in ep.obs:
+            del ep.obs[k][:n]
+        for lst in (ep.actions, ep.logp_mu, ep.mu_mean, ep.mu_std, ep.rewards):
+            del lst[:n]
+        return out
+
+    @staticmethod
+    def _fields(ep: _Episode, sl: slice, returns: np.ndarray, terminated: bool, last: bool) -> dict[str, Any]:
+        T = sl.stop - sl.start
+        term = np.zeros((T, 1), bool)
+        trunc = np.zeros((T, 1), bool)
+        if last:
+            term[-1, 0], trunc[-1, 0] = terminated, not terminated
+        return {
+            "obs": {k: np.stack(v[sl])[:, None] for k, v in ep.obs.items()},
+            "actions": np.stack(ep.actions[sl])[:, None],
+            "logp_mu": np.asarray(ep.logp_mu[sl], np.float32)[:, None],
+            "mu_mean": np.stack(ep.mu_mean[sl])[:, None],
+            "mu_std": np.stack(ep.mu_std[sl])[:, None],
+            "rewards": np.asarray(ep.rewards[sl], np.float32)[:, None],
+            "returns": returns[:, None],
+            "terminated": term,
+            "truncated": trunc,
+        }
+
     def finish(self, env: int, terminated: bool, bootstrap: float = 0.0) -> list[dict[str, Any]]:
         """End env ``env``'s episode: returns its chunks (field dicts of shape [T, 1, ...], T <= chunk_steps)."""
         ep, self.episodes[env] = self.episodes[env], _Episode()
@@ -110,21 +148,5 @@ class TeacherEpisodes:
         chunks = []
         for start in range(0, n, self.chunk_steps):
             sl = slice(start, min(start + self.chunk_steps, n))
-            last = sl.stop == n
-            T = sl.stop - sl.start
-            term = np.zeros((T, 1), bool)
-            trunc = np.zeros((T, 1), bool)
-            if last:
-                term[-1, 0], trunc[-1, 0] = terminated, not terminated
-            chunks.append({
-                "obs": {k: np.stack(v[sl])[:, None] for k, v in ep.obs.items()},
-                "actions": np.stack(ep.actions[sl])[:, None],
-                "logp_mu": np.asarray(ep.logp_mu[sl], np.float32)[:, None],
-                "mu_mean": np.stack(ep.mu_mean[sl])[:, None],
-                "mu_std": np.stack(ep.mu_std[sl])[:, None],
-                "rewards": np.asarray(ep.rewards[sl], np.float32)[:, None],
-                "returns": returns[sl][:, None],
-                "terminated": term,
-                "truncated": trunc,
-            })
+            chunks.append(self._fields(ep, sl, returns[sl], terminated, last=sl.stop == n))
         return chunks

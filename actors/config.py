@@ -24,6 +24,8 @@ class ActorConfig:
     gamma: float = 0.99  # teacher role: discount of the return R sent with teacher chunks
     teacher_bootstrap: str = "critic"  # teacher role: R at a truncated end bootstraps on "critic" (mu's) or "zero"
     max_episode_steps: int = 10_000  # teacher role: an episode longer than this is cut and flushed
+    teacher_horizon: int = 0  # teacher role: >0 sends steps of running episodes once this many later rewards are in,
+    #                           with n-step returns bootstrapped on the STUDENT's critic (0: exact episode returns)
     weights_timeout_s: float = 300.0  # student role: how long to wait for the learner's first weights
     max_steps: int = 0  # stop after this many env steps (0: run until stopped)
     stats_every_s: float = 1.0  # stats period
@@ -37,5 +39,7 @@ class ActorConfig:
             raise ValueError("a teacher actor needs --teacher CKPT (a teacher policy checkpoint)")
         if self.teacher_bootstrap not in ("critic", "zero"):
             raise ValueError("teacher_bootstrap must be critic or zero")
+        if self.teacher_horizon < 0:
+            raise ValueError("teacher_horizon must be >= 0")
         if self.num_envs < 1 or self.chunk_steps < 1:
             raise ValueError("num_envs and chunk_steps must be >= 1")

@@ -186,6 +186,28 @@ def _teacher_loop(cfg, member, envs, pub, ep_pub, teacher: Teacher) -> int:
     def bootstrap(final_obs: dict[str, np.ndarray]) -> float:
         return 0.0 if cfg.teacher_bootstrap == "zero" else teacher.value(final_obs)
 
+    # n-step teacher returns need the student's critic: follow the learner's weights like a student actor does
+    receiver, critic = None, None
+    if cfg.teacher_horizon > 0:
+        space = (envs.envs[0].unwrapped.observation_space_for("student") if has_views else envs.observation_space)
+        student_spec = PolicySpec.from_spaces(space, envs.action_space)
+        receiver = WeightsReceiver(member.session, cfg.run, rejects=member.rejects)
+        member.on_close(receiver.close)
+        log.info("%s: n-step returns (horizon %d) need the student's critic: waiting for weights", cfg.actor_id,
+                 cfg.teacher_horizon)
+        first = receiver.wait(cfg.weights_timeout_s, stop=lambda: member.stopping)
+        if first is None:
+            if member.stopping:
+                return 0
+            log.error("%s: no weights from the learner after %.0f s", cfg.actor_id, cfg.weights_timeout_s)
+            return 3
+        critic = _load_weights(None, first, student_spec, cfg.env_id)
+
+    def student_value(i: int) -> float:
+        view = envs.envs[i].unwrapped.observe("student") if has_views else {k: v[i] for k, v in obs.items()}
+        with torch.no_grad():
+            return float(critic.value(obs_to_torch({k: np.asarray(v)[None] for k, v in view.items()}))[0])
+
     while not member.stopping:
         paused = _handle_controls(member, paused)
         if paused:
@@ -206,6 +228,14 @@ def _teacher_loop(cfg, member, envs, pub, ep_pub, teacher: Teacher) -> int:
             episodes += 1
             teacher.reset(ep.index)
         obs = res.obs
+        if receiver is not None:
+            new = receiver.poll()
+            if new is not None:
+                critic = _load_weights(critic, new, student_spec, cfg.env_id)
+            if critic is not None:
+                for i in range(envs.num_envs):
+                    if buf.head_ready(i, cfg.teacher_horizon):
+                        send([buf.flush_head(i, student_value(i))])
         for i in range(envs.num_envs):
             if buf.pending_steps(i) >= cfg.max_episode_steps:
                 send(buf.finish(i, False, bootstrap({k: v[i] for k, v in obs.items()})))

@@ -61,6 +61,9 @@ def add_actor_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--gamma", type=float, default=0.99, help="teacher: discount of the return R (default 0.99)")
     g.add_argument("--teacher-bootstrap", choices=("critic", "zero"), default="critic",
                    help="teacher: R at a truncated episode end bootstraps on mu's critic or on 0")
+    g.add_argument("--teacher-horizon", type=int, default=0,
+                   help="teacher: send steps of running episodes once H later rewards are in, with n-step returns "
+                        "bootstrapped on the student's critic (for slow teachers such as MPPI; 0: whole episodes)")
     g.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="passed to gymnasium.make")
 
 
@@ -96,7 +99,7 @@ def cmd_actor(args: argparse.Namespace) -> int:
         env_id=args.env, role=args.role, actor_id=args.id or f"{args.role}-0", run=args.run,
         num_envs=args.num_envs, chunk_steps=args.chunk_steps, seed=args.seed,
         env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), teacher=args.teacher, gamma=args.gamma,
-        teacher_bootstrap=args.teacher_bootstrap, max_steps=args.max_steps,
+        teacher_bootstrap=args.teacher_bootstrap, teacher_horizon=args.teacher_horizon, max_steps=args.max_steps,
         weights_timeout_s=args.weights_timeout, session=session_config_from_args(args, listens=False),
     )
     teacher = None

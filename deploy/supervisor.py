@@ -78,6 +78,7 @@ def actor_argv(args: argparse.Namespace, role: str, index: int, restarts: int) -
     argv = [sys.executable, "-m", "deploy.cli", "actor", "--role", role, "--id", f"{role}-{index}", "--run",
             args.run, "--env", env, "--seed", str(seed), "--num-envs", str(args.num_envs), "--chunk-steps",
             str(args.chunk_steps), "--gamma", str(args.gamma), "--teacher-bootstrap", args.teacher_bootstrap,
+            "--teacher-horizon", str(args.teacher_horizon),
             "--connect", args.endpoint, "--log-level", args.log_level]
     for item in args.env_kwarg or []:
         argv += ["--env-kwarg", item]

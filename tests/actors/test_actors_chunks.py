@@ -82,3 +82,19 @@ def test_vec_env_keeps_final_obs_of_truncated_episodes_and_autoresets():
 def test_vec_env_refuses_unknown_env_with_a_clear_message():
     with pytest.raises(ValueError, match="cannot make environment"):
         VecEnv("NoSuchEnv-v9", num_envs=1, seed=0)
+
+
+def test_flush_head_sends_n_step_returns_and_keeps_the_rest_exact():
+    buf = TeacherEpisodes(num_envs=1, chunk_steps=1, gamma=0.5)
+    for r in (1.0, 2.0, 3.0):
+        _teacher_step(buf, 1, r)
+    assert buf.head_ready(0, horizon=2) and not buf.head_ready(0, horizon=3)
+    head = buf.flush_head(0, bootstrap=8.0)
+    # R0 = 1 + 0.5*2 + 0.25*3 + 0.125*8 = 3.75, bootstrapped on the value of the newest state
+    assert head["returns"].shape == (1, 1) and head["returns"][0, 0] == pytest.approx(3.75)
+    assert not head["terminated"].any() and not head["truncated"].any()
+    assert buf.pending_steps(0) == 2
+    rest = buf.finish(0, terminated=True)
+    # the remaining steps end the episode exactly: R = [2 + 0.5*3, 3]
+    np.testing.assert_allclose(np.concatenate([c["returns"][:, 0] for c in rest]), [3.5, 3.0])
+    np.testing.assert_array_equal(rest[0]["obs"]["obs"][0, 0], [2.0, 2.0])

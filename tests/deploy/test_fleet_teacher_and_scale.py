@@ -126,3 +126,25 @@ def test_fleet_through_a_router_learner_and_actor_connect_to_it(tmp_path):
         for p in (actor, learner, router):
             kill_group(p)
     assert codes == [0, 0, 0], log.read_text()[-3000:]
+
+
+def test_a_slow_teacher_with_a_horizon_streams_n_step_chunks_into_the_learners_buffer(tmp_path):
+    ckpt = tmp_path / "teacher.pt"
+    make_teacher_checkpoint(ckpt)
+    run, port = "nstep", free_port()
+    log = tmp_path / "nstep.log"
+    learner = tadpo("learner", "--run", run, "--env", ENV, "--algo", "trivial", "--batch-steps", "128",
+                    "--listen", endpoint(port), "--checkpoint-dir", str(tmp_path / "ckpt"), log=log)
+    watcher = Watcher(run, port)
+    teacher = tadpo("actor", "--role", "teacher", "--teacher", str(ckpt), "--id", "teacher-0", "--run", run,
+                    "--env", ENV, "--num-envs", "1", "--chunk-steps", "8", "--teacher-horizon", "16",
+                    "--max-steps", "150", "--connect", endpoint(port), log=log)
+    try:
+        # 150 steps < one 200-step Pendulum episode: only n-step flushes can have delivered these
+        watcher.wait(lambda: watcher.learner().get("teacher_buffer", 0) >= 100, 60, "n-step teacher chunks")
+        assert teacher.wait(30) == 0
+    finally:
+        watcher.close()
+        stop(learner)
+        for p in (teacher, learner):
+            kill_group(p)
