@@ -21,6 +21,7 @@ import json
 import os
 import platform
 import time
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,17 +32,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rounds", type=int, default=5,
                         help="slices of the run reported separately: best_round figures are the fastest slice "
                              "(a shared machine's neighbours slow some slices down; default 5)")
+    parser.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields), "
+                        'e.g. {"sim": {"timestep": 0.0125, "substeps": 8}}')
     parser.add_argument("--categories", nargs="+", default=["obstacles", "slopes", "hybrid"],
                         choices=["obstacles", "slopes", "hybrid"], help="categories to measure")
 
 
-def _measure(category: str, steps: int, rounds: int) -> dict:
+def _measure(category: str, steps: int, rounds: int, config: dict | None = None) -> dict:
     import numpy as np
 
     from sim.controllers import PurePursuit
     from sim.env import OffRoadEnv
 
-    env = OffRoadEnv(category=category, view="student", split="train")
+    env = OffRoadEnv(category=category, view="student", split="train", config=config)
     ctrl = PurePursuit(env.cfg)
     # cold resets: the first reset onto each of a few tasks
     cold = []
@@ -113,10 +116,11 @@ def main(args: argparse.Namespace) -> int:
         before = os.sched_getaffinity(0)
         core = min(before)
         os.sched_setaffinity(0, {core})  # one core, as the targets are stated
+    config = json.loads(Path(args.config).read_text()) if args.config else None
     per = {}
     try:
         for cat in args.categories:
-            per[cat] = _measure(cat, args.steps, args.rounds)
+            per[cat] = _measure(cat, args.steps, args.rounds, config)
             print(f"{cat:10s} " + "  ".join(f"{k} {v:.2f}" for k, v in per[cat].items()), flush=True)
     finally:
         if before is not None:
@@ -139,6 +143,7 @@ def main(args: argparse.Namespace) -> int:
         "per_category": per,
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
         "pinned_core": core,
+        "config": config,
         "machine": platform.processor() or platform.machine(),
         "targets": {"full_obs_steps_s": 1500, "ratio": 0.5},
     }
