@@ -222,6 +222,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--students", type=int, default=2, help="student actors (default 2)")
     p.add_argument("--teachers", type=int, default=0, help="teacher actors (default 0)")
     p.add_argument("--teacher", metavar="CKPT", help="teacher policy checkpoint (needed when --teachers > 0)")
+    p.add_argument("--teacher-num-envs", type=int, help="environments per teacher actor (default: --num-envs)")
     p.add_argument("--teacher-env", help="env id of the teacher actors (default: --env with -student -> -teacher)")
     p.add_argument("--duration", type=float, default=0.0, help="stop the fleet after this many seconds (0: never)")
     p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help=f"learner endpoint (default {DEFAULT_ENDPOINT})")

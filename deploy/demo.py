@@ -51,7 +51,7 @@ def demo_plan(args: argparse.Namespace) -> tuple[str, str, int, list[str]]:
     teachers = teachers or 0
     if teachers:
         # a real-time MPPI teacher drives about 10 steps/s: send n-step chunks instead of waiting for episode ends
-        extra += ["--teacher", "mppi", "--teacher-horizon", "32"]
+        extra += ["--teacher", "mppi", "--teacher-horizon", "16", "--teacher-num-envs", "1"]
     if algo in ("tadpo", "ppo", "ppo-bc"):
         extra += ["--set", "n_epochs=4"]  # a short demo: fewer passes per batch, more versions to watch
     return env, algo, teachers, extra

@@ -75,8 +75,9 @@ def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
 def actor_argv(args: argparse.Namespace, role: str, index: int, restarts: int) -> list[str]:
     env = args.env if role == "student" else (args.teacher_env or args.env.replace("-student", "-teacher"))
     seed = args.seed + 1000 * (index + 1) + (500_000 if role == "teacher" else 0) + 100_000 * restarts
+    num_envs = args.teacher_num_envs if role == "teacher" and args.teacher_num_envs else args.num_envs
     argv = [sys.executable, "-m", "deploy.cli", "actor", "--role", role, "--id", f"{role}-{index}", "--run",
-            args.run, "--env", env, "--seed", str(seed), "--num-envs", str(args.num_envs), "--chunk-steps",
+            args.run, "--env", env, "--seed", str(seed), "--num-envs", str(num_envs), "--chunk-steps",
             str(args.chunk_steps), "--gamma", str(args.gamma), "--teacher-bootstrap", args.teacher_bootstrap,
             "--teacher-horizon", str(args.teacher_horizon),
             "--connect", args.endpoint, "--log-level", args.log_level]
