@@ -25,7 +25,7 @@ from gymnasium import spaces
 
 from sim.config import CATEGORIES, VIEWS, WorldConfig
 from sim.rewards import TERMS, WaypointTracker, reward_terms
-from sim.sensors import DepthSensor, MapSensor, compact_rasters, map_gains
+from sim.sensors import DepthSensor, MapSensor, map_gains, sensor_rasters
 from sim.spec import action_space, observation_space
 from sim.tasks import Task, generate_split, load_tasks
 from sim.terrain import Terrain
@@ -54,12 +54,12 @@ class _World:
         self.terrain: Terrain = terrain if terrain is not None else task.terrain()
         self.car: CarModel = build_model(self.terrain, cfg.vehicle, cfg.sim)
         maps, surface = self.terrain.rasters()
-        self.terrain._rasters = None  # the compact copies below are what the sensors use; pictures re-derive
+        self.terrain._rasters = None  # the sensor copies below are what the sensors use; pictures re-derive
         res = self.terrain.raster_m_per_px
         o = cfg.obs
         border = float(self.terrain.heights.min()) - 10.0
         gains = map_gains(o.elevation_range_m, o.obstacle_range_m)
-        self.elev_cm, self.obs_mu, self.surface_cm = compact_rasters(maps, surface, gains)
+        self.scaled_maps, self.surface_cm = sensor_rasters(maps, surface, gains)
         del maps, surface
         self.map_sensors = {
             "student": MapSensor(o.student_map_px, o.student_map_m_per_px, o.map_forward_frac, res, gains, border),
@@ -70,7 +70,7 @@ class _World:
 
 
 _WORLDS: OrderedDict = OrderedDict()  # process-wide LRU of shared worlds
-MAX_SHARED_WORLDS = 64  # about 8 MB each (rasters 4 MB, model, data)
+MAX_SHARED_WORLDS = 64  # about 7 MB each (rasters 3.2 MB, model, data)
 
 
 def shared_world(task: Task, cfg: WorldConfig, terrain: Terrain | None = None) -> _World:
@@ -378,7 +378,7 @@ class OffRoadEnv(gym.Env):
                 cx, cy = x + CAMERA_FORWARD * math.cos(yaw), y + CAMERA_FORWARD * math.sin(yaw)
                 f = w.depth.render(w.surface_cm, cx, cy, z + self.cfg.obs.camera_height_m, yaw, pitch)
             else:
-                f = w.map_sensors[kind].crop(w.elev_cm, w.obs_mu, x, y, z - ride_height(self.cfg.vehicle), yaw)
+                f = w.map_sensors[kind].crop(w.scaled_maps, x, y, z - ride_height(self.cfg.vehicle), yaw)
             self._frames[key] = f
         return f
 

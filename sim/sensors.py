@@ -28,20 +28,18 @@ def map_gains(elevation_range_m: float, obstacle_range_m: float) -> np.ndarray:
     return np.array([127.5 / elevation_range_m, 255.0 / obstacle_range_m, 255.0 / 1.25], np.float32)
 
 
-def compact_rasters(maps: np.ndarray, surface: np.ndarray, gains: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The sensors' working copies, small so that they stay in cache between physics steps:
-    elevation int16 [R, R] in cm, obstacle and friction uint8 [R, R, 2] already quantised, and for the depth view the
-    surface (ground + obstacle tops) int16 [R/2, R/2] in cm."""
-    elev_cm = np.round(maps[..., 0] * 100.0).astype(np.int16)
-    obs_mu = np.clip(np.round(maps[..., 1:] * gains[1:]), 0, 255).astype(np.uint8)
-    # depth: half resolution, each pixel the max of the 3 x 3 around it (obstacle tops survive, fattened by a pixel);
-    # a 128 KB raster stays in cache where the full one missed on most of the depth view's 1,536 lookups
+def sensor_rasters(maps: np.ndarray, surface: np.ndarray, gains: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sensors' working copies: the map raster [R, R, 3] float32 already multiplied by ``gains`` (one 3-channel
+    float warp is the fast path: int16 or 2-channel uint8 rasters take OpenCV's slow path, 2-3x dearer), and for the
+    depth view the surface (ground + obstacle tops) int16 [R/2, R/2] in cm, each pixel the max of the 3 x 3 around it
+    so that obstacle tops survive (fattened by a pixel); a 128 KB raster for the depth view's 1,536 scattered reads."""
+    scaled = np.ascontiguousarray((maps * gains).astype(np.float32))
     surface_cm = np.round(cv2.dilate(surface, np.ones((3, 3), np.uint8))[::2, ::2] * 100.0).astype(np.int16)
-    return elev_cm, np.ascontiguousarray(obs_mu), np.ascontiguousarray(surface_cm)
+    return scaled, np.ascontiguousarray(surface_cm)
 
 
 class MapSensor:
-    """Heading-aligned local crops of the compact rasters (see ``compact_rasters``)."""
+    """Heading-aligned local crops of a [R, R, 3] raster already multiplied by ``map_gains``."""
 
     def __init__(self, px: int, m_per_px: float, forward_frac: float, raster_m_per_px: float,
                  gains: np.ndarray, border_elevation: float):
@@ -51,25 +49,20 @@ class MapSensor:
         self.row_car = forward_frac * px - 0.5
         self.col_car = (px - 1) / 2.0
         self.g0 = float(gains[0])
-        self.border_cm = float(round(border_elevation * 100.0))
+        self.border = (float(border_elevation) * self.g0, 0.0, 0.0, 0.0)
         self.flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
 
-    def crop(self, elev_cm: np.ndarray, obs_mu: np.ndarray, x: float, y: float, z: float, yaw: float) -> np.ndarray:
+    def crop(self, scaled_maps: np.ndarray, x: float, y: float, z: float, yaw: float) -> np.ndarray:
         """uint8 [3, px, px] around (x, y) facing ``yaw``; elevation relative to ``z`` (128 = level with z)."""
         c, sn = math.cos(yaw), math.sin(yaw)
         k = self.s / self.res
         rc, cc = self.row_car, self.col_car
         m = np.array([[sn * k, -c * k, (x + self.s * (c * rc - sn * cc)) / self.res],
                       [-c * k, -sn * k, (y + self.s * (sn * rc + c * cc)) / self.res]], dtype=np.float64)
-        size = (self.px, self.px)
-        e = cv2.warpAffine(elev_cm, m, size, flags=self.flags, borderMode=cv2.BORDER_CONSTANT,
-                           borderValue=self.border_cm)
-        om = cv2.warpAffine(obs_mu, m, size, flags=self.flags, borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0))
-        out = np.empty((3, self.px, self.px), np.uint8)
-        # saturating 127.5 + (elevation - z) * gain, in one pass
-        out[0] = cv2.addWeighted(e, self.g0 / 100.0, e, 0.0, 127.5 - z * self.g0, dtype=cv2.CV_8U)
-        out[1:] = om.transpose(2, 0, 1)
-        return out
+        out = cv2.warpAffine(scaled_maps, m, (self.px, self.px), flags=self.flags, borderMode=cv2.BORDER_CONSTANT,
+                             borderValue=self.border)
+        q = cv2.add(out, (127.5 - z * self.g0, 0.0, 0.0, 0.0), dtype=cv2.CV_8U)  # saturating to 0..255
+        return np.ascontiguousarray(q.transpose(2, 0, 1))
 
 
 class DepthSensor:
