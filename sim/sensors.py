@@ -66,7 +66,8 @@ class MapSensor:
 
 
 class DepthSensor:
-    """Forward depth by column ray-marching of a surface-height raster."""
+    """Forward depth by column ray-marching of a surface-height raster (int16 cm). Arrays are laid out per column
+    ([W, K] samples, [W, H] pixels with elevation increasing) so that the whole image is one sorted search."""
 
     def __init__(self, cfg: ObsConfig, raster_m_per_px: float, raster_px: int):
         self.h, self.w = cfg.depth_h, cfg.depth_w
@@ -75,31 +76,34 @@ class DepthSensor:
         self.rpx = raster_px
         f = (self.w / 2) / math.tan(math.radians(cfg.depth_fov_deg) / 2)
         u = (np.arange(self.w) - (self.w - 1) / 2) / f  # right-positive image coordinate
-        self.azimuth = -np.arctan(u)  # left-positive yaw offset of each column
+        azimuth = -np.arctan(u)  # left-positive yaw offset of each column
         rows = ((self.h - 1) / 2 - np.arange(self.h)) / f  # up-positive
-        # elevation angle of pixel (r, c) for a level camera
-        self.elev = np.arctan(rows[:, None] / np.sqrt(1 + u[None, :] ** 2))  # [H, W]
-        self.dist = np.geomspace(0.8, self.max, cfg.depth_samples)  # [K]
-        self.inv_dist = 1.0 / self.dist
-        self.inv_dist_col_cm = (0.01 * self.inv_dist).astype(np.float32)[:, None]
-        self.dist_px = (self.dist / self.res).astype(np.float32)
-        # |tan(elevation)| < (relief + margin) / 0.8 m < 200 for any sample: 512 per column keeps the rows apart
-        self.col_offset = 512.0 * np.arange(self.w)
-        self.col_base = np.tile(np.arange(self.w) * self.dist.size, self.h)  # flat index of each pixel's column
+        elev = np.arctan(rows[:, None] / np.sqrt(1 + u[None, :] ** 2))  # [H, W] elevation of a level camera's pixels
+        self.elev_wh = np.ascontiguousarray(elev.T[:, ::-1])  # [W, H], increasing within a column
+        self.dist = np.geomspace(0.8, self.max, cfg.depth_samples)  # [K] horizontal sample distances
+        k = self.dist.size
+        dist_px = self.dist / self.res
+        self.dx0 = np.multiply.outer(np.cos(azimuth), dist_px).astype(np.float32)  # [W, K] at yaw 0, raster px
+        self.dy0 = np.multiply.outer(np.sin(azimuth), dist_px).astype(np.float32)
+        self.inv_dist_cm = np.ascontiguousarray(np.broadcast_to((0.01 / self.dist).astype(np.float32), (self.w, k)))
+        # |tan(elevation)| < (relief + margin) / 0.8 m < 200 for any sample: 512 per column keeps the columns apart
+        self.col_offset = (512.0 * np.arange(self.w))[:, None]
+        self.col_base = (np.arange(self.w) * k)[:, None]
         self.dist_ext = np.append(self.dist, self.max)
 
     def render(self, surface_cm: np.ndarray, x: float, y: float, z: float, yaw: float, pitch: float) -> np.ndarray:
         """uint8 [1, H, W] from camera at (x, y, z) looking along ``yaw`` tilted up by ``pitch``; ``surface_cm`` is
         the int16 surface raster in centimetres."""
-        ang = yaw + self.azimuth  # [W]
-        mapx = (x / self.res + np.multiply.outer(self.dist_px, np.cos(ang))).astype(np.float32)  # [K, W]
-        mapy = (y / self.res + np.multiply.outer(self.dist_px, np.sin(ang))).astype(np.float32)
-        surf = cv2.remap(surface_cm, mapx, mapy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
-        # running max of tan(elevation) along each ray, offset per column so all columns concatenate sorted
-        surf -= 100.0 * z
-        surf *= self.inv_dist_col_cm
-        slope = np.maximum.accumulate(surf, axis=0).T + self.col_offset[:, None]  # [W, K]
-        t = np.tan(self.elev + max(-0.7, min(0.7, pitch))) + self.col_offset  # [H, W]; |elev| < 0.8 rad
-        first = np.searchsorted(slope.ravel(), t.ravel()) - self.col_base  # [H * W] sample index of the first hit
-        depth = self.dist_ext[np.minimum(first, self.dist.size)]
-        return (depth * (255.0 / self.max)).astype(np.uint8).reshape(1, self.h, self.w)
+        c, s = math.cos(yaw), math.sin(yaw)
+        mapx = cv2.addWeighted(self.dx0, c, self.dy0, -s, x / self.res)  # [W, K] sample positions (raster px)
+        mapy = cv2.addWeighted(self.dx0, s, self.dy0, c, y / self.res)
+        surf = cv2.remap(surface_cm, mapx, mapy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        rise = surf.astype(np.float32)
+        rise -= 100.0 * z
+        rise *= self.inv_dist_cm  # tan(elevation) of each sample seen from the camera
+        # running max along each ray, offset per column: the [W, K] array is sorted as a whole
+        slope = np.maximum.accumulate(rise, axis=1) + self.col_offset
+        t = np.tan(self.elev_wh + max(-0.7, min(0.7, pitch))) + self.col_offset  # [W, H]; |elev| < 0.8 rad
+        first = np.searchsorted(slope.ravel(), t.ravel()).reshape(self.w, self.h) - self.col_base
+        depth = self.dist_ext[np.minimum(first, self.dist.size)]  # first sample that reaches each pixel's angle
+        return (depth.T[::-1] * (255.0 / self.max)).astype(np.uint8)[None]
