@@ -34,6 +34,9 @@ import numpy as np
 #: SB3's rl-zoo PPO hyper-parameters for Pendulum-v1 without gSDE (which tadpo does not have); both sides use them
 PENDULUM = {"n_envs": 4, "n_steps": 1024, "batch_size": 64, "n_epochs": 10, "gamma": 0.9, "gae_lambda": 0.95,
             "lr": 1e-3, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5}
+#: SB3's PPO defaults (what rl-zoo starts MuJoCo tasks from), one env
+SB3_DEFAULTS = {"n_envs": 1, "n_steps": 2048, "batch_size": 64, "n_epochs": 10, "gamma": 0.99, "gae_lambda": 0.95,
+                "lr": 3e-4, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5}
 #: tadpo's network made like SB3's default MlpPolicy in size (64 wide, log-std 0); ours shares the encoder layer
 NET = {"feature_dim": 64, "hidden": 64, "vec_hidden": 64, "log_std_init": 0.0}
 
@@ -162,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     from policy import load_controller
 
-    hp, rows = dict(PENDULUM), []
+    hp, rows = dict(PENDULUM if args.env.startswith("Pendulum") else SB3_DEFAULTS), []
     workdir = Path(tempfile.mkdtemp(prefix="field_ppo_"))
     for seed in args.seeds:
         if args.tadpo_mode in ("local", "both"):
@@ -170,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
 
             def act(o, model=model):
                 with torch.no_grad():
-                    mean, _, _ = model({"obs": torch.as_tensor(o, dtype=torch.float32)[None]})
+                    mean, _, _ = model({"obs": torch.as_tensor(np.asarray(o, np.float32))[None]})
                     return model.clip_action(mean)[0].numpy()
 
             rets = evaluate_policy_fn(act, args.env, args.eval_episodes)
@@ -182,7 +185,8 @@ def main(argv: list[str] | None = None) -> int:
             row: dict[str, Any] = {"impl": "tadpo-fleet", "seed": seed, "train_s": dt, "command": cmd}
             if ckpt.is_file():
                 ctrl = load_controller(ckpt)
-                rets = evaluate_policy_fn(lambda o, c=ctrl: c.act({"obs": o}), args.env, args.eval_episodes)
+                rets = evaluate_policy_fn(lambda o, c=ctrl: c.act({"obs": np.asarray(o, np.float32)}), args.env,
+                                          args.eval_episodes)
                 row.update(return_mean=float(np.mean(rets)), return_std=float(np.std(rets)),
                            checkpoint=ctrl.name)
             else:
