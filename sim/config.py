@@ -7,6 +7,7 @@ tree from plain dicts (JSON, command-line overrides) and rejects unknown keys wi
 from __future__ import annotations
 
 import dataclasses
+import typing
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,10 +30,21 @@ def _build(cls: type, data: dict[str, Any] | None, path: str):
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(f"{path or cls.__name__}: unknown key(s) {unknown}; known: {sorted(fields)}")
+    hints = typing.get_type_hints(cls)
     kwargs = {}
     for name, value in data.items():
+        where = f"{path}.{name}" if path else name
         sub = _SUBCONFIGS.get((cls.__name__, name))
-        kwargs[name] = _build(sub, value, f"{path}.{name}" if path else name) if sub else value
+        if sub:
+            kwargs[name] = _build(sub, value, where)
+            continue
+        want = hints[name]
+        ok = (isinstance(value, bool) if want is bool else
+              isinstance(value, (int, float)) and not isinstance(value, bool) if want is float else
+              isinstance(value, int) and not isinstance(value, bool) if want is int else isinstance(value, want))
+        if not ok:
+            raise ConfigError(f"{where}: expected {want.__name__}, got {type(value).__name__} {value!r}")
+        kwargs[name] = float(value) if want is float else value
     return cls(**kwargs)
 
 

@@ -15,10 +15,13 @@ def test_nested_dict_builds_typed_tree():
     cfg = WorldConfig.from_dict({"obs": {"student_map_px": 64}, "episode": {"stuck_s": 5.0}})
     assert isinstance(cfg.obs, ObsConfig) and cfg.obs.student_map_px == 64
     assert cfg.episode.stuck_s == 5.0 and cfg.obs.teacher_map_px == ObsConfig().teacher_map_px
+    assert WorldConfig.from_dict({"sim": {"timestep": 1}}).sim.timestep == 1.0  # an int is a fine float
 
 
 @pytest.mark.parametrize("bad, where", [({"obsx": {}}, "obsx"), ({"obs": {"student_px": 3}}, "obs"),
-                                        ({"obs": 3}, "obs")])
+                                        ({"obs": 3}, "obs"), ({"obs": {"frames": 2.5}}, "obs.frames"),
+                                        ({"sim": {"timestep": "0.01"}}, "sim.timestep"),
+                                        ({"sim": {"gate_hull_terrain": 1}}, "sim.gate_hull_terrain")])
 def test_unknown_keys_are_refused(bad, where):
     with pytest.raises(ConfigError, match=where):
         WorldConfig.from_dict(bad)
