@@ -169,7 +169,8 @@ def test_tadpo_rms_normalisation_keeps_sign():
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.floats(-1e3, 1e3, allow_nan=False), min_size=1, max_size=16),
+# float32 values without subnormals: a subnormal Delta divided by its RMS underflows to 0 (no flip, no gradient)
+@given(st.lists(st.floats(-1e3, 1e3, allow_nan=False, allow_subnormal=False, width=32), min_size=1, max_size=16),
        st.sampled_from(["none", "rms", "std"]))
 def test_delta_normalisation_never_flips_a_sign(values, mode):
     d = torch.tensor(values, dtype=torch.float32)
