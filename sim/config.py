@@ -117,7 +117,7 @@ class ObsConfig:
     depth_fov_deg: float = 90.0  # horizontal field of view
     depth_max_m: float = 40.0  # depth saturates (255) at this range
     depth_samples: int = 48  # ray-march samples per column
-    camera_height_m: float = 0.6  # camera above the chassis centre (about 1.25 m above flat ground)
+    camera_height_m: float = 0.6  # camera above the chassis centre (about 1.3 m above flat ground)
     student_waypoints: int = 3  # upcoming sparse waypoints in the student's vector
     teacher_waypoints: int = 5  # upcoming dense waypoints in the teacher's vector
     student_waypoint_scale_m: float = 40.0  # body-frame waypoint coordinates divided by this

@@ -1,6 +1,6 @@
 """The MuJoCo model: heightfield terrain, obstacle geoms and the car.
 
-The car (see docs/WORLD.md): a free-joint chassis (box body + cabin, 4.7 x 2.0 x 1.35 m); per wheel a slide suspension
+The car (see docs/WORLD.md): a free-joint chassis (box body + cabin, 4.7 x 2.0 x 1.40 m); per wheel a slide suspension
 joint (spring preloaded so it rests near 0), front steer hinges, a spin hinge and a SPHERE tyre with priority 1 so its
 friction rules the contact. Each front steer hinge has its own position servo; the env sets their targets from the
 bicycle angle by exact Ackermann geometry (``ackermann``); tying both hinges to a virtual joint by equality polycoef
@@ -25,7 +25,7 @@ WHEELS = ("fl", "fr", "rl", "rr")
 CHASSIS_HALF = (2.35, 1.0, 0.3)  # main body box half sizes
 CABIN_HALF = (1.3, 0.9, 0.2)
 CABIN_Z = 0.5
-WHEEL_Z = -0.25  # wheel centre below the chassis centre at zero suspension travel
+WHEEL_Z = -0.3  # wheel centre below the chassis centre at zero suspension travel (1.40 m overall height)
 CORNER_MASS = 5.0
 KNUCKLE_MASS = 5.0
 WHEEL_MASS = 25.0

@@ -44,7 +44,7 @@ def test_depth_still_sees_a_barrel():
     obs, _ = env.reset(seed=0)
     depth = obs["depth"][-1].astype(float) * env.cfg.obs.depth_max_m / 255
     h, w = depth.shape
-    # the barrel (0.9 m tall) is below the camera (1.26 m): rows just under the horizon hit its face at ~7.9 m
+    # the barrel (0.9 m tall) is below the camera (1.3 m): rows just under the horizon hit its face at ~7.9 m
     centre = depth[h // 2 + 1:h // 2 + 3, w // 2 - 1:w // 2 + 1]
     assert np.all(np.abs(centre - 7.9) < 1.0)
     assert np.all(depth[h // 2 + 1, :4] > 15) and np.all(depth[h // 2 + 1, -4:] > 15)  # ground far beside it
