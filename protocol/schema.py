@@ -36,7 +36,7 @@ class Field:
     choices: tuple[str, ...] = ()
 
 
-_OBS_DTYPES = ("uint8", "float32", "float16", "int8", "int16", "int32", "bool")
+_OBS_DTYPES = ("uint8", "float32", "float64", "float16", "int8", "int16", "int32", "bool")
 F32 = ("float32",)
 BOOL = ("bool",)
 

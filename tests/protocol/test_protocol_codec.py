@@ -261,8 +261,8 @@ REJECTS: dict[str, list[tuple[bytes, Limits, str]]] = {
          "bad_dtype: rewards: dtype float64 not in float32"),
         (_pack(_raw("rollout", rewards=_arr("object", [3, 2], b""))), Limits(),
          "bad_dtype: rewards: dtype 'object' not allowed"),
-        (_pack(_raw("rollout", obs={"x": _arr("float64", [3, 2])})), Limits(),
-         "bad_dtype: obs.x: dtype float64 not in uint8, float32, float16, int8, int16, int32, bool"),
+        (_pack(_raw("rollout", obs={"x": _arr("int64", [3, 2])})), Limits(),
+         "bad_dtype: obs.x: dtype int64 not in uint8, float32, float64, float16, int8, int16, int32, bool"),
     ],
     "too_many_elements": [
         (_pack(_raw("rollout")), Limits(max_array_elements=10),
