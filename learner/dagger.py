@@ -66,12 +66,12 @@ class DAgger(GradientAlgorithm):
         n_new = 0
         versions = []
         for m in batch:
-            if "teacher_mean" not in m:
+            if m.get("teacher_mean") is None:
                 acc.count("dagger/unlabelled_chunks")
                 continue
             obs = {k: v.reshape(-1, *v.shape[2:]) for k, v in m["obs"].items()}
             labels = {"teacher_mean": m["teacher_mean"].reshape(-1, m["teacher_mean"].shape[-1])}
-            if "teacher_std" in m:
+            if m.get("teacher_std") is not None:
                 labels["teacher_std"] = m["teacher_std"].reshape(-1, m["teacher_std"].shape[-1])
             n_new += self.aggregate.add(obs, labels)
             versions.append(int(m["version"]))

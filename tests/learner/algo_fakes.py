@@ -1,4 +1,4 @@
-"""Fake student and teacher chunks for algorithm tests: the fields of decoded wire messages, arrays read-only."""
+"""Fake student and teacher chunks for algorithm tests: decoded wire ``Message`` objects, arrays read-only."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import torch
 from learner.buffers import TeacherBuffer
 from policy.networks import ActorCritic, NetConfig
 from policy.spec import ObsField, PolicySpec
+from protocol.codec import Message
 
 SMALL_NET = NetConfig(feature_dim=16, hidden=16, vec_hidden=16, cnn_channels=(4, 4))
 
@@ -41,7 +42,7 @@ def random_obs(spec: PolicySpec, lead: tuple[int, ...], rng: np.random.Generator
 
 
 def student_chunk(model: ActorCritic, T: int = 8, E: int = 4, seed: int = 0, version: int = 0,
-                  labels: bool = False) -> dict:
+                  labels: bool = False) -> Message:
     """A rollout message whose actions, logp and values come from ``model`` (so the first ratio is exactly 1)."""
     rng = np.random.default_rng(seed)
     obs = random_obs(model.spec, (T, E), rng)
@@ -51,7 +52,7 @@ def student_chunk(model: ActorCritic, T: int = 8, E: int = 4, seed: int = 0, ver
     terminated = rng.random((T, E)) < 0.1
     truncated = (rng.random((T, E)) < 0.1) & ~terminated
     msg = {
-        "kind": "rollout", "actor": "student-0", "seq": seed, "version": version,
+        "actor": "student-0", "seq": seed, "version": version,
         "obs": {k: _ro(v) for k, v in obs.items()},
         "actions": _ro(action.numpy().reshape(T, E, A)),
         "logp": _ro(logp.numpy().reshape(T, E)),
@@ -64,11 +65,11 @@ def student_chunk(model: ActorCritic, T: int = 8, E: int = 4, seed: int = 0, ver
     if labels:
         msg["teacher_mean"] = _ro(rng.uniform(-0.5, 0.5, (T, E, A)).astype(np.float32))
         msg["teacher_std"] = _ro(np.full((T, E, A), 0.2, np.float32))
-    return msg
+    return Message("rollout", msg)
 
 
 def teacher_chunk(spec: PolicySpec, T: int = 16, E: int = 1, seed: int = 1, version: int = 0,
-                  mu_mean: float = 0.5, mu_std: float = 0.2) -> dict:
+                  mu_mean: float = 0.5, mu_std: float = 0.2) -> Message:
     """A teacher message: a Gaussian teacher with a constant mean, returns drawn around 0."""
     rng = np.random.default_rng(seed)
     A = spec.action_dim
@@ -76,14 +77,14 @@ def teacher_chunk(spec: PolicySpec, T: int = 16, E: int = 1, seed: int = 1, vers
     std = np.full((T, E, A), mu_std, np.float32)
     actions = (mean + std * rng.standard_normal((T, E, A))).astype(np.float32)
     logp = (-0.5 * ((actions - mean) / std) ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
-    return {
-        "kind": "teacher", "actor": "teacher-0", "seq": seed, "version": version,
+    return Message("teacher", {
+        "actor": "teacher-0", "seq": seed, "version": version,
         "obs": {k: _ro(v) for k, v in random_obs(spec, (T, E), rng).items()},
         "actions": _ro(actions), "logp_mu": _ro(logp.astype(np.float32)), "mu_mean": _ro(mean), "mu_std": _ro(std),
         "returns": _ro((rng.standard_normal((T, E)) + 1.0).astype(np.float32)),
         "rewards": _ro(rng.standard_normal((T, E)).astype(np.float32)),
         "terminated": _ro(np.zeros((T, E), bool)), "truncated": _ro(np.zeros((T, E), bool)),
-    }
+    })
 
 
 def filled_teacher_buffer(spec: PolicySpec, n_chunks: int = 4, capacity: int = 256) -> TeacherBuffer:

@@ -13,6 +13,7 @@ from algo_fakes import filled_teacher_buffer, small_model, student_chunk, teache
 from learner.algorithm import make_algorithm
 from learner.buffers import LabelBuffer, TeacherBuffer
 from learner.ppo import MetricAccumulator, StudentBatch
+from protocol.codec import Message
 
 FAST = {"n_epochs": 2, "batch_size": 16}
 
@@ -148,10 +149,10 @@ def test_deterministic_given_seed(name):
 def test_nonfinite_loss_skips_step_and_counts():
     model = small_model()
     algo = make_algorithm("ppo", model, {"n_epochs": 1, "batch_size": 32})
-    msg = dict(student_chunk(model))
+    msg = student_chunk(model)
     rewards = np.array(msg["rewards"])
     rewards[0, 0] = np.inf  # the wire refuses this; a broken actor or a bug could still produce a NaN advantage
-    msg["rewards"] = rewards
+    msg = Message("rollout", {**msg.body, "rewards": rewards})
     before = _params(model)
     out = algo.update([msg], TeacherBuffer(1))
     assert out["charts/nonfinite_skips"] == 1.0 and out["charts/nonfinite_skips_total"] == 1.0

@@ -88,7 +88,7 @@ def test_ppo_loss_hand_values():
     logp = t([0.5, -0.5], requires_grad=True)
     loss, m = ppo_loss(logp, t([0.0, 0.0]), t([1.0, -1.0]), t([1.0, 2.0]), t([1.0, 2.0]), t([2.0, 2.0]),
                        t([1.0, 1.0]), clip_range=0.2, vf_coef=0.5, ent_coef=0.1, normalize_advantage=False)
-    assert float(loss) == pytest.approx(-0.175, abs=1e-6)
+    assert float(loss.detach()) == pytest.approx(-0.175, abs=1e-6)
     assert float(m["losses/policy_loss"]) == pytest.approx(-0.2, abs=1e-6)
     assert float(m["losses/value_loss"]) == pytest.approx(0.25)
     assert float(m["losses/clipfrac"]) == 1.0
