@@ -20,7 +20,11 @@ class ActorConfig:
     chunk_steps: int = 64  # T steps per student chunk (teacher chunks: at most T steps of a finished episode)
     seed: int = 0  # env i of this actor is seeded seed + i; the action sampler with seed
     env_kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
-    teacher: str | None = None  # teacher role: the teacher policy checkpoint
+    teacher: str | None = None  # teacher role: the teacher (checkpoint, or a planner name); student role: the
+    #                             DAgger labeller (every state gets its mean/std; beta decides who drives)
+    dagger_beta0: float = 1.0  # student with a labeller: beta at version 0 (see policy/mixing.py)
+    dagger_decay: float = 0.9  # beta = max(beta_min, beta0 * decay ** version)
+    dagger_beta_min: float = 0.0
     gamma: float = 0.99  # teacher role: discount of the return R sent with teacher chunks
     teacher_bootstrap: str = "critic"  # teacher role: R at a truncated end bootstraps on "critic" (mu's) or "zero"
     max_episode_steps: int = 10_000  # teacher role: an episode longer than this is cut and flushed

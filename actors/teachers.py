@@ -43,9 +43,12 @@ class CheckpointTeacher:
         self.name, self.version = f"checkpoint {path}", int(ckpt["version"])
 
     def check(self, envs: VecEnv) -> None:
-        spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
+        self.check_space(envs.observation_space, envs.action_space, envs.env_id)
+
+    def check_space(self, observation_space, action_space, env_id: str) -> None:
+        spec = PolicySpec.from_spaces(observation_space, action_space)
         if spec != self.model.spec:
-            raise ValueError(f"teacher checkpoint does not fit {envs.env_id}: env {spec.to_dict()} vs teacher "
+            raise ValueError(f"teacher checkpoint does not fit {env_id}: env {spec.to_dict()} vs teacher "
                              f"{self.model.spec.to_dict()}")
 
     def reset(self, env_index: int) -> None:

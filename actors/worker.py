@@ -18,6 +18,7 @@ from actors.chunks import StudentChunk, TeacherEpisodes
 from actors.config import ActorConfig
 from actors.envs import EpisodeEnd, VecEnv
 from actors.teachers import CheckpointTeacher, Teacher
+from policy.mixing import dagger_beta
 from policy.networks import ActorCritic, gaussian_log_prob, obs_to_torch
 from policy.spec import PolicySpec
 from policy.weights import load_arrays, model_from_weights
@@ -74,7 +75,8 @@ def run_actor(cfg: ActorConfig, teacher: Teacher | None = None) -> int:
         pub = declare_rollout_publisher(member.session, keys.rollout(cfg.run, cfg.role, cfg.actor_id))
         member.on_close(pub.undeclare)
         if cfg.role == "student":
-            return _student_loop(cfg, member, envs, pub, ep_pub)
+            labeller = teacher or (CheckpointTeacher(cfg.teacher) if cfg.teacher else None)
+            return _student_loop(cfg, member, envs, pub, ep_pub, labeller)
         return _teacher_loop(cfg, member, envs, pub, ep_pub, teacher or CheckpointTeacher(cfg.teacher))
 
 
@@ -97,8 +99,18 @@ def _handle_controls(member: FleetMember, paused: bool) -> bool:
     return paused
 
 
-def _student_loop(cfg, member, envs, pub, ep_pub) -> int:
+def _student_loop(cfg, member, envs, pub, ep_pub, labeller: Teacher | None = None) -> int:
+    """``labeller``: DAgger. Every visited state is labelled with the teacher's mean/std (on the teacher's view);
+    per env step the teacher's mean action is executed with probability beta(version), else the student's sample."""
     env_spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
+    has_views = hasattr(envs.envs[0].unwrapped, "observe")
+    if labeller is not None:
+        if isinstance(labeller, CheckpointTeacher):
+            space = envs.envs[0].unwrapped.observation_space_for("teacher") if has_views else envs.observation_space
+            labeller.check_space(space, envs.action_space, envs.env_id)
+        for i in range(envs.num_envs):
+            labeller.reset(i)
+    mix_rng = np.random.default_rng(cfg.seed + 7)
     receiver = WeightsReceiver(member.session, cfg.run, rejects=member.rejects)
     member.on_close(receiver.close)
     log.info("%s: waiting for weights on %s", cfg.actor_id, receiver.key)
@@ -117,6 +129,9 @@ def _student_loop(cfg, member, envs, pub, ep_pub) -> int:
     encoder = Encoder()  # one reused buffer: Zenoh copies the payload during put
     obs = envs.reset()
     chunk = StudentChunk(cfg.chunk_steps, envs.num_envs, env_spec.action_dim, obs)
+    if labeller is not None:
+        label_mean = np.zeros_like(chunk.actions)
+        label_std = np.ones_like(chunk.actions)
     seq, episodes, weight_updates = 0, 0, 0
     rates, next_stats, paused = _Rates(), time.monotonic(), False
     while not member.stopping:
@@ -124,9 +139,25 @@ def _student_loop(cfg, member, envs, pub, ep_pub) -> int:
         if paused:
             member.sleep(0.1)
             continue
-        action, logp, value = model.act(obs_to_torch(obs), generator=gen)
+        obs_t = obs_to_torch(obs)
+        action, logp, value = model.act(obs_t, generator=gen)
+        if labeller is not None:
+            t = chunk.t
+            teacher_obs = envs.observe("teacher") if has_views else obs
+            mean, std = labeller.distribution(teacher_obs, envs)
+            label_mean[t], label_std[t] = mean, std
+            drive = mix_rng.random(envs.num_envs) < dagger_beta(version, cfg.dagger_beta0, cfg.dagger_decay,
+                                                                  cfg.dagger_beta_min)
+            if drive.any():
+                action = torch.where(torch.from_numpy(drive)[:, None], torch.from_numpy(mean).float(), action)
+                with torch.no_grad():
+                    m, sd, _ = model(obs_t)
+                    logp = gaussian_log_prob(action, m, sd)
         res = envs.step(model.clip_action(action).numpy())
         chunk.add(obs, action.numpy(), logp.numpy(), value.numpy(), res.rewards, res.terminated, res.truncated)
+        if labeller is not None:
+            for ep in res.episodes:
+                labeller.reset(ep.index)
         if res.final_obs:
             idx = sorted(res.final_obs)
             final = {k: np.stack([res.final_obs[i][k] for i in idx]) for k in res.final_obs[idx[0]]}
@@ -141,7 +172,10 @@ def _student_loop(cfg, member, envs, pub, ep_pub) -> int:
         if chunk.full:
             with torch.no_grad():
                 boot = model.value(obs_to_torch(obs)).numpy()
-            pub.put(encoder.encode("rollout", actor=cfg.actor_id, seq=seq, version=version, **chunk.fields(boot)))
+            fields = chunk.fields(boot)
+            if labeller is not None:
+                fields["teacher_mean"], fields["teacher_std"] = label_mean, label_std
+            pub.put(encoder.encode("rollout", actor=cfg.actor_id, seq=seq, version=version, **fields))
             seq += 1
             new = receiver.poll()
             # any version but ours: a learner resumed from a checkpoint counts down again, and its weights win

@@ -100,10 +100,11 @@ def cmd_actor(args: argparse.Namespace) -> int:
         num_envs=args.num_envs, chunk_steps=args.chunk_steps, seed=args.seed,
         env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), teacher=args.teacher, gamma=args.gamma,
         teacher_bootstrap=args.teacher_bootstrap, teacher_horizon=args.teacher_horizon, max_steps=args.max_steps,
+        dagger_beta0=args.dagger_beta0, dagger_decay=args.dagger_decay,
         weights_timeout_s=args.weights_timeout, session=session_config_from_args(args, listens=False),
     )
     teacher = None
-    if cfg.role == "teacher" and cfg.teacher in PLANNER_TEACHERS:
+    if cfg.teacher in PLANNER_TEACHERS:  # a teacher actor's mu, or a student's DAgger labeller
         from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
 
         teacher = make_planner_teacher(cfg.teacher, num_envs=cfg.num_envs, seed=cfg.seed)
@@ -204,7 +205,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--role", choices=("student", "teacher"), default="student", help="default student")
     p.add_argument("--id", help="actor id, unique in the run (default ROLE-0)")
     p.add_argument("--teacher", metavar="CKPT|mppi|cem",
-                   help="teacher role: a teacher policy checkpoint, or a planner (mu = Gaussian around its action)")
+                   help="teacher role: a teacher policy checkpoint, or a planner (mu = Gaussian around its action); "
+                        "student role: a DAgger labeller (every state labelled, beta-mixed driving)")
+    p.add_argument("--dagger-beta0", type=float, default=1.0, help="DAgger: beta at version 0 (default 1)")
+    p.add_argument("--dagger-decay", type=float, default=0.9,
+                   help="DAgger: beta = beta0 * decay ** version (default 0.9)")
     p.add_argument("--max-steps", type=int, default=0, help="stop after this many env steps (0: never)")
     p.add_argument("--weights-timeout", type=float, default=300.0, help="seconds to wait for first weights")
     add_actor_args(p)

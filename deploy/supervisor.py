@@ -83,8 +83,8 @@ def actor_argv(args: argparse.Namespace, role: str, index: int, restarts: int) -
             "--connect", args.endpoint, "--log-level", args.log_level]
     for item in args.env_kwarg or []:
         argv += ["--env-kwarg", item]
-    if role == "teacher":
-        argv += ["--teacher", args.teacher]
+    if role == "teacher" or (args.algo == "dagger" and args.teacher):
+        argv += ["--teacher", args.teacher]  # DAgger: students carry the labeller
     return argv
 
 
@@ -307,6 +307,8 @@ class Supervisor:
 
 
 def run_fleet(args: argparse.Namespace) -> int:
+    if args.algo == "dagger" and not args.teacher:
+        raise SystemExit("tadpo run --algo dagger: needs --teacher CKPT|mppi (the students' labeller)")
     if args.teachers > 0 and not args.teacher:
         raise SystemExit("tadpo run: --teachers > 0 needs --teacher CKPT (a teacher policy checkpoint)")
     try:

@@ -148,3 +148,24 @@ def test_a_slow_teacher_with_a_horizon_streams_n_step_chunks_into_the_learners_b
         stop(learner)
         for p in (teacher, learner):
             kill_group(p)
+
+
+def test_dagger_through_the_fleet_students_carry_teacher_labels(tmp_path):
+    ckpt = tmp_path / "teacher.pt"
+    make_teacher_checkpoint(ckpt)
+    run, port = "dagger", free_port()
+    log = tmp_path / "dagger.log"
+    fleet = tadpo("run", "--run", run, "--env", ENV, "--algo", "dagger", "--teacher", str(ckpt), "--students", "1",
+                  "--batch-steps", "256", "--num-envs", "2", "--chunk-steps", "32", "--endpoint", endpoint(port),
+                  "--checkpoint-dir", str(tmp_path / "ckpt"), log=log)
+    watcher = Watcher(run, port)
+    try:
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= 3, 120, "DAgger updates")
+        lr = watcher.learner()
+        assert lr.get("dagger/unlabelled_chunks", 0) == 0 and lr["dagger/aggregate_size"] >= 256, lr
+        assert lr["update_errors"] == 0 and lr["losses/dagger_loss"] == lr["losses/dagger_loss"]  # finite
+    finally:
+        watcher.close()
+        code = stop(fleet, timeout=60)
+        kill_group(fleet)
+    assert code == 0, log.read_text()[-3000:]
