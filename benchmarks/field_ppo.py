@@ -39,6 +39,8 @@ SB3_DEFAULTS = {"n_envs": 1, "n_steps": 2048, "batch_size": 64, "n_epochs": 10, 
                 "lr": 3e-4, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5}
 #: tadpo's network made like SB3's default MlpPolicy in size (64 wide, log-std 0); ours shares the encoder layer
 NET = {"feature_dim": 64, "hidden": 64, "vec_hidden": 64, "log_std_init": 0.0}
+#: on MuJoCo tasks the critic gets its own encoder, as SB3's MlpPolicy separates the two networks
+NET_MUJOCO = {**NET, "critic_encoder": True}
 
 
 def evaluate_policy_fn(act, env_id: str, episodes: int) -> list[float]:
@@ -165,11 +167,13 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     from policy import load_controller
 
-    hp, rows = dict(PENDULUM if args.env.startswith("Pendulum") else SB3_DEFAULTS), []
+    pendulum = args.env.startswith("Pendulum")
+    hp, rows = dict(PENDULUM if pendulum else SB3_DEFAULTS), []
+    net = NET if pendulum else NET_MUJOCO
     workdir = Path(tempfile.mkdtemp(prefix="field_ppo_"))
     for seed in args.seeds:
         if args.tadpo_mode in ("local", "both"):
-            model, dt = run_tadpo_local(args.env, args.steps, seed, hp, NET)
+            model, dt = run_tadpo_local(args.env, args.steps, seed, hp, net)
 
             def act(o, model=model):
                 with torch.no_grad():
@@ -181,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
                          "return_std": float(np.std(rets))})
             print(json.dumps(rows[-1]), flush=True)
         if args.tadpo_mode in ("fleet", "both"):
-            ckpt, dt, cmd = run_tadpo_fleet(args.env, args.steps, seed, hp, NET, workdir, args.fleet_timeout)
+            ckpt, dt, cmd = run_tadpo_fleet(args.env, args.steps, seed, hp, net, workdir, args.fleet_timeout)
             row: dict[str, Any] = {"impl": "tadpo-fleet", "seed": seed, "train_s": dt, "command": cmd}
             if ckpt.is_file():
                 ctrl = load_controller(ckpt)
@@ -211,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
             summary[impl] = {"return_mean": float(np.mean([r["return_mean"] for r in ok])),
                              "return_seed_std": float(np.std([r["return_mean"] for r in ok])),
                              "train_s_mean": float(np.mean([r["train_s"] for r in ok])), "seeds": len(ok)}
-    out = {"env": args.env, "steps": args.steps, "threads": args.threads, "hparams": hp, "tadpo_net": NET,
+    out = {"env": args.env, "steps": args.steps, "threads": args.threads, "hparams": hp, "tadpo_net": net,
            "rows": rows, "summary": summary, "torch": torch.__version__}
     print(json.dumps(summary, indent=1))
     if args.json:

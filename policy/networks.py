@@ -1,7 +1,8 @@
 """Actor-critic networks: a shared encoder, a Gaussian actor head, a critic head.
 
-Parameter groups (``groups()``): ``encoder``, ``actor`` (head and log-std), ``critic``. TADPO steps move encoder and
-actor only; PPO moves all three.
+Parameter groups (``groups()``): ``encoder``, ``actor`` (head and log-std), ``critic`` (head, and its own encoder when
+``NetConfig.critic_encoder``). TADPO steps move encoder and actor only; PPO moves all three. The thesis shares the
+encoder between actor and critic (the default); a separate critic encoder is the usual choice on MuJoCo tasks.
 
 Action bounds: the actor samples from an unbounded Gaussian and that raw sample is what is sent, stored and scored,
 so its log-prob is exact. The environment side clips it to the action box (``clip_action``). The mode used for
@@ -32,6 +33,7 @@ class NetConfig:
     vec_hidden: int = 128  # width of the MLP over the vector fields
     cnn_channels: tuple[int, ...] = (16, 32, 32)  # conv widths for image fields (stride 2 each)
     log_std_init: float = -0.5  # initial state-independent log-std
+    critic_encoder: bool = False  # the critic gets an encoder of its own (then in the critic group); False = shared
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> NetConfig:
@@ -83,6 +85,10 @@ class Encoder(nn.Module):
         self.vec = nn.Sequential(nn.Linear(vec_dim, cfg.vec_hidden), nn.Tanh()) if vec_dim else None
         fused = sum(c.out_dim for c in self.cnns.values()) + (cfg.vec_hidden if vec_dim else 0)
         self.fuse = nn.Sequential(nn.Linear(fused, cfg.feature_dim), nn.Tanh())
+        for m in self.modules():  # orthogonal init, gain sqrt(2), zero bias (as the heads; SB3 and CleanRL do the same)
+            if isinstance(m, (nn.Linear, nn.Conv2d)):
+                nn.init.orthogonal_(m.weight, math.sqrt(2))
+                nn.init.zeros_(m.bias)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         parts = [self.cnns[k](obs[k]) for k in self.image_keys]
@@ -122,6 +128,7 @@ class ActorCritic(nn.Module):
         self.encoder = Encoder(spec, self.cfg)
         self.actor = ActorHead(self.cfg.feature_dim, self.cfg.hidden, spec.action_dim, self.cfg.log_std_init)
         self.critic = _mlp(self.cfg.feature_dim, self.cfg.hidden, 1, out_gain=1.0)
+        self.critic_encoder = Encoder(spec, self.cfg) if self.cfg.critic_encoder else None
         self.register_buffer("action_low", torch.tensor(spec.action_low, dtype=torch.float32))
         self.register_buffer("action_high", torch.tensor(spec.action_high, dtype=torch.float32))
 
@@ -129,16 +136,19 @@ class ActorCritic(nn.Module):
         return {
             "encoder": list(self.encoder.parameters()),
             "actor": list(self.actor.parameters()),
-            "critic": list(self.critic.parameters()),
+            "critic": list(self.critic.parameters())
+            + (list(self.critic_encoder.parameters()) if self.critic_encoder is not None else []),
         }
 
     def forward(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         feat = self.encoder(obs)
         mean, std = self.actor(feat)
-        return mean, std, self.critic(feat).squeeze(-1)
+        vfeat = feat if self.critic_encoder is None else self.critic_encoder(obs)
+        return mean, std, self.critic(vfeat).squeeze(-1)
 
     def value(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.critic(self.encoder(obs)).squeeze(-1)
+        enc = self.encoder if self.critic_encoder is None else self.critic_encoder
+        return self.critic(enc(obs)).squeeze(-1)
 
     @torch.no_grad()
     def act(self, obs: dict[str, torch.Tensor], deterministic: bool = False,

@@ -20,9 +20,10 @@ def small_spec(image: bool = True, action_dim: int = 2) -> PolicySpec:
     return PolicySpec(obs=obs, action_low=(-1.0,) * action_dim, action_high=(1.0,) * action_dim)
 
 
-def small_model(image: bool = True, seed: int = 0) -> ActorCritic:
+def small_model(image: bool = True, seed: int = 0, critic_encoder: bool = False) -> ActorCritic:
     torch.manual_seed(seed)
-    return ActorCritic(small_spec(image), SMALL_NET)
+    net = NetConfig(**{**SMALL_NET.to_dict(), "cnn_channels": SMALL_NET.cnn_channels, "critic_encoder": critic_encoder})
+    return ActorCritic(small_spec(image), net)
 
 
 def _ro(a: np.ndarray) -> np.ndarray:

@@ -56,28 +56,31 @@ def test_first_ppo_minibatch_ratio_is_one():
     assert out["losses/clipfrac"] == 0.0
 
 
-def test_tadpo_step_leaves_critic_bit_identical_including_adam_state():
-    model = small_model()
+@pytest.mark.parametrize("critic_encoder", [False, True])
+def test_tadpo_step_leaves_critic_bit_identical_including_adam_state(critic_encoder):
+    model = small_model(critic_encoder=critic_encoder)
     algo = make_algorithm("tadpo", model, FAST, seed=0)
     teacher = filled_teacher_buffer(model.spec)
     # a PPO update first, so the critic HAS Adam momentum that a careless TADPO step would keep applying
     algo.update([student_chunk(model)], teacher)
     critic = _params(model.critic)
-    critic_state = {id(p): {k: v.clone() for k, v in algo.optimizer.state[p].items()}
-                    for p in model.critic.parameters()}
+    critic_params = model.groups()["critic"]
+    critic_state = {id(p): {k: v.clone() for k, v in algo.optimizer.state[p].items()} for p in critic_params}
+    critic_values = [p.detach().clone() for p in critic_params]
     enc, act = _params(model.encoder), _params(model.actor)
     grads_seen = {}
 
     def keep_grads(*_args, **_kwargs):
-        for g in ("encoder", "actor", "critic"):
-            grads_seen[g] = [p.grad for p in getattr(model, g).parameters()]
+        for g, params in model.groups().items():
+            grads_seen[g] = [p.grad for p in params]
 
     handle = algo.optimizer.register_step_pre_hook(keep_grads)
     assert algo.tadpo_step(teacher, MetricAccumulator())
     handle.remove()
     for k, v in model.critic.named_parameters():
         assert torch.equal(critic[k], v), k
-    for p in model.critic.parameters():
+    for p, before in zip(critic_params, critic_values):
+        assert torch.equal(p, before)
         for k, v in algo.optimizer.state[p].items():
             assert torch.equal(critic_state[id(p)][k], v), k
     assert all(g is None for g in grads_seen["critic"])
@@ -98,9 +101,9 @@ def test_tadpo_p_zero_is_ppo_and_share_follows_p():
     for (k, a), b in zip(m_ppo.state_dict().items(), m_tad.state_dict().values()):
         assert torch.equal(a, b), k
     # p = 0.5: PPO minibatches = epochs * minibatches per epoch; TADPO ones geometric, about as many
-    algo = make_algorithm("tadpo", small_model(), {"n_epochs": 10, "batch_size": 16, "p": 0.5}, seed=0)
+    algo = make_algorithm("tadpo", small_model(), {"n_epochs": 5, "batch_size": 16, "p": 0.5}, seed=0)
     out = algo.update(batch, teacher)
-    assert out["charts/ppo_minibatches"] == 10 * 4
+    assert out["charts/ppo_minibatches"] == 5 * 4
     assert 0.3 < out["tadpo/share"] < 0.7
 
 

@@ -37,13 +37,19 @@ def test_box_obs_uses_an_mlp_only():
     assert mean.shape == (3, 1) and value.shape == (3,)
 
 
-def test_groups_partition_the_parameters():
-    model = ActorCritic(OFFROAD, SMALL)
+@pytest.mark.parametrize("critic_encoder", [False, True])
+def test_groups_partition_the_parameters(critic_encoder):
+    model = ActorCritic(OFFROAD, NetConfig.from_dict({**SMALL.to_dict(), "critic_encoder": critic_encoder}))
     groups = model.groups()
     ids = [id(p) for g in groups.values() for p in g]
     assert len(ids) == len(set(ids)) == len(list(model.parameters()))
     assert set(groups) == {"encoder", "actor", "critic"}
     assert any(p is model.actor.log_std for p in groups["actor"])
+    if critic_encoder:  # the value reads the critic's own encoder only
+        obs = random_obs(OFFROAD, 2, torch.Generator().manual_seed(0))
+        model.value(obs).sum().backward()
+        assert all(p.grad is None for p in groups["encoder"] + groups["actor"])
+        assert all(p.grad is not None for p in groups["critic"])
 
 
 def test_log_prob_and_entropy_match_torch_normal():
