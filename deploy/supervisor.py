@@ -72,13 +72,24 @@ def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
     return argv
 
 
+def _learner_gamma(args: argparse.Namespace) -> float | None:
+    for item in args.set or []:
+        key, _, value = item.partition("=")
+        if key.strip() == "gamma":
+            return float(value)
+    return None
+
+
 def actor_argv(args: argparse.Namespace, role: str, index: int, restarts: int) -> list[str]:
     env = args.env if role == "student" else (args.teacher_env or args.env.replace("-student", "-teacher"))
     seed = args.seed + 1000 * (index + 1) + (500_000 if role == "teacher" else 0) + 100_000 * restarts
     num_envs = args.teacher_num_envs if role == "teacher" and args.teacher_num_envs else args.num_envs
+    # teacher returns R must be discounted like the learner's returns: --set gamma=G wins over --gamma
+    gamma = _learner_gamma(args)
+    gamma = args.gamma if gamma is None else gamma
     argv = [sys.executable, "-m", "deploy.cli", "actor", "--role", role, "--id", f"{role}-{index}", "--run",
             args.run, "--env", env, "--seed", str(seed), "--num-envs", str(num_envs), "--chunk-steps",
-            str(args.chunk_steps), "--gamma", str(args.gamma), "--teacher-bootstrap", args.teacher_bootstrap,
+            str(args.chunk_steps), "--gamma", str(gamma), "--teacher-bootstrap", args.teacher_bootstrap,
             "--teacher-horizon", str(args.teacher_horizon),
             "--connect", args.endpoint, "--log-level", args.log_level]
     for item in args.env_kwarg or []:

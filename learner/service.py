@@ -148,9 +148,19 @@ class LearnerService:
 
     # --- update -----------------------------------------------------------------------------------------------
     def _update(self) -> None:
-        batch = [m for m in self.pending if self.version - m["version"] <= self.cfg.max_policy_lag]
-        self.counters["dropped_stale"] += len(self.pending) - len(batch)
+        fresh = [m for m in self.pending if self.version - m["version"] <= self.cfg.max_policy_lag]
+        self.counters["dropped_stale"] += len(self.pending) - len(fresh)
         self.pending, self.pending_steps = [], 0
+        # actors that outrun the learner leave more than a batch pending: train on the newest batch_steps, drop the
+        # rest (on-policy data wants the newest), so an update's cost stays fixed
+        batch, steps = [], 0
+        for m in reversed(fresh):
+            if steps >= self.cfg.batch_steps:
+                self.counters["dropped_excess_steps"] += m["actions"].shape[0] * m["actions"].shape[1]
+                continue
+            batch.append(m)
+            steps += m["actions"].shape[0] * m["actions"].shape[1]
+        batch.reverse()
         if not batch:
             return
         diffs = np.array([self.version - m["version"] for m in batch], np.float64)
@@ -211,7 +221,7 @@ class LearnerService:
             "rss_mb": rss_mb(),
         }
         for k in ("student_chunks", "teacher_chunks", "trained_steps", "dropped_stale", "dropped_stale_steps",
-                  "dropped_future", "update_errors", "nonfinite_updates", "checkpoints"):
+                  "dropped_excess_steps", "dropped_future", "update_errors", "nonfinite_updates", "checkpoints"):
             values[k] = c[k]
         for reason, n in member.rejects.by_reason.items():
             values[f"rejects/{reason}"] = n

@@ -85,6 +85,9 @@ class Message:
     def get(self, key: str, default: Any = None) -> Any:
         return self.body.get(key, default)
 
+    def __contains__(self, key: object) -> bool:
+        return key in self.body
+
 
 # --- encoding -------------------------------------------------------------------------------------------------
 

@@ -29,7 +29,8 @@ def chunk(version=0, T=8, E=2, obs_dim=3, seed=0) -> bytes:
 
 
 def service(tmp_path, **kw) -> LearnerService:
-    cfg = LearnerConfig(algo="trivial", batch_steps=16, max_policy_lag=1, checkpoint_dir=str(tmp_path), **kw)
+    cfg = LearnerConfig(**{"algo": "trivial", "batch_steps": 16, "max_policy_lag": 1, "checkpoint_dir": str(tmp_path),
+                           **kw})
     return LearnerService(cfg, SPEC, "test-env")
 
 
@@ -40,7 +41,7 @@ def test_chunks_that_do_not_fit_the_policy_are_refused():
 
 
 def test_stale_and_future_chunks_are_dropped_and_counted(tmp_path):
-    s = service(tmp_path)
+    s = service(tmp_path, batch_steps=32)
     s.version = 3
     for v in (3, 2, 1, 4):  # lag 0, 1 (kept), 2 (stale), -1 (future)
         s._route(decode(chunk(version=v)))
@@ -94,3 +95,14 @@ def test_resume_refuses_a_checkpoint_of_another_spec(tmp_path):
 def test_resume_without_a_checkpoint_names_the_file(tmp_path):
     with pytest.raises(FileNotFoundError, match="latest.pt"):
         service(tmp_path / "empty", resume=True)
+
+
+def test_more_than_a_batch_pending_trains_on_the_newest_batch_only(tmp_path):
+    s = service(tmp_path)  # batch_steps 16: one chunk of T 8 x E 2
+    for seed in range(3):
+        s._route(decode(chunk(seed=seed)))
+    newest = s.pending[-1]
+    seen = []
+    s.algo.update = lambda batch, teacher: seen.append(batch) or {}
+    s._update()
+    assert seen == [[newest]] and s.counters["dropped_excess_steps"] == 32 and s.counters["trained_steps"] == 16
