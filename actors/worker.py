@@ -80,10 +80,19 @@ def run_actor(cfg: ActorConfig, teacher: Teacher | None = None) -> int:
         return _teacher_loop(cfg, member, envs, pub, ep_pub, teacher or CheckpointTeacher(cfg.teacher))
 
 
-def _load_weights(model: ActorCritic | None, msg: Message, env_spec: PolicySpec, env_id: str) -> ActorCritic:
+def view_space(envs: VecEnv, view: str):
+    """The observation space of one view, where the env says it (sim does); None where it does not."""
+    unwrapped = envs.envs[0].unwrapped
+    if hasattr(unwrapped, "observation_space_for"):
+        return unwrapped.observation_space_for(view)
+    return None if hasattr(unwrapped, "observe") else envs.observation_space
+
+
+def _load_weights(model: ActorCritic | None, msg: Message, env_spec: PolicySpec | None, env_id: str) -> ActorCritic:
     if model is None:
         model = model_from_weights(msg["spec"], msg["net"], msg["params"])
-        check_spec(env_spec, model.spec, env_id)
+        if env_spec is not None:  # None: the env cannot tell this view's space; the first forward pass will
+            check_spec(env_spec, model.spec, env_id)
         model.eval()
     else:
         load_arrays(model, msg["params"])
@@ -105,8 +114,8 @@ def _student_loop(cfg, member, envs, pub, ep_pub, labeller: Teacher | None = Non
     env_spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
     has_views = hasattr(envs.envs[0].unwrapped, "observe")
     if labeller is not None:
-        if isinstance(labeller, CheckpointTeacher):
-            space = envs.envs[0].unwrapped.observation_space_for("teacher") if has_views else envs.observation_space
+        space = view_space(envs, "teacher")
+        if isinstance(labeller, CheckpointTeacher) and space is not None:
             labeller.check_space(space, envs.action_space, envs.env_id)
         for i in range(envs.num_envs):
             labeller.reset(i)
@@ -223,8 +232,8 @@ def _teacher_loop(cfg, member, envs, pub, ep_pub, teacher: Teacher) -> int:
     # n-step teacher returns need the student's critic: follow the learner's weights like a student actor does
     receiver, critic = None, None
     if cfg.teacher_horizon > 0:
-        space = (envs.envs[0].unwrapped.observation_space_for("student") if has_views else envs.observation_space)
-        student_spec = PolicySpec.from_spaces(space, envs.action_space)
+        space = view_space(envs, "student")
+        student_spec = None if space is None else PolicySpec.from_spaces(space, envs.action_space)
         receiver = WeightsReceiver(member.session, cfg.run, rejects=member.rejects)
         member.on_close(receiver.close)
         log.info("%s: n-step returns (horizon %d) need the student's critic: waiting for weights", cfg.actor_id,

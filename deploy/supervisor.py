@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import zenoh
 
@@ -148,9 +149,12 @@ class Supervisor:
         child.task = asyncio.ensure_future(self._keep_running(child))
 
     def add_learner(self) -> None:
+        latest = Path(self.args.checkpoint_dir or f"runs/{self.args.run}") / "latest.pt"
+
         def argv(restarts: int) -> list[str]:
-            # a restarted learner resumes from its own checkpoint so the version keeps increasing
-            return learner_argv(self.args, resume=self._resume_learner or restarts > 0)
+            # a restarted learner resumes from its own checkpoint so the version keeps increasing (one that died
+            # before its first checkpoint starts afresh)
+            return learner_argv(self.args, resume=self._resume_learner or (restarts > 0 and latest.is_file()))
 
         self._add(Child("learner", "learner", 0, argv))
 
