@@ -10,6 +10,8 @@ import json
 import sys
 from pathlib import Path
 
+from deploy.common import write_eval_result
+
 CATS = ("obstacles", "slopes", "hybrid")
 
 
@@ -143,14 +145,7 @@ def cmd_eval(args) -> int:
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
-    table = markdown_table([result])
-    print(table)
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result, indent=1))
-    if args.markdown:
-        Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.markdown).write_text(table + "\n")
+    write_eval_result(result, markdown_table([result]), args.json, args.markdown)
     return 0
 
 

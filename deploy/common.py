@@ -63,3 +63,16 @@ def apply_config_file(args: Any, parser: Any) -> None:
             raise SystemExit(f"tadpo: config {path}: unknown option {key!r} (known: {', '.join(sorted(known))})")
         if getattr(args, dest) == parser.get_default(dest):
             setattr(args, dest, value)
+
+
+def write_eval_result(result: dict, table: str, json_path: str | None, markdown_path: str | None) -> None:
+    """Print an evaluation's Markdown table and write it (and the result as JSON) where asked."""
+    from pathlib import Path
+
+    print(table)
+    if json_path:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(result, indent=1))
+    if markdown_path:
+        Path(markdown_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(markdown_path).write_text(table + "\n")

@@ -50,22 +50,24 @@ class FleetView:
             else:
                 self.alive[role].add(pid)
 
-    def on_stats(self, sample: zenoh.Sample) -> None:
+    def _decode(self, sample: zenoh.Sample, kind: str):
         try:
-            msg = decode(sample.payload.to_bytes(), kinds=("stats",))
+            return decode(sample.payload.to_bytes(), kinds=(kind,))
         except DecodeError:
             with self.lock:
                 self.bad_messages += 1
+            return None
+
+    def on_stats(self, sample: zenoh.Sample) -> None:
+        msg = self._decode(sample, "stats")
+        if msg is None:
             return
         with self.lock:
             self.stats[(msg["role"], msg["id"])] = (time.time(), {"version": msg["version"], **msg["values"]})
 
     def on_episode(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = decode(sample.payload.to_bytes(), kinds=("episode",))
-        except DecodeError:
-            with self.lock:
-                self.bad_messages += 1
+        msg = self._decode(sample, "episode")
+        if msg is None:
             return
         with self.lock:
             self.episodes[msg["role"]].append(msg.body)

@@ -115,3 +115,30 @@ class Watcher:
         for s in self._subs:
             s.undeclare()
         self.session.close()
+
+
+def collect_teacher_chunks(run: str, port: int, actor_args: list[str], n: int, timeout: float, log: Path) -> list:
+    """Listen on ``port``, start `tadpo actor ACTOR_ARGS --connect` there, gather ``n`` teacher chunks (or give up
+    after ``timeout`` s), stop the actor (it must exit 0) and return the decoded chunks."""
+    chunks, lock = [], threading.Lock()
+
+    def on_chunk(sample: zenoh.Sample) -> None:
+        with lock:
+            chunks.append(decode(sample.payload.to_bytes(), kinds=("teacher",)))
+
+    with open_session(SessionConfig(listen=[endpoint(port)])) as s:
+        sub = s.declare_subscriber(keys.rollout(run, "teacher", "**"), on_chunk)
+        proc = tadpo("actor", "--role", "teacher", "--run", run, *actor_args, "--connect", endpoint(port), log=log)
+        try:
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                with lock:
+                    if len(chunks) >= n:
+                        break
+                time.sleep(0.2)
+        finally:
+            assert stop(proc) == 0, log.read_text()[-2000:]
+            kill_group(proc)
+        sub.undeclare()
+    assert len(chunks) >= n, log.read_text()[-2000:]
+    return chunks

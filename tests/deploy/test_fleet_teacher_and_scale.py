@@ -2,21 +2,15 @@
 
 from __future__ import annotations
 
-import threading
-import time
-
 import numpy as np
 import torch
-from fleet_utils import Watcher, endpoint, free_port, kill_group, stop, tadpo
+from fleet_utils import Watcher, collect_teacher_chunks, endpoint, free_port, kill_group, stop, tadpo
 
 from actors.chunks import discounted_returns
 from actors.envs import make_env
 from policy.checkpoint import load_policy, policy_payload
 from policy.networks import ActorCritic, gaussian_log_prob
 from policy.spec import PolicySpec
-from protocol import keys
-from protocol.codec import decode
-from protocol.session import SessionConfig, open_session
 
 ENV = "Pendulum-v1"
 
@@ -34,29 +28,10 @@ def test_teacher_actor_streams_exact_returns_and_its_own_log_probs(tmp_path):
     make_teacher_checkpoint(ckpt)
     mu, _ = load_policy(ckpt)
     run, port, gamma = "teach", free_port(), 0.9
-    chunks, lock = [], threading.Lock()
-
-    def on_chunk(sample):
-        with lock:
-            chunks.append(decode(sample.payload.to_bytes(), kinds=("teacher",)))
-
-    with open_session(SessionConfig(listen=[endpoint(port)])) as s:
-        sub = s.declare_subscriber(keys.rollout(run, "teacher", "**"), on_chunk)
-        proc = tadpo("actor", "--role", "teacher", "--teacher", str(ckpt), "--run", run, "--id", "teacher-0",
-                     "--env", ENV, "--num-envs", "1", "--chunk-steps", "64", "--gamma", str(gamma),
-                     "--teacher-bootstrap", "zero", "--connect", endpoint(port), log=tmp_path / "teacher.log")
-        try:
-            deadline = time.monotonic() + 90
-            while time.monotonic() < deadline:
-                with lock:
-                    if len(chunks) >= 8:  # Pendulum: 200-step episodes -> chunks of 64, 64, 64, 8
-                        break
-                time.sleep(0.2)
-        finally:
-            assert stop(proc) == 0, (tmp_path / "teacher.log").read_text()[-2000:]
-            kill_group(proc)
-        sub.undeclare()
-    assert len(chunks) >= 8, (tmp_path / "teacher.log").read_text()[-2000:]
+    # Pendulum: 200-step episodes -> chunks of 64, 64, 64, 8
+    chunks = collect_teacher_chunks(run, port, [
+        "--teacher", str(ckpt), "--id", "teacher-0", "--env", ENV, "--num-envs", "1", "--chunk-steps", "64",
+        "--gamma", str(gamma), "--teacher-bootstrap", "zero"], n=8, timeout=90, log=tmp_path / "teacher.log")
     assert [c["actions"].shape[0] for c in chunks[:4]] == [64, 64, 64, 8]
     assert [c["seq"] for c in chunks[:8]] == list(range(8))
     assert all(c["version"] == 7 for c in chunks)

@@ -4,8 +4,6 @@ world and plans every step)."""
 from __future__ import annotations
 
 import sys
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -13,40 +11,17 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "deploy"))
-from fleet_utils import endpoint, free_port, kill_group, stop, tadpo  # noqa: E402
+from fleet_utils import collect_teacher_chunks, free_port  # noqa: E402
 
 from policy.networks import gaussian_log_prob  # noqa: E402
-from protocol import keys  # noqa: E402
-from protocol.codec import decode  # noqa: E402
-from protocol.session import SessionConfig, open_session  # noqa: E402
 
 
 @pytest.mark.slow
 def test_mppi_teacher_actor_streams_chunks_with_its_gaussian(tmp_path):
     run, port = "teach-mppi", free_port()
-    chunks, lock = [], threading.Lock()
-
-    def on_chunk(sample):
-        with lock:
-            chunks.append(decode(sample.payload.to_bytes(), kinds=("teacher",)))
-
-    with open_session(SessionConfig(listen=[endpoint(port)])) as s:
-        sub = s.declare_subscriber(keys.rollout(run, "teacher", "**"), on_chunk)
-        proc = tadpo("actor", "--role", "teacher", "--teacher", "mppi", "--run", run, "--id", "teacher-0",
-                     "--env", "tadpo/OffRoad-obstacles-teacher-v0", "--num-envs", "1", "--chunk-steps", "16",
-                     "--teacher-bootstrap", "zero", "--connect", endpoint(port), log=tmp_path / "teacher.log")
-        try:
-            deadline = time.monotonic() + 240
-            while time.monotonic() < deadline:
-                with lock:
-                    if len(chunks) >= 2:
-                        break
-                time.sleep(0.2)
-        finally:
-            assert stop(proc) == 0, (tmp_path / "teacher.log").read_text()[-2000:]
-            kill_group(proc)
-        sub.undeclare()
-    assert len(chunks) >= 2, (tmp_path / "teacher.log").read_text()[-2000:]
+    chunks = collect_teacher_chunks(run, port, [
+        "--teacher", "mppi", "--id", "teacher-0", "--env", "tadpo/OffRoad-obstacles-teacher-v0", "--num-envs", "1",
+        "--chunk-steps", "16", "--teacher-bootstrap", "zero"], n=2, timeout=240, log=tmp_path / "teacher.log")
     for c in chunks[:2]:
         assert c["version"] == 0
         mean, std, a = (torch.from_numpy(c[k][:, 0].copy()) for k in ("mu_mean", "mu_std", "actions"))
