@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import importlib
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import fields
 from typing import Any
 
@@ -47,8 +48,16 @@ def config_from_dict(cls: type, d: dict[str, Any] | None):
     return cls(**out)
 
 
+class UpdateInterrupted(Exception):
+    """Raised inside ``update`` when ``should_stop()`` turns true; the caller discards the partial update."""
+
+
 class Algorithm(ABC):
-    """One learning algorithm over an ``ActorCritic``. Subclasses define ``Config`` (a dataclass)."""
+    """One learning algorithm over an ``ActorCritic``. Subclasses define ``Config`` (a dataclass).
+
+    ``should_stop`` is polled before every gradient step; the learner service points it at its stop flag so that
+    Ctrl-C or SIGTERM does not wait for an update of many minibatches to finish (``UpdateInterrupted``).
+    """
 
     name: str = "?"
     Config: type
@@ -59,6 +68,7 @@ class Algorithm(ABC):
         self.model = model
         self.cfg = config_from_dict(self.Config, options)
         self.generator = torch.Generator().manual_seed(seed)
+        self.should_stop: Callable[[], bool] = lambda: False
 
     @abstractmethod
     def update(self, batch: list[Message], teacher: TeacherBuffer) -> dict[str, float]:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from learner.algorithm import Algorithm
+from learner.algorithm import Algorithm, UpdateInterrupted
 from learner.buffers import TeacherBuffer
 from learner.losses import compute_gae, explained_variance, ppo_loss
 from policy.networks import ActorCritic, gaussian_entropy, gaussian_log_prob, obs_to_torch
@@ -173,7 +173,10 @@ class GradientAlgorithm(Algorithm):
 
     def _step(self, loss: torch.Tensor, params: list[torch.nn.Parameter], acc: MetricAccumulator) -> bool:
         """Backward + clip + Adam step on ``params`` only (every other parameter keeps grad None, so Adam leaves its
-        value and its moments alone). A non-finite loss or gradient norm skips the step and is counted."""
+        value and its moments alone). A non-finite loss or gradient norm skips the step and is counted.
+        Raises ``UpdateInterrupted`` before touching anything once ``should_stop()`` is true."""
+        if self.should_stop():
+            raise UpdateInterrupted
         self.optimizer.zero_grad(set_to_none=True)
         if not torch.isfinite(loss):
             return self._skip(acc)

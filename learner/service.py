@@ -9,6 +9,7 @@ teacher buffer, runs ``Algorithm.update`` when the batch is full, and publishes 
 from __future__ import annotations
 
 import collections
+import copy
 import logging
 import queue
 import threading
@@ -17,7 +18,7 @@ import time
 import numpy as np
 import torch
 
-from learner.algorithm import make_algorithm
+from learner.algorithm import UpdateInterrupted, make_algorithm
 from learner.buffers import TeacherBuffer
 from learner.checkpoint import load_resume, save_checkpoint
 from learner.config import LearnerConfig
@@ -165,18 +166,32 @@ class LearnerService:
             return
         diffs = np.array([self.version - m["version"] for m in batch], np.float64)
         self.last_version_diff = (float(diffs.min()), float(diffs.mean()), float(diffs.max()))
+        # every way out of an update but success restores weights AND optimizer/RNG state, so Adam's moments never
+        # keep what a discarded update did and a checkpoint taken next is the state of a published version
         before = {k: v.clone() for k, v in self.model.state_dict().items()}
+        before_opt = copy.deepcopy(self.algo.optimizer_state())
+
+        def restore() -> None:
+            self.model.load_state_dict(before)
+            self.algo.load_optimizer_state(before_opt)
+
         t0 = time.perf_counter()
         try:
             metrics = self.algo.update(batch, self.teacher)
+        except UpdateInterrupted:
+            log.info("stop requested during an update: update discarded after %.1f s, staying at version %d",
+                     time.perf_counter() - t0, self.version)
+            restore()
+            self.counters["interrupted_updates"] += 1
+            return
         except Exception:
             log.exception("update failed; batch skipped, model restored")
-            self.model.load_state_dict(before)
+            restore()
             self.counters["update_errors"] += 1
             return
         if not params_finite(self.model):
             log.error("update produced non-finite parameters; rolled back to version %d", self.version)
-            self.model.load_state_dict(before)
+            restore()
             self.counters["nonfinite_updates"] += 1
             return
         dt = time.perf_counter() - t0
@@ -221,7 +236,8 @@ class LearnerService:
             "rss_mb": rss_mb(),
         }
         for k in ("student_chunks", "teacher_chunks", "trained_steps", "dropped_stale", "dropped_stale_steps",
-                  "dropped_excess_steps", "dropped_future", "update_errors", "nonfinite_updates", "checkpoints"):
+                  "dropped_excess_steps", "dropped_future", "update_errors", "nonfinite_updates", "interrupted_updates",
+                  "checkpoints"):
             values[k] = c[k]
         for reason, n in member.rejects.by_reason.items():
             values[f"rejects/{reason}"] = n
@@ -242,7 +258,8 @@ class LearnerService:
         while not member.sleep(self.cfg.stats_every_s):
             with self._stats_lock:
                 idle = time.monotonic() - self._last_published
-                if idle > 1.5 * self.cfg.stats_every_s and self._last_values:
+                # also before the first stats: a first update can start before the first stats period ends
+                if idle > 1.5 * self.cfg.stats_every_s:
                     member.publish_stats(self.version, {**self._last_values, "busy_s": idle})
 
     # --- main loop --------------------------------------------------------------------------------------------
@@ -253,6 +270,7 @@ class LearnerService:
             member.on_close(sub.undeclare)
             broadcaster = WeightsBroadcaster(member.session, cfg.run)
             member.on_close(broadcaster.close)
+            self.algo.should_stop = lambda: member.stopping  # Ctrl-C / SIGTERM cut a running update short
             ingest = threading.Thread(target=self._ingest, args=(member,), name="ingest", daemon=True)
             ingest.start()
             heartbeat = threading.Thread(target=self._heartbeat, args=(member,), name="heartbeat", daemon=True)

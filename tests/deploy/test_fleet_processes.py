@@ -18,6 +18,7 @@ import pytest
 import torch
 from fleet_utils import Watcher, endpoint, free_port, kill_group, stop, tadpo
 
+from learner.checkpoint import load_resume
 from protocol import keys
 from protocol.codec import encode
 from protocol.session import SessionConfig, open_session
@@ -137,6 +138,27 @@ def test_learner_killed_and_resumed_continues_from_its_checkpoint_and_actors_car
         watcher.close()
     assert stop(actor) == 0
     assert stop(procs[-1]) == 0
+
+
+def test_sigterm_during_a_long_update_stops_the_learner_at_once_and_discards_the_update(tmp_path, procs):
+    run, port = "interrupt", free_port()
+    log, ckpt = tmp_path / "fleet.log", tmp_path / "ckpt"
+    # PPO with 100000 epochs: one update would run for hours, so only the interrupt can end it
+    learner = tadpo("learner", "--run", run, "--env", ENV, "--algo", "ppo", "--set", "n_epochs=100000",
+                    "--batch-steps", "128", "--listen", endpoint(port), "--checkpoint-dir", str(ckpt),
+                    "--log-level", "INFO", log=log)
+    procs.append(learner)
+    procs.append(tadpo(*actor_args(run, port, "student-0"), log=log))
+    watcher = Watcher(run, port)
+    try:
+        watcher.wait(lambda: watcher.learner().get("busy_s", 0) > 2, 120, "an update running for 2 s")
+    finally:
+        watcher.close()
+    assert stop(learner, timeout=20) == 0, log.read_text()[-3000:]
+    text = log.read_text()
+    assert "update discarded" in text, text[-3000:]
+    saved = load_resume(ckpt)
+    assert int(saved["version"]) == 0 and saved["extra"]["counters"]["interrupted_updates"] == 1
 
 
 def _valid_chunk(T=4, E=2, **override) -> dict:

@@ -106,3 +106,62 @@ def test_more_than_a_batch_pending_trains_on_the_newest_batch_only(tmp_path):
     s.algo.update = lambda batch, teacher: seen.append(batch) or {}
     s._update()
     assert seen == [[newest]] and s.counters["dropped_excess_steps"] == 32 and s.counters["trained_steps"] == 16
+
+
+def _ppo_service(tmp_path, **kw) -> LearnerService:
+    return service(tmp_path, algo="ppo", algo_options={"n_epochs": 50, "batch_size": 4}, **kw)
+
+
+def _state(s: LearnerService) -> tuple[dict, dict]:
+    opt = s.algo.optimizer_state()
+    return ({k: v.clone() for k, v in s.model.state_dict().items()},
+            {i: {k: v.clone() for k, v in st.items()} for i, st in opt["optimizer"]["state"].items()})
+
+
+def _assert_same_state(s: LearnerService, weights: dict, moments: dict) -> None:
+    for k, v in s.model.state_dict().items():
+        assert torch.equal(v, weights[k]), k
+    state = s.algo.optimizer_state()["optimizer"]["state"]
+    assert state.keys() == moments.keys()
+    for i, st in state.items():
+        for k, v in st.items():
+            assert torch.equal(v, moments[i][k]), (i, k)
+
+
+def test_a_stop_during_an_update_discards_it_whole_weights_optimizer_and_rng(tmp_path):
+    s = _ppo_service(tmp_path)
+    s._route(decode(chunk()))
+    s._update()  # version 1: Adam has moments to protect
+    s._route(decode(chunk(version=1, seed=1)))
+    weights, moments = _state(s)
+    rng_state = dict(s.algo.rng.bit_generator.state)
+    steps = []
+
+    def stop_after_three() -> bool:
+        steps.append(1)
+        return len(steps) > 3
+
+    s.algo.should_stop = stop_after_three
+    s._update()
+    assert len(steps) == 4, "the stop was not polled before every gradient step"
+    assert s.version == 1 and s.counters["interrupted_updates"] == 1 and s.pending == []
+    _assert_same_state(s, weights, moments)
+    assert s.algo.rng.bit_generator.state == rng_state
+
+
+def test_a_failing_update_restores_the_optimizer_moments_too(tmp_path):
+    s = _ppo_service(tmp_path)
+    s._route(decode(chunk()))
+    s._update()
+    s._route(decode(chunk(version=1, seed=1)))
+    weights, moments = _state(s)
+    real_update = s.algo.update
+
+    def steps_then_fails(batch, teacher):
+        real_update(batch, teacher)  # Adam steps happen, then the update raises
+        raise RuntimeError("boom")
+
+    s.algo.update = steps_then_fails
+    s._update()
+    assert s.version == 1 and s.counters["update_errors"] == 1
+    _assert_same_state(s, weights, moments)
