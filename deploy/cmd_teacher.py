@@ -149,6 +149,14 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def _task_options(p: argparse.ArgumentParser, max_tasks_help: str) -> None:
+    """Which tasks a planner action drives, and the world they live in (shared by `dense` and `eval`)."""
+    p.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
+    p.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    p.add_argument("--ids", nargs="+", metavar="TASK", help="only these task ids")
+    p.add_argument("--max-tasks", type=int, help=max_tasks_help)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("teacher", help="planners (MPPI, CEM + PID): model calibration, dense waypoints, eval rows",
                        description="The teacher's planners (teacher/): calibrate their vehicle model against MuJoCo, "
@@ -177,16 +185,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "and OUT/test)")
     d.add_argument("--out", default="tasks", help="task directory to write (default ./tasks)")
     d.add_argument("--tasks-dir", metavar="DIR", help="read the split from DIR when OUT has none (default: generate)")
-    d.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
-    d.add_argument("--ids", nargs="+", metavar="TASK", help="only these task ids")
-    d.add_argument("--max-tasks", type=int, help="at most this many tasks per category in this run")
+    _task_options(d, max_tasks_help="at most this many tasks per category in this run")
     d.add_argument("--skip-done", action="store_true", help="skip tasks whose dense waypoints already come from "
                    "the planner")
     d.add_argument("--spacing", type=float, default=6.0, help="metres between dense waypoints (default 6)")
     d.add_argument("--planner", choices=("mppi", "cem"), default="mppi", help="default mppi")
     d.add_argument("--budget", choices=("rt", "nrt"), default="nrt", help="default nrt (non-real-time)")
     d.add_argument("--seed", type=int, default=0, help="planner and episode seed (default 0)")
-    d.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
     d.add_argument("--eval-json", metavar="FILE", help="also write this run's episodes as a `tadpo teacher eval` "
                    "result (the drive is the planner's eval episode: same controller, seed and tasks)")
     d.set_defaults(func=cmd_dense)
@@ -202,11 +207,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "tracking its path with PID")
     e.add_argument("--split", choices=("train", "test"), default="test", help="task split (default test)")
     e.add_argument("--tasks-dir", metavar="DIR", help="read tasks from DIR (default: generate the split in memory)")
-    e.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
-    e.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
-    e.add_argument("--ids", nargs="+", metavar="TASK", help="only these task ids")
+    _task_options(e, max_tasks_help="at most this many tasks per category")
     e.add_argument("--episodes-per-task", type=int, default=1, help="episodes per task (default 1)")
-    e.add_argument("--max-tasks", type=int, help="at most this many tasks per category")
     e.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
     e.add_argument("--json", metavar="FILE", help="write per-category metrics and every episode as JSON")
     e.add_argument("--markdown", metavar="FILE", help="write the Markdown table")

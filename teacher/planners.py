@@ -98,6 +98,12 @@ class _Base:
         knots = torch.randn(n, self.M.shape[1], 2, generator=self.gen)
         return torch.einsum("hk,nkc->nhc", self.M, knots) * std
 
+    def _inputs(self, state: np.ndarray, u_prev: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """The start state and previous control as tensors, once a task is set."""
+        if self.cmap is None:
+            raise RuntimeError("call set_task() before plan()")
+        return torch.as_tensor(state, dtype=torch.float32), torch.as_tensor(u_prev, dtype=torch.float32)
+
     def _evaluate(self, s0: torch.Tensor, U: torch.Tensor, u_prev: torch.Tensor,
                   waypoint: int) -> tuple[torch.Tensor, torch.Tensor]:
         S = rollout(self.params, self.grid, s0, U)
@@ -127,11 +133,8 @@ class MPPI(_Base):
 
     @torch.no_grad()
     def plan(self, state: np.ndarray, u_prev: np.ndarray, waypoint: int = 0) -> Plan:
-        if self.cmap is None:
-            raise RuntimeError("call set_task() before plan()")
         cfg = self.cfg
-        s0 = torch.as_tensor(state, dtype=torch.float32)
-        up = torch.as_tensor(u_prev, dtype=torch.float32)
+        s0, up = self._inputs(state, u_prev)
         spread = self.std.clone()
         for _ in range(cfg.iterations):
             eps = self._noise(cfg.samples, self.std)
@@ -158,11 +161,8 @@ class CEM(_Base):
 
     @torch.no_grad()
     def plan(self, state: np.ndarray, u_prev: np.ndarray, waypoint: int = 0) -> Plan:
-        if self.cmap is None:
-            raise RuntimeError("call set_task() before plan()")
         cfg = self.cfg
-        s0 = torch.as_tensor(state, dtype=torch.float32)
-        up = torch.as_tensor(u_prev, dtype=torch.float32)
+        s0, up = self._inputs(state, u_prev)
         std = torch.tensor(cfg.init_std).expand(self.H, 2).clone()
         for _ in range(cfg.iterations):
             knots = torch.randn(cfg.samples, self.M.shape[1], 2, generator=self.gen)
