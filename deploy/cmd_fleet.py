@@ -254,12 +254,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("monitor", help="watch a fleet live (terminal view or JSON lines)", description=(
         "A live view built only from Zenoh subscribers: processes alive per role, each actor's env steps/s and "
-        "policy lag, learner iteration, samples/s, losses, drops and rejects. Works from any machine that can "
-        "reach the fleet (--connect tcp/HOST:7447)."))
+        "policy lag, learner iteration, samples/s, losses, drops and rejects, recent episodes (sr and cp per task "
+        "category). Works from any machine that can reach the fleet (--connect tcp/HOST:7447)."))
     p.add_argument("--run", default="default", help="run name (default default)")
     p.add_argument("--json", action="store_true", help="print one JSON line a second instead of the view")
     p.add_argument("--interval", type=float, default=1.0, help="refresh period in seconds (default 1)")
     p.add_argument("--count", type=int, default=0, help="stop after this many refreshes (0: never)")
+    p.add_argument("--episodes", metavar="FILE", help="append every episode report (role, actor, version, task, "
+                   "category, return, sr, cp, ...) to FILE as one JSON line: a training log")
     add_session_args(p, listens=False)
     p.set_defaults(func=cmd_monitor)
 

@@ -12,7 +12,7 @@ import json
 import sys
 import threading
 import time
-from typing import Any
+from typing import IO, Any
 
 import zenoh
 
@@ -27,8 +27,9 @@ STALE_S = 5.0
 class FleetView:
     """What the monitor knows, updated from Zenoh's threads, read by the display loop."""
 
-    def __init__(self) -> None:
+    def __init__(self, episode_log: IO[str] | None = None) -> None:
         self.lock = threading.Lock()
+        self.episode_log = episode_log  # every episode report as one JSON line, when given
         self.alive: dict[str, set[str]] = collections.defaultdict(set)
         self.stats: dict[tuple[str, str], tuple[float, dict[str, Any]]] = {}
         self.episodes: dict[str, collections.deque] = collections.defaultdict(
@@ -72,6 +73,8 @@ class FleetView:
         with self.lock:
             self.episodes[msg["role"]].append(msg.body)
             self.episode_count[msg["role"]] += 1
+            if self.episode_log is not None:
+                self.episode_log.write(json.dumps(msg.body) + "\n")
 
     def snapshot(self) -> dict[str, Any]:
         now = time.time()
@@ -94,11 +97,22 @@ class FleetView:
                 srs = [e["metrics"]["sr"] for e in eps if "sr" in e["metrics"]]
                 episodes[role] = {"total": self.episode_count[role], "recent": len(eps),
                                   "mean_return": sum(rets) / len(rets) if rets else None,
-                                  "sr": sum(srs) / len(srs) if srs else None}
+                                  "sr": sum(srs) / len(srs) if srs else None,
+                                  "by_category": _by_category(eps)}
             supervisor = next((v for (role, _), (t, v) in self.stats.items() if role == "supervisor"), None)
             return {"time": now, "alive": {r: len(p) for r, p in sorted(self.alive.items()) if p},
                     "learner": learner, "actors": actors, "episodes": episodes, "supervisor": supervisor,
                     "bad_messages": self.bad_messages}
+
+
+def _by_category(eps) -> dict[str, dict[str, float]]:
+    """Recent episodes of envs with task categories: count, sr and cp per category."""
+    cats: dict[str, list] = collections.defaultdict(list)
+    for e in eps:
+        if e.get("category") and "sr" in e["metrics"]:
+            cats[e["category"]].append(e["metrics"])
+    return {c: {"recent": len(m), "sr": sum(x["sr"] for x in m) / len(m),
+                "cp": sum(x.get("cp", 0.0) for x in m) / len(m)} for c, m in sorted(cats.items())}
 
 
 def fmt(x: Any, spec: str = ".3g") -> str:
@@ -137,13 +151,16 @@ def render(snap: dict[str, Any], run: str) -> str:
     for role, e in snap["episodes"].items():
         lines.append(f"episodes {role}: {e['total']} total; last {e['recent']}: mean return "
                      f"{fmt(e['mean_return'], '.2f')}  sr {fmt(e['sr'], '.2f')}")
+        for cat, c in e.get("by_category", {}).items():
+            lines.append(f"  {cat:<12} last {c['recent']}: sr {c['sr']:.2f}  cp {c['cp']:.2f}")
     if snap["bad_messages"]:
         lines.append(f"undecodable stats/episode messages seen: {snap['bad_messages']}")
     return "\n".join(lines)
 
 
 def run_monitor(args: argparse.Namespace) -> int:
-    view = FleetView()
+    episode_log = open(args.episodes, "a", buffering=1) if args.episodes else None  # noqa: SIM115 (closed below)
+    view = FleetView(episode_log)
     with open_session(session_config_from_args(args, listens=False)) as session:
         subs = [
             session.liveliness().declare_subscriber(keys.alive_all(args.run), view.on_alive, history=True),
@@ -166,4 +183,8 @@ def run_monitor(args: argparse.Namespace) -> int:
         finally:
             for sub in subs:
                 sub.undeclare()
+            if episode_log is not None:
+                with view.lock:
+                    episode_log.close()
+                    view.episode_log = None
     return 0
