@@ -76,15 +76,20 @@ def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0,
 
 def evaluate(controller, name: str, split: str = "test", categories=CATEGORIES, tasks_dir: str | None = None,
              config: dict | WorldConfig | None = None, episodes_per_task: int = 1, max_tasks: int | None = None,
-             progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
-    """Run ``controller`` on each task of ``split`` (per category, in order); return per-category metrics."""
-    controller = as_controller(controller)
+             progress: Callable[[dict], None] | None = None, task_ids: list[str] | None = None,
+             controller_for: Callable[[OffRoadEnv], Any] | None = None) -> dict[str, Any]:
+    """Run ``controller`` on each task of ``split`` (per category, in order); return per-category metrics.
+    ``controller_for(env)`` instead builds one controller per category env (planners bound to their env);
+    ``task_ids`` keeps only those tasks."""
+    if (controller is None) == (controller_for is None):
+        raise ValueError("give exactly one of controller and controller_for")
     episodes: list[dict] = []
     for cat in categories:
         env = OffRoadEnv(category=cat, view="student", split=split, tasks_dir=tasks_dir, config=config)
-        for task in env.tasks[:max_tasks]:
+        ctrl = as_controller(controller if controller_for is None else controller_for(env))
+        for task in [t for t in env.tasks if task_ids is None or t.id in task_ids][:max_tasks]:
             for k in range(episodes_per_task):
-                ep = run_episode(env, controller, task.id, seed=k)
+                ep = run_episode(env, ctrl, task.id, seed=k)
                 episodes.append(ep)
                 if progress:
                     progress(ep)

@@ -1,8 +1,7 @@
-"""Table 6.1 rows for the planner baselines, through the sim's evaluator pieces.
+"""Table 6.1 rows for the planner baselines, through the sim's evaluator.
 
-Planners read the true state and the task, so a controller is bound to its env; sim.evaluate.evaluate builds its own
-envs, so this runs the same loop (``run_episode`` per task, ``summarize``) with an env per category and a planner
-controller bound to it. The result has sim.evaluate.evaluate's shape, so ``markdown_table`` takes it.
+Planners read the true state and the task, so a controller is bound to its env: ``sim.evaluate.evaluate`` builds one
+per category env with ``controller_for``. The result has its shape, so ``markdown_table`` takes it.
 
     result = evaluate_planner("mppi", "rt", split="test")
     print(markdown_table([result]))
@@ -20,21 +19,10 @@ def evaluate_planner(kind: str, budget: str, split: str = "test", categories=CAT
                      config=None, episodes_per_task: int = 1, max_tasks: int | None = None, track: bool = True,
                      task_ids: list[str] | None = None, seed: int = 0,
                      progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
-    from sim.env import OffRoadEnv
-    from sim.evaluate import run_episode, summarize
+    from sim.evaluate import evaluate
     from teacher.controllers import make_controller
 
     name = f"{kind.upper()} + {'PID' if track else 'first action'} ({'RT' if budget == 'rt' else 'non-RT'})"
-    episodes: list[dict] = []
-    for cat in categories:
-        env = OffRoadEnv(category=cat, view="student", split=split, tasks_dir=tasks_dir, config=config)
-        ctrl = make_controller(kind, budget, env, seed=seed, track=track)
-        tasks = [t for t in env.tasks if task_ids is None or t.id in task_ids][:max_tasks]
-        for task in tasks:
-            for k in range(episodes_per_task):
-                ep = run_episode(env, ctrl, task.id, seed=k)
-                episodes.append(ep)
-                if progress:
-                    progress(ep)
-        env.close()
-    return {"controller": name, "split": split, "categories": summarize(episodes), "episodes": episodes}
+    return evaluate(None, name, split=split, categories=categories, tasks_dir=tasks_dir, config=config,
+                    episodes_per_task=episodes_per_task, max_tasks=max_tasks, progress=progress, task_ids=task_ids,
+                    controller_for=lambda env: make_controller(kind, budget, env, seed=seed, track=track))
