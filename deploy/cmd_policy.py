@@ -26,6 +26,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     import sys
 
     from policy.checkpoint import load_policy
+    from policy.controller import trained_view
     from policy.export import check_export, export_policy, load_exported
 
     try:
@@ -34,7 +35,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         print(f"tadpo export: {err}", file=sys.stderr)
         return 1
     path = export_policy(model, args.out, {"algo": ckpt.get("algo", "?"), "version": int(ckpt["version"]),
-                                           "view": ckpt.get("view", "student")})
+                                           "view": trained_view(ckpt)})
     module, _ = load_exported(path)
     err = check_export(model, module, n=args.check_samples)
     if err > args.atol:

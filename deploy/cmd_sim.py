@@ -38,6 +38,8 @@ def _add_controller_args(p: argparse.ArgumentParser) -> None:
                    help="scripted: pure pursuit over the sparse waypoints (no learning); policy: a checkpoint loaded "
                         "by policy.load_controller(CKPT), acting with the mode of its distribution")
     p.add_argument("--checkpoint", metavar="CKPT", help="policy checkpoint (with --controller policy)")
+    p.add_argument("--view", choices=("student", "teacher"), help="the view the policy acts on (default: the view of "
+                   "the env it was trained on, read from the checkpoint; a teacher sees the dense waypoints)")
 
 
 def make_controller(args):
@@ -49,17 +51,10 @@ def make_controller(args):
         return PurePursuit(WorldConfig.from_dict(_config(args))), "scripted pure pursuit"
     if not args.checkpoint:
         raise SystemExit("tadpo: --controller policy needs --checkpoint CKPT")
+    from policy.controller import load_controller
+
     try:
-        import policy
-        load = policy.load_controller
-    except (ImportError, AttributeError):
-        try:
-            from policy.controller import load_controller as load
-        except ImportError as err:
-            raise SystemExit("tadpo: --controller policy needs policy.load_controller(path) -> controller with "
-                             f"act(obs) -> action, which this install does not provide yet ({err})") from None
-    try:
-        controller = load(args.checkpoint)
+        controller = load_controller(args.checkpoint, view=getattr(args, "view", None))
     except (OSError, ValueError, KeyError) as err:
         raise SystemExit(f"tadpo: cannot load policy checkpoint {args.checkpoint}: {err}") from None
     return controller, getattr(controller, "name", None) or f"policy {Path(args.checkpoint).name}"

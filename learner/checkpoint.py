@@ -21,7 +21,7 @@ def save_checkpoint(directory: str | Path, *, model, algo, version: int, np_rng:
     """Write ``directory/latest.pt`` atomically (temp file, fsync, rename)."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    ckpt = policy_payload(model, algo.name, version)
+    ckpt = policy_payload(model, algo.name, version, env=str(extra.get("env", "")))
     ckpt.update({
         "optimizer": algo.optimizer_state(),
         "hparams": algo.hparams(),

@@ -3,7 +3,7 @@ state), read by actors (teacher policies), export and evaluation.
 
 A checkpoint is a ``torch.save`` of a dict of tensors and plain values only, loaded with ``weights_only=True``:
 ``{"format": "tadpo-checkpoint", "format_version": 1, "model": state_dict, "spec": PolicySpec.to_dict(),
-"net": NetConfig.to_dict(), "algo": str, "version": int, ...}``.
+"net": NetConfig.to_dict(), "algo": str, "version": int, "env": str (trained on; "" when unknown), ...}``.
 """
 
 from __future__ import annotations
@@ -51,9 +51,11 @@ def load_policy(path: str | Path) -> tuple[ActorCritic, dict[str, Any]]:
     return model, ckpt
 
 
-def policy_payload(model: ActorCritic, algo: str, version: int) -> dict[str, Any]:
-    """The policy part of a checkpoint dict."""
+def policy_payload(model: ActorCritic, algo: str, version: int, env: str = "") -> dict[str, Any]:
+    """The policy part of a checkpoint dict; ``env`` is the id of the env it was trained on (evaluation reads the
+    view from it)."""
     return {
         "format": FORMAT, "format_version": FORMAT_VERSION, "model": model.state_dict(),
         "spec": model.spec.to_dict(), "net": model.cfg.to_dict(), "algo": algo, "version": int(version),
+        "env": str(env),
     }

@@ -2,12 +2,13 @@
 
 ``load_controller(path)`` takes a learner checkpoint (policy.checkpoint format) or a file written by
 ``tadpo export``; the controller acts with the MODE of the policy's distribution (the mean, clipped to the action
-box), as thesis 5.4 evaluates. ``sim.evaluate`` reads its ``view`` ("student" unless the checkpoint says otherwise)
-and ``name``.
+box), as thesis 5.4 evaluates. ``sim.evaluate`` reads its ``view`` (``trained_view``: the one its training env shows,
+"student" when unknown) and ``name``.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -37,8 +38,33 @@ class PolicyController:
         """Stateless (frame stacking is the environment's)."""
 
 
+def trained_view(ckpt: dict[str, Any]) -> str:
+    """The view a checkpoint's policy acts on: its ``view`` entry, else the view its training env was registered with
+    (sim's ids carry it: tadpo/OffRoad-*-teacher-v0 -> "teacher"), else "student"."""
+    if ckpt.get("view"):
+        return str(ckpt["view"])
+    env_id = ckpt.get("env") or ""
+    if not env_id and isinstance(ckpt.get("extra"), str):  # learner checkpoints before "env": in its JSON extras
+        try:
+            env_id = str(json.loads(ckpt["extra"]).get("env", ""))
+        except (ValueError, AttributeError):
+            env_id = ""
+    if not env_id:
+        return "student"
+    try:
+        import gymnasium as gym
+
+        from actors.envs import import_env_packages
+
+        import_env_packages()
+        return str(gym.spec(env_id).kwargs.get("view", "student"))
+    except Exception:  # an env this install does not know: the default view
+        return "student"
+
+
 def load_controller(path: str | Path, view: str | None = None) -> PolicyController:
-    """A controller from a checkpoint or an exported model; ``view`` overrides the checkpoint's own."""
+    """A controller from a checkpoint or an exported model; ``view`` overrides the checkpoint's own
+    (``trained_view``)."""
     from policy.checkpoint import read_checkpoint
     from policy.export import is_exported, load_exported, trace_mode_policy
     from policy.networks import ActorCritic, NetConfig
@@ -48,11 +74,11 @@ def load_controller(path: str | Path, view: str | None = None) -> PolicyControll
         module, meta = load_exported(path)
         spec = PolicySpec.from_dict(meta["spec"])
         name = f"policy {path.name} (exported, {meta.get('algo', '?')} v{meta.get('version', '?')})"
-        return PolicyController(module, spec, name, view or meta.get("view", "student"))
+        return PolicyController(module, spec, name, view or trained_view(meta))
     ckpt: dict[str, Any] = read_checkpoint(path)
     spec = PolicySpec.from_dict(ckpt["spec"])
     model = ActorCritic(spec, NetConfig.from_dict(ckpt["net"]))
     model.load_state_dict(ckpt["model"])
     model.eval()
     name = f"policy {path.name} ({ckpt.get('algo', '?')} v{ckpt['version']})"
-    return PolicyController(trace_mode_policy(model), spec, name, view or ckpt.get("view", "student"))
+    return PolicyController(trace_mode_policy(model), spec, name, view or trained_view(ckpt))

@@ -1,11 +1,11 @@
 import argparse
 import json
-import sys
 
 import numpy as np
 import pytest
 
 from sim.controllers import PurePursuit
+from sim.env import OffRoadEnv
 from sim.evaluate import evaluate, markdown_table, run_episode
 from sim.scenarios import scenario_env
 
@@ -34,25 +34,35 @@ def test_scripted_controller_reaches_a_clear_goal_and_records_its_path():
     assert len(ep["path"]) == ep["length"] + 1
 
 
-def test_policy_controller_without_a_loader_fails_clearly(monkeypatch):
+def test_policy_controller_without_a_checkpoint_fails_clearly():
     from deploy.cmd_sim import make_controller
 
-    monkeypatch.setitem(sys.modules, "policy", type(sys)("policy"))  # a policy package without load_controller
-    monkeypatch.setitem(sys.modules, "policy.controller", None)
-    with pytest.raises(SystemExit, match="policy.load_controller"):
-        make_controller(argparse.Namespace(controller="policy", checkpoint="x.pt", config=None))
     with pytest.raises(SystemExit, match="--checkpoint"):
         make_controller(argparse.Namespace(controller="policy", checkpoint=None, config=None))
 
 
-def test_policy_controller_resolves_through_load_controller(monkeypatch):
+def test_a_policy_checkpoint_loads_with_its_trained_view_or_the_one_asked(tmp_path):
     from deploy.cmd_sim import make_controller
+    from learner.checkpoint import save_checkpoint
+    from learner.trivial import TrivialAlgorithm
+    from policy.networks import ActorCritic
+    from policy.spec import PolicySpec
 
-    fake = type(sys)("policy")
-    fake.load_controller = lambda path: ("loaded", path)
-    monkeypatch.setitem(sys.modules, "policy", fake)
-    ctrl, name = make_controller(argparse.Namespace(controller="policy", checkpoint="runs/a/latest.pt", config=None))
-    assert ctrl == ("loaded", "runs/a/latest.pt") and "latest.pt" in name
+    env_id = "tadpo/OffRoad-obstacles-teacher-v0"
+    env = OffRoadEnv(category="obstacles", view="teacher", split="test")
+    model = ActorCritic(PolicySpec.from_spaces(env.observation_space, env.action_space))
+    path = save_checkpoint(tmp_path, model=model, algo=TrivialAlgorithm(model), version=2,
+                           np_rng=np.random.default_rng(0), extra={"env": env_id})
+    args = argparse.Namespace(controller="policy", checkpoint=str(path), config=None, view=None)
+    ctrl, name = make_controller(args)
+    assert ctrl.view == "teacher" and "v2" in name
+    res = evaluate(ctrl, name, split="test", categories=("obstacles",), max_tasks=1)
+    assert res["categories"]["obstacles"]["episodes"] == 1.0  # the teacher's observation fits the teacher policy
+    args.view = "student"
+    assert make_controller(args)[0].view == "student"
+    args.checkpoint = str(tmp_path / "missing.pt")
+    with pytest.raises(SystemExit, match="cannot load policy checkpoint"):
+        make_controller(args)
 
 
 def test_planners_are_attached_to_the_env_before_each_episode():

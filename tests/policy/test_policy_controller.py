@@ -1,0 +1,51 @@
+"""Which view an evaluated policy acts on: the one its training env was registered with, unless told otherwise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from learner.checkpoint import save_checkpoint
+from learner.trivial import TrivialAlgorithm
+from policy.controller import load_controller, trained_view
+from policy.export import export_policy, load_exported
+from policy.networks import ActorCritic
+from policy.spec import ObsField, PolicySpec
+
+SPEC = PolicySpec(obs={"obs": ObsField((3,), "float32")}, action_low=(-1.0,), action_high=(1.0,))
+
+
+def _checkpoint(tmp_path, env: str):
+    model = ActorCritic(SPEC)
+    return save_checkpoint(tmp_path / env.replace("/", "_"), model=model, algo=TrivialAlgorithm(model), version=3,
+                           np_rng=np.random.default_rng(0), extra={"env": env})
+
+
+@pytest.mark.parametrize(("env", "view"), [("tadpo/OffRoad-mixed-teacher-v0", "teacher"),
+                                           ("tadpo/OffRoad-hybrid-student-v0", "student"),
+                                           ("Pendulum-v1", "student"), ("no-such-env-v9", "student"), ("", "student")])
+def test_the_view_comes_from_the_training_env(tmp_path, env, view):
+    path = _checkpoint(tmp_path, env)
+    assert torch.load(path, weights_only=True)["env"] == env
+    assert load_controller(path).view == view
+    assert load_controller(path, view="teacher").view == "teacher"  # an explicit view wins
+
+
+def test_an_explicit_view_entry_wins_over_the_env():
+    assert trained_view({"view": "student", "env": "tadpo/OffRoad-mixed-teacher-v0"}) == "student"
+
+
+def test_an_exported_teacher_keeps_its_view(tmp_path):
+    path = _checkpoint(tmp_path, "tadpo/OffRoad-obstacles-teacher-v0")
+    ckpt = torch.load(path, weights_only=True)
+    model = ActorCritic(SPEC)
+    model.load_state_dict(ckpt["model"])
+    out = export_policy(model, tmp_path / "teacher.pt", {"algo": "trivial", "version": 3, "view": trained_view(ckpt)})
+    assert load_exported(out)[1]["view"] == "teacher"
+    assert load_controller(out).view == "teacher"
+
+
+def test_older_learner_checkpoints_give_the_env_in_their_json_extras():
+    assert trained_view({"extra": '{"env": "tadpo/OffRoad-mixed-teacher-v0"}'}) == "teacher"
+    assert trained_view({"extra": "not json"}) == "student"
