@@ -49,6 +49,8 @@ class CostConfig:
     goal_radius_m: float = 4.0  # a rollout is done within this of the goal (env: 5 m)
     edge_margin_m: float = 6.0  # closer than this to the map edge counts as a crash (the env ends at 3 m)
     hit_radius_m: float = 1.25  # obstacle closer than this to a body point = crash (car half width 1.0 + margin)
+    contact_margin_m: float = 0.1  # starting inside hit_radius_m: coming this much closer than the start is a crash
+    w_contact: float = 100.0  # per step inside hit_radius_m (see trajectory_cost)
     soft_radius_m: float = 2.0  # soft obstacle cost inside this
     w_obstacle: float = 10.0  # per m^2 of intrusion into soft_radius_m
     crash: float = 10000.0  # per step in collision, and for rollover-grade tilt
@@ -230,16 +232,30 @@ def _densify(route: np.ndarray, step_m: float) -> np.ndarray:
     return np.array(out)
 
 
+def body_obstacle_distance(cmap: CostMap, x: torch.Tensor, y: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Distance from the car's axis (``BODY_POINTS_M``) to the nearest obstacle, same shape as x."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    return torch.stack([cmap.obstacle_distance(x + b * c, y + b * s) for b in BODY_POINTS_M]).amin(0)
+
+
 def trajectory_cost(cfg: CostConfig, cmap: CostMap, grid: TerrainGrid, S: torch.Tensor, U: torch.Tensor,
-                    u_prev: torch.Tensor, waypoint: int = 0) -> torch.Tensor:
+                    u_prev: torch.Tensor, waypoint: int = 0, s0: torch.Tensor | None = None) -> torch.Tensor:
     """Total cost [N] of rollouts S [N, H, 5] under controls U [N, H, 2]; u_prev [2] is the action last applied,
-    ``waypoint`` the index (into ``cmap.waypoints``) of the current waypoint."""
+    ``waypoint`` the index (into ``cmap.waypoints``) of the current waypoint, ``s0`` [5] the start state."""
     x, y, yaw, v = S[..., 0], S[..., 1], S[..., 2], S[..., 3]
     c, s = torch.cos(yaw), torch.sin(yaw)
     # obstacles at points along the body axis, inflated by the car's half width
-    d = torch.stack([cmap.obstacle_distance(x + b * c, y + b * s) for b in BODY_POINTS_M]).amin(0)
-    hit = (d < cfg.hit_radius_m).float()
-    J = cfg.w_obstacle * torch.relu(cfg.soft_radius_m - d) ** 2
+    d = body_obstacle_distance(cmap, x, y, yaw)
+    hit_r = cfg.hit_radius_m
+    if s0 is not None:
+        # a car that starts inside the hit radius (pressed against a rock) would see every rollout crash at once, so
+        # the crash cost stops ranking them and none backs off: then only coming closer than it is counts as a crash
+        d0 = float(body_obstacle_distance(cmap, s0[0:1], s0[1:2], s0[2:3])[0])
+        hit_r = min(hit_r, max(d0 - cfg.contact_margin_m, 0.0))
+    hit = (d < hit_r).float()
+    # every step inside the hit radius costs w_contact: of no matter after a crash (1e4 per step), but what makes a
+    # car that starts pressed against a rock prefer backing out to pushing on along it
+    J = cfg.w_obstacle * torch.relu(cfg.soft_radius_m - d) ** 2 + cfg.w_contact * (d < cfg.hit_radius_m).float()
     # slope: roll and pitch of the car on the height-map gradient
     idx = grid.index(x, y)
     pitch, roll = grid.slope(idx, yaw)

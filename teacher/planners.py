@@ -107,7 +107,7 @@ class _Base:
     def _evaluate(self, s0: torch.Tensor, U: torch.Tensor, u_prev: torch.Tensor,
                   waypoint: int) -> tuple[torch.Tensor, torch.Tensor]:
         S = rollout(self.params, self.grid, s0, U)
-        return S, trajectory_cost(self.cost_cfg, self.cmap, self.grid, S, U, u_prev, waypoint)
+        return S, trajectory_cost(self.cost_cfg, self.cmap, self.grid, S, U, u_prev, waypoint, s0=s0)
 
     def _shift(self) -> None:
         self.mean = torch.cat([self.mean[1:], self.mean[-1:]], 0)

@@ -104,6 +104,28 @@ def test_mppi_first_action_only_reaches_goal():
     assert ep["reason"] == "goal" and ep["collisions"] == 0
 
 
+def test_a_car_pinned_against_a_fence_backs_out_and_still_reaches_the_goal():
+    """The bicycle model drives through obstacles, so a car pressed against a fence would plan to push on along it;
+    the controller's recovery reverses it out (counted) and the planner then goes around."""
+    env, task = _env([(30.0, 100.0), (100.0, 100.0)], [wall(36.0, 100.0, yaw=math.pi / 2, half_length=5.0)])
+    ctrl = make_controller("mppi", "rt", env, seed=0)
+    obs, _ = env.reset(seed=0, options={"task": task.id})
+    ctrl.reset()
+    collided = 0
+    for _ in range(30):  # full throttle into the fence first
+        obs, _, term, trunc, info = env.step(np.array([1.0, 0.0], np.float32))
+        collided += info["collided"]
+    assert collided > 0 and env.car_state["x"] < 36.0, "the car did not end up pressed against the fence"
+    reason = None
+    for _ in range(600):
+        obs, _, term, trunc, info = env.step(ctrl.act(obs))
+        if term or trunc:
+            reason = info["episode"]["reason"]
+            break
+    assert ctrl.recoveries >= 1
+    assert reason == "goal", (reason, env.car_state)
+
+
 # ---------------------------------------------------------------------------------------------------- dense waypoints
 
 
