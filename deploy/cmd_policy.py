@@ -1,4 +1,5 @@
-"""`tadpo export CKPT OUT`: a self-contained deployable model of a checkpoint's policy."""
+"""`tadpo export CKPT OUT`: a self-contained deployable model of a checkpoint's policy, or (``--policy-only``) the
+checkpoint without the learner's optimizer and RNG state: what a teacher actor needs, a third of the size."""
 
 from __future__ import annotations
 
@@ -19,6 +20,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--check-samples", type=int, default=16, metavar="N",
                    help="random observations the export is compared on (default 16)")
     p.add_argument("--atol", type=float, default=1e-5, help="largest allowed |export - eager| (default 1e-5)")
+    p.add_argument("--policy-only", action="store_true",
+                   help="write a tadpo checkpoint of the policy alone (weights, spec, net, algo, version, env; no "
+                        "optimizer or RNG state) instead of TorchScript: usable as --teacher CKPT and by tadpo eval, "
+                        "not by --resume")
     p.set_defaults(func=cmd_export)
 
 
@@ -34,6 +39,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ValueError) as err:
         print(f"tadpo export: {err}", file=sys.stderr)
         return 1
+    if args.policy_only:
+        return _write_policy_only(model, ckpt, args.out)
     path = export_policy(model, args.out, {"algo": ckpt.get("algo", "?"), "version": int(ckpt["version"]),
                                            "view": trained_view(ckpt)})
     module, _ = load_exported(path)
@@ -42,4 +49,25 @@ def cmd_export(args: argparse.Namespace) -> int:
         print(f"tadpo export: {path} differs from the eager policy by {err:.3g} > {args.atol:g}", file=sys.stderr)
         return 1
     print(f"exported {ckpt.get('algo', '?')} v{ckpt['version']} -> {path} (max |export - eager| = {err:.2g})")
+    return 0
+
+
+def _write_policy_only(model, ckpt: dict, out: str) -> int:
+    from pathlib import Path
+
+    import torch
+
+    from policy.checkpoint import load_policy, policy_payload, trained_env
+
+    env = trained_env(ckpt)
+    payload = policy_payload(model, str(ckpt.get("algo", "?")), int(ckpt["version"]), env=env)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    torch.save(payload, out)
+    check, _ = load_policy(out)
+    same = all(torch.equal(a, b) for a, b in zip(model.state_dict().values(), check.state_dict().values()))
+    if not same:
+        print(f"tadpo export: {out} does not read back as the same policy", flush=True)
+        return 1
+    print(f"wrote policy-only checkpoint {out} ({payload['algo']} v{payload['version']}, env {env or '?'}, "
+          f"{Path(out).stat().st_size / 1e6:.1f} MB)")
     return 0

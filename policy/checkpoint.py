@@ -8,6 +8,7 @@ A checkpoint is a ``torch.save`` of a dict of tensors and plain values only, loa
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,18 @@ def load_policy(path: str | Path) -> tuple[ActorCritic, dict[str, Any]]:
         raise ValueError(f"checkpoint {path}: model does not match its spec/net ({err})") from None
     model.eval()
     return model, ckpt
+
+
+def trained_env(ckpt: dict[str, Any]) -> str:
+    """The env id a checkpoint was trained on ("" when unknown); learner checkpoints written before the ``env``
+    entry keep it in their JSON extras."""
+    env = ckpt.get("env") or ""
+    if not env and isinstance(ckpt.get("extra"), str):
+        try:
+            env = json.loads(ckpt["extra"]).get("env", "")
+        except (ValueError, AttributeError):
+            env = ""
+    return str(env)
 
 
 def policy_payload(model: ActorCritic, algo: str, version: int, env: str = "") -> dict[str, Any]:

@@ -8,7 +8,6 @@ box), as thesis 5.4 evaluates. ``sim.evaluate`` reads its ``view`` (``trained_vi
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -43,12 +42,9 @@ def trained_view(ckpt: dict[str, Any]) -> str:
     (sim's ids carry it: tadpo/OffRoad-*-teacher-v0 -> "teacher"), else "student"."""
     if ckpt.get("view"):
         return str(ckpt["view"])
-    env_id = ckpt.get("env") or ""
-    if not env_id and isinstance(ckpt.get("extra"), str):  # learner checkpoints before "env": in its JSON extras
-        try:
-            env_id = str(json.loads(ckpt["extra"]).get("env", ""))
-        except (ValueError, AttributeError):
-            env_id = ""
+    from policy.checkpoint import trained_env
+
+    env_id = trained_env(ckpt)
     if not env_id:
         return "student"
     try:

@@ -49,3 +49,25 @@ def test_an_exported_teacher_keeps_its_view(tmp_path):
 def test_older_learner_checkpoints_give_the_env_in_their_json_extras():
     assert trained_view({"extra": '{"env": "tadpo/OffRoad-mixed-teacher-v0"}'}) == "teacher"
     assert trained_view({"extra": "not json"}) == "student"
+
+
+def test_a_policy_only_export_drops_the_learner_state_and_serves_as_a_teacher(tmp_path, capsys):
+    from actors.teachers import CheckpointTeacher
+    from deploy.cli import main
+
+    full = _checkpoint(tmp_path, "tadpo/OffRoad-slopes-teacher-v0")
+    out = tmp_path / "teacher.pt"
+    assert main(["export", str(full), str(out), "--policy-only"]) == 0
+    assert "policy-only checkpoint" in capsys.readouterr().out
+    small = torch.load(out, weights_only=True)
+    assert "optimizer" not in small and small["env"] == "tadpo/OffRoad-slopes-teacher-v0" and small["version"] == 3
+    assert out.stat().st_size < full.stat().st_size
+    teacher = CheckpointTeacher(str(out))
+    assert teacher.version == 3 and load_controller(out).view == "teacher"
+    resume_dir = tmp_path / "resume"
+    resume_dir.mkdir()
+    (resume_dir / "latest.pt").write_bytes(out.read_bytes())
+    from learner.checkpoint import load_resume
+
+    with pytest.raises(ValueError, match="cannot resume"):  # a policy-only file is refused by --resume, clearly
+        load_resume(resume_dir)
