@@ -6,8 +6,8 @@ samples the learner had trained on when the episode's policy was published (vers
 
 Episodes are binned by policy version (``--bin`` versions per bin); a bin's sr / cp are the means over the episodes
 that ENDED under those versions, as the actors drove them (sampled actions, not the mode), so they lag and undercount
-what a mode-action evaluation (`tadpo eval`) of the same weights shows. Needs matplotlib for ``--png`` (the bench
-extra).
+what a mode-action evaluation (`tadpo eval`) of the same weights shows; ``--mode-evals DIR`` marks such evaluations
+(files v<VERSION>.json) on the figure. Needs matplotlib for ``--png`` (the bench extra).
 """
 
 from __future__ import annotations
@@ -59,7 +59,19 @@ def curve(episodes: list[dict[str, Any]], batch_steps: int, bin_versions: int) -
     return rows
 
 
-def plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+def read_mode_evals(directory: str | Path, batch_steps: int) -> list[dict[str, Any]]:
+    """`tadpo eval --json` results named v<VERSION>.json: (trained samples, per-category sr / cp) of each."""
+    out = []
+    for f in Path(directory).glob("v*.json"):
+        if not f.stem[1:].isdigit():
+            continue
+        cats = json.loads(f.read_text())["categories"]
+        out.append({"version": int(f.stem[1:]), "trained_samples": int(f.stem[1:]) * batch_steps,
+                    **{c: {"sr": v["sr"], "cp": v["cp"], "episodes": v["episodes"]} for c, v in cats.items()}})
+    return sorted(out, key=lambda r: r["version"])
+
+
+def plot(rows: list[dict[str, Any]], path: Path, title: str, mode: list[dict[str, Any]] | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -73,13 +85,17 @@ def plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
         style = {"color": "k", "lw": 2} if cat == "all" else {"color": f"C{i}"}
         for ax, key in zip(axes, ("sr", "cp")):
             ax.plot(x, [p[1][key] for p in pts], label=cat, **style)
+            marks = [(m["trained_samples"] / 1e6, m[cat][key]) for m in mode or [] if cat in m]
+            if marks:
+                ax.plot([p[0] for p in marks], [p[1] for p in marks], "o", ms=6, mfc="none", color=style["color"],
+                        label=f"{cat}, mode action (eval)" if key == "cp" else None)
     for ax, key in zip(axes, ("success rate (sr)", "completion (cp)")):
         ax.set_xlabel("samples trained (millions)")
         ax.set_ylabel(key)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0].axhline(0.9, color="k", ls="--", lw=1)
-    axes[1].legend(loc="upper left", fontsize=8)
+    axes[1].legend(loc="lower right", fontsize=7, ncol=2)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -92,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch-steps", type=int, required=True, help="the run's --batch-steps (samples per version)")
     ap.add_argument("--bin", type=int, default=20, help="policy versions per bin (default 20)")
     ap.add_argument("--title", default="training episodes (sampled actions)")
+    ap.add_argument("--mode-evals", metavar="DIR", help="also mark `tadpo eval --json` results DIR/v<VERSION>.json "
+                    "(mode action) on the figure")
     ap.add_argument("--png", metavar="FILE", help="write the figure")
     ap.add_argument("--json", metavar="FILE", help="write the rows")
     args = ap.parse_args(argv)
@@ -106,8 +124,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(rows, indent=1))
+    mode = read_mode_evals(args.mode_evals, args.batch_steps) if args.mode_evals else None
+    for m in mode or []:
+        cells = "  ".join(f"{c} sr {m[c]['sr']:.2f} cp {m[c]['cp']:.2f}" for c in sorted(m) if isinstance(m[c], dict))
+        print(f"v{m['version']:>5}  {m['trained_samples'] / 1e6:6.2f} M  mode eval  {cells}")
     if args.png:
-        plot(rows, Path(args.png), args.title)
+        plot(rows, Path(args.png), args.title, mode)
     return 0
 
 
