@@ -8,11 +8,13 @@ Modules, in reading order:
   and the off-road trajectory cost.
 - ``planners``: ``MPPI`` and ``CEM`` (same model and cost), ``Plan``.
 - ``pid``: ``PIDTracker`` (the "+ PID" of Table 6.1).
-- ``controllers``: the budgets (real-time / non-real-time) and ``PlannerController`` (planner + PID bound to an env).
+- ``controllers``: the budgets (real-time / non-real-time) and ``PlannerController`` (planner + PID bound to an env,
+  with a recovery that backs a pinned car out of a contact the model cannot see).
 - ``teachers``: ``make_planner_teacher`` for `tadpo actor --role teacher --teacher mppi|cem`.
 - ``dense``: dense waypoints from closed-loop MPPI drives (`tadpo teacher dense`); ``tasks/`` holds the result.
 - ``evaluate``: Table 6.1 rows for the planners (`tadpo teacher eval`).
-- ``recipes/ppo_teacher.json``: the PPO teacher recipe for `tadpo run --config`.
+- ``recipes/ppo_teacher.json``: the PPO teacher recipe for `tadpo run --config`; ``checkpoints/`` holds the teacher it
+  trained (``ppo_teacher.pt``, policy only), its resume checkpoint, training log and run record (docs/RESULTS.md).
 
 Planners are privileged: they read the simulator's true car state and the task's terrain, as a teacher may.
 """
