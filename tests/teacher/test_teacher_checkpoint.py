@@ -1,0 +1,45 @@
+"""The committed PPO teacher (teacher/checkpoints/ppo_teacher.pt) loads, fits the teacher view, and drives a real
+teacher actor whose chunks carry the student's view with log mu of the action it sent."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "deploy"))
+from fleet_utils import ROOT, collect_teacher_chunks, free_port  # noqa: E402
+
+from actors.teachers import CheckpointTeacher  # noqa: E402
+from policy.controller import trained_view  # noqa: E402
+from policy.networks import gaussian_log_prob  # noqa: E402
+from sim.env import OffRoadEnv  # noqa: E402
+
+TEACHER = ROOT / "teacher" / "checkpoints" / "ppo_teacher.pt"
+ENV = "tadpo/OffRoad-obstacles-teacher-v0"
+
+
+def test_the_committed_teacher_fits_the_teacher_view():
+    teacher = CheckpointTeacher(str(TEACHER))
+    env = OffRoadEnv(category="obstacles", view="teacher", split="train", tasks_dir=str(ROOT / "teacher/tasks/train"))
+    teacher.check_space(env.observation_space, env.action_space, ENV)  # raises on a mismatch
+    assert trained_view(torch.load(TEACHER, weights_only=True)) == "teacher"
+    env.close()
+
+
+def test_the_committed_teacher_drives_a_teacher_actor(tmp_path):
+    run, port = "ppo-teacher-actor", free_port()
+    chunks = collect_teacher_chunks(run, port, [
+        "--teacher", str(TEACHER), "--id", "teacher-0", "--env", ENV, "--num-envs", "1", "--chunk-steps", "32",
+        "--teacher-bootstrap", "zero", "--env-kwarg", "split=train",
+        "--env-kwarg", f"tasks_dir={ROOT / 'teacher/tasks/train'}"], n=1, timeout=180, log=tmp_path / "teacher.log")
+    mu_std = torch.load(TEACHER, weights_only=True)["model"]["actor.log_std"].exp().numpy()
+    version = int(torch.load(TEACHER, weights_only=True)["version"])
+    for c in chunks[:2]:
+        assert c["version"] == version
+        mean, std, a = (torch.from_numpy(c[k][:, 0].copy()) for k in ("mu_mean", "mu_std", "actions"))
+        np.testing.assert_allclose(std.numpy(), np.broadcast_to(mu_std, std.shape), rtol=1e-6)  # state-free std
+        np.testing.assert_allclose(c["logp_mu"][:, 0], gaussian_log_prob(a, mean, std).numpy(), atol=1e-4)
+        assert c["obs"]["waypoints"].shape[-1] == 6  # the student's 3 sparse waypoints, not the teacher's 5 dense
