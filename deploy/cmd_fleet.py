@@ -31,6 +31,8 @@ def add_learner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--checkpoint-dir", help="where latest.pt goes (default runs/RUN)")
     g.add_argument("--checkpoint-every-min", type=float, default=5.0, help="periodic checkpoint (default 5 min)")
     g.add_argument("--resume", action="store_true", help="continue from CHECKPOINT_DIR/latest.pt")
+    g.add_argument("--init-from", metavar="CKPT", default="", help="start from the weights and version of a policy "
+                   "checkpoint (e.g. `tadpo export --policy-only`) with a fresh optimizer; not with --resume")
     g.add_argument("--torch-threads", type=int, default=0, help="intra-op threads for updates (0: default)")
     g.add_argument("--max-message-mb", type=float, default=256.0,
                    help="reject incoming messages larger than this (default 256 MiB)")
@@ -49,7 +51,7 @@ def learner_config_from_args(args: argparse.Namespace, session):
         batch_steps=args.batch_steps, max_policy_lag=args.max_policy_lag, teacher_buffer=args.teacher_buffer,
         teacher_fill_once=args.teacher_fill_once, max_updates=args.max_updates,
         checkpoint_dir=args.checkpoint_dir or f"runs/{args.run}", checkpoint_every_min=args.checkpoint_every_min,
-        resume=args.resume, seed=args.seed, torch_threads=args.torch_threads, session=session,
+        resume=args.resume, init_from=args.init_from, seed=args.seed, torch_threads=args.torch_threads, session=session,
         limits=Limits(max_message_bytes=int(args.max_message_mb * 2**20)),
     )
 

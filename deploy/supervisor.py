@@ -70,6 +70,8 @@ def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
         argv.append("--teacher-fill-once")
     if resume:
         argv.append("--resume")
+    elif args.init_from:
+        argv += ["--init-from", args.init_from]
     return argv
 
 

@@ -25,6 +25,7 @@ class LearnerConfig:
     checkpoint_dir: str = "runs/default"  # where latest.pt goes
     checkpoint_every_min: float = 5.0  # periodic checkpoint interval (also on stop and SIGINT/SIGTERM)
     resume: bool = False  # continue from checkpoint_dir/latest.pt
+    init_from: str = ""  # start from this policy checkpoint's weights and version, with a fresh optimizer
     stats_every_s: float = 1.0  # stats period
     seed: int = 0  # model init, minibatch order, TADPO coin flips
     inbox_capacity: int = 512  # raw messages buffered between Zenoh's threads and the learner
@@ -33,5 +34,7 @@ class LearnerConfig:
     session: SessionConfig = field(default_factory=listener_config)
 
     def __post_init__(self) -> None:
+        if self.resume and self.init_from:
+            raise ValueError("resume and init_from exclude each other (resume restores the weights too)")
         if self.batch_steps < 1 or self.max_policy_lag < 0 or self.teacher_buffer < 1:
             raise ValueError("batch_steps and teacher_buffer must be >= 1, max_policy_lag >= 0")

@@ -22,6 +22,7 @@ from learner.algorithm import UpdateInterrupted, make_algorithm
 from learner.buffers import TeacherBuffer
 from learner.checkpoint import load_resume, save_checkpoint
 from learner.config import LearnerConfig
+from policy.checkpoint import load_policy
 from policy.networks import ActorCritic, NetConfig
 from policy.spec import PolicySpec
 from policy.weights import to_arrays
@@ -76,6 +77,8 @@ class LearnerService:
         self._last_published = time.monotonic()
         if cfg.resume:
             self._resume()
+        elif cfg.init_from:
+            self._init_from(cfg.init_from)
 
     # --- state ------------------------------------------------------------------------------------------------
     def _resume(self) -> None:
@@ -94,6 +97,18 @@ class LearnerService:
         self.version = int(ckpt["version"])
         self.counters.update(ckpt["extra"].get("counters", {}))
         log.info("resumed from %s/latest.pt at version %d", self.cfg.checkpoint_dir, self.version)
+
+    def _init_from(self, path: str) -> None:
+        """Weights and version of a (policy-only) checkpoint; optimizer, RNG and counters start fresh."""
+        model, ckpt = load_policy(path)
+        if model.spec != self.spec:
+            raise ValueError(f"{path}: checkpoint spec differs from the environment's spec")
+        if model.cfg != self.model.cfg:
+            raise ValueError(f"{path}: checkpoint network {model.cfg.to_dict()} differs from --net "
+                             f"{self.model.cfg.to_dict()}")
+        self.model.load_state_dict(model.state_dict())
+        self.version = int(ckpt["version"])
+        log.info("initialised from %s at version %d (fresh optimizer)", path, self.version)
 
     def checkpoint(self) -> None:
         path = save_checkpoint(self.cfg.checkpoint_dir, model=self.model, algo=self.algo, version=self.version,

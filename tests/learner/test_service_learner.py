@@ -165,3 +165,21 @@ def test_a_failing_update_restores_the_optimizer_moments_too(tmp_path):
     s._update()
     assert s.version == 1 and s.counters["update_errors"] == 1
     _assert_same_state(s, weights, moments)
+
+
+def test_init_from_a_policy_checkpoint_takes_weights_and_version_with_a_fresh_optimizer(tmp_path):
+    from policy.checkpoint import policy_payload
+
+    s = _ppo_service(tmp_path / "a")
+    s._route(decode(chunk()))
+    s._update()
+    path = tmp_path / "policy.pt"
+    torch.save(policy_payload(s.model, "ppo", 41), path)
+    r = _ppo_service(tmp_path / "b", init_from=str(path))
+    assert r.version == 41 and r.algo.optimizer_state()["optimizer"]["state"] == {}
+    for k, v in s.model.state_dict().items():
+        assert torch.equal(v, r.model.state_dict()[k])
+    with pytest.raises(ValueError, match="exclude each other"):
+        LearnerConfig(resume=True, init_from=str(path))
+    with pytest.raises(ValueError, match="network"):
+        _ppo_service(tmp_path / "c", init_from=str(path), net={"hidden": 64})
