@@ -1,16 +1,25 @@
-"""`tadpo bench learner`: student samples/s through full PPO and TADPO updates on CPU, default off-road network.
+"""`tadpo bench learner`: student samples/s through full PPO and TADPO updates on CPU, current defaults against the
+configuration of 2026-12-15 (CNN 16-32-32 with a 5x5 stride-2 first layer, NCHW; 10 epochs x minibatch 256).
 
 A synthetic student batch of ``--batch-steps`` samples (chunks of [T, E] with the off-road student observation:
 random uint8 images and float vectors, actions from the policy itself) and a teacher buffer of ``--teacher``
-transitions. One timed ``update`` per algorithm after one untimed warm-up update, with the learner's defaults
-(10 epochs, minibatch 256; TADPO p = 0.5). ``*_samples_s`` = student samples of the batch / seconds of one update:
-the env-step rate one learner can keep up with. ``*_minibatch_ms`` is per gradient step.
+transitions. Per configuration and algorithm: one untimed warm-up update, then one timed ``update``. Three
+configurations, measured in the same run:
+
+- current: the default network and the algorithms' defaults (``--set`` applies here too);
+- baseline: the 2026-12-15 network and 10 epochs x 256;
+- current_equal: the default network at the baseline's 10 epochs x 256 (what the implementation and network
+  bought, apart from the recipe).
+
+Keys: ``{ppo,tadpo}_samples_s`` (current), ``baseline_*_samples_s``, ``*_speedup`` (current / baseline samples/s)
+and ``*_epoch_speedup`` (sample-epochs/s of current_equal / baseline: equal epochs and minibatch size).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import numpy as np
@@ -66,42 +75,68 @@ def _teacher(spec, n: int, rng: np.random.Generator):
     return buf
 
 
+BASELINE_RECIPE = {"n_epochs": 10, "batch_size": 256}
+
+
+def _time_update(name: str, model, batch, teacher, options: dict) -> tuple[float, dict, object]:
+    from learner.algorithm import make_algorithm
+
+    algo = make_algorithm(name, model, options, seed=0)
+    algo.update(batch, teacher)  # warm-up (allocations, Adam state)
+    t0 = time.perf_counter()
+    metrics = algo.update(batch, teacher)
+    return time.perf_counter() - t0, metrics, algo.cfg
+
+
+def _measure(label: str, net: dict, options: dict, args, spec, out: dict) -> dict[str, float]:
+    """samples/s of each algorithm under one configuration; fills out[label] with the details."""
+    import torch
+
+    from policy.networks import ActorCritic, NetConfig
+
+    rng = np.random.default_rng(0)
+    T, E = args.chunk_steps, args.num_envs
+    torch.manual_seed(0)
+    model = ActorCritic(spec, NetConfig.from_dict(net))
+    batch = _chunks(model, spec, max(1, args.batch_steps // (T * E)), T, E, rng)
+    teacher = _teacher(spec, args.teacher, rng)
+    rates, detail = {}, {"net": model.cfg.to_dict(), "options": options}
+    for name in args.algos.split(","):
+        dt, metrics, cfg = _time_update(name, model, batch, teacher, options)
+        steps = sum(metrics.get(k, 0.0) for k in ("charts/ppo_minibatches", "charts/tadpo_minibatches"))
+        key = name.replace("-", "_")
+        rates[key] = out["batch_samples"] / dt
+        detail.update({f"{key}_samples_s": rates[key], f"{key}_update_s": dt, f"{key}_minibatches": steps,
+                       f"{key}_minibatch_ms": 1e3 * dt / max(1.0, steps),
+                       f"{key}_epochs": cfg.n_epochs, f"{key}_batch_size": cfg.batch_size})
+        print(f"{label:14s} {name}: {rates[key]:.0f} samples/s ({dt:.2f} s per update, {steps:.0f} minibatches)",
+              flush=True)
+    out[label] = detail
+    return rates
+
+
 def main(args: argparse.Namespace) -> int:
     import torch
 
     from deploy.common import parse_kv
-    from learner.algorithm import make_algorithm
-    from policy.networks import ActorCritic, NetConfig
+    from policy.networks import LEGACY_NET
 
     if args.threads:
         torch.set_num_threads(args.threads)
     spec, source = bench_spec(args.env)
-    rng = np.random.default_rng(0)
     T, E = args.chunk_steps, args.num_envs
-    n_chunks = max(1, args.batch_steps // (T * E))
     options = parse_kv(args.set, "--set")
-    out: dict = {"spec_source": source, "batch_samples": n_chunks * T * E, "threads": torch.get_num_threads(),
-                 "options": options, "torch": torch.__version__}
-    torch.manual_seed(0)
-    model = ActorCritic(spec, NetConfig())
-    batch = _chunks(model, spec, n_chunks, T, E, rng)
-    teacher = _teacher(spec, args.teacher, rng)
-    for name in args.algos.split(","):
-        algo = make_algorithm(name, model, options, seed=0)
-        algo.update(batch, teacher)  # warm-up (allocations, Adam state)
-        t0 = time.perf_counter()
-        metrics = algo.update(batch, teacher)
-        dt = time.perf_counter() - t0
-        steps = sum(metrics.get(k, 0.0) for k in ("charts/ppo_minibatches", "charts/tadpo_minibatches"))
-        key = name.replace("-", "_")
-        out[f"{key}_samples_s"] = out["batch_samples"] / dt
-        out[f"{key}_update_s"] = dt
-        out[f"{key}_minibatches"] = steps
-        out[f"{key}_minibatch_ms"] = 1e3 * dt / max(1.0, steps)
-        if name == "tadpo":
-            out["tadpo_share"] = metrics["tadpo/share"]
-        print(f"{name}: {out[f'{key}_samples_s']:.0f} samples/s ({dt:.2f} s per update, {steps:.0f} minibatches)",
-              flush=True)
+    out: dict = {"spec_source": source, "batch_samples": max(1, args.batch_steps // (T * E)) * T * E,
+                 "threads": torch.get_num_threads(), "options": options, "torch": torch.__version__,
+                 "load_avg_1min": os.getloadavg()[0]}
+    cur = _measure("current", {}, options, args, spec, out)
+    base = _measure("baseline", LEGACY_NET, BASELINE_RECIPE, args, spec, out)
+    equal = _measure("current_equal", {}, {**options, **BASELINE_RECIPE}, args, spec, out)
+    for key in cur:
+        out[f"{key}_samples_s"] = cur[key]
+        out[f"baseline_{key}_samples_s"] = base[key]
+        out[f"{key}_speedup"] = cur[key] / base[key]
+        out[f"{key}_epoch_speedup"] = equal[key] / base[key]  # same epochs and minibatch: sample-epochs/s ratio
     print(json.dumps(out, indent=1))
     if getattr(args, "json", None):
         with open(args.json, "w") as f:

@@ -9,7 +9,7 @@ from protocol.session import DEFAULT_ENDPOINT, add_session_args, session_config_
 
 DEFAULT_ENV = "Pendulum-v1"
 ALGOS = ("trivial", "ppo", "tadpo", "ppo-bc", "dagger")
-PLANNER_TEACHERS = ("mppi", "cem")  # `--teacher NAME`: a planner from teacher/ instead of a checkpoint
+PLANNER_TEACHERS = ("mppi", "cem", "mppi-dense")  # `--teacher NAME`: a planner (teacher.teachers) for a checkpoint
 
 
 # --- shared option groups --------------------------------------------------------------------------------------
@@ -67,6 +67,10 @@ def add_actor_args(p: argparse.ArgumentParser) -> None:
                    help="teacher: send steps of running episodes once H later rewards are in, with n-step returns "
                         "bootstrapped on the student's critic (for slow teachers such as MPPI; 0: whole episodes)")
     g.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="passed to gymnasium.make")
+    g.add_argument("--dagger-beta0", type=float, default=1.0, help="DAgger students: probability of executing the "
+                   "labeller's action at version 0 (default 1; 0: the policy always drives)")
+    g.add_argument("--dagger-decay", type=float, default=0.9,
+                   help="DAgger students: beta = beta0 * decay ** version (default 0.9)")
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
@@ -206,12 +210,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_common(p)
     p.add_argument("--role", choices=("student", "teacher"), default="student", help="default student")
     p.add_argument("--id", help="actor id, unique in the run (default ROLE-0)")
-    p.add_argument("--teacher", metavar="CKPT|mppi|cem",
+    p.add_argument("--teacher", metavar="CKPT|mppi|cem|mppi-dense",
                    help="teacher role: a teacher policy checkpoint, or a planner (mu = Gaussian around its action); "
                         "student role: a DAgger labeller (every state labelled, beta-mixed driving)")
-    p.add_argument("--dagger-beta0", type=float, default=1.0, help="DAgger: beta at version 0 (default 1)")
-    p.add_argument("--dagger-decay", type=float, default=0.9,
-                   help="DAgger: beta = beta0 * decay ** version (default 0.9)")
     p.add_argument("--max-steps", type=int, default=0, help="stop after this many env steps (0: never)")
     p.add_argument("--weights-timeout", type=float, default=300.0, help="seconds to wait for first weights")
     add_actor_args(p)
@@ -228,7 +229,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_actor_args(p)
     p.add_argument("--students", type=int, default=2, help="student actors (default 2)")
     p.add_argument("--teachers", type=int, default=0, help="teacher actors (default 0)")
-    p.add_argument("--teacher", metavar="CKPT", help="teacher policy checkpoint (needed when --teachers > 0)")
+    p.add_argument("--teacher", metavar="CKPT|mppi|cem|mppi-dense",
+                   help="teacher actors' mu: a policy checkpoint or a planner (needed when --teachers > 0); with "
+                        "--algo dagger, the students' labeller (mppi-dense: MPPI + PID along the dense waypoints)")
     p.add_argument("--teacher-num-envs", type=int, help="environments per teacher actor (default: --num-envs)")
     p.add_argument("--teacher-env", help="env id of the teacher actors (default: --env with -student -> -teacher)")
     p.add_argument("--duration", type=float, default=0.0, help="stop the fleet after this many seconds (0: never)")

@@ -1,4 +1,4 @@
-"""Teacher commands: `tadpo teacher calibrate | dense | eval` (planners and dense waypoints, teacher/).
+"""Teacher commands: `tadpo teacher calibrate | dense | eval | record` (planners, dense waypoints, demonstrations).
 
 Heavy imports (torch, mujoco) stay inside the handlers so that `tadpo --help` stays fast.
 """
@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from deploy.common import write_eval_result
@@ -149,6 +150,89 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_record(args) -> int:
+    from tqdm import tqdm
+
+    from teacher.demos import DemoFormatError
+    from teacher.record import RecordConfig, jobs, record
+
+    cfg = RecordConfig(tasks_dir=args.tasks_dir, categories=tuple(args.categories), drives=args.drives,
+                       budget=args.budget, noise_std=tuple(args.noise_std), seed=args.seed)
+    try:
+        from teacher.demos import DemoIndex
+
+        todo = len(jobs(cfg, DemoIndex.create(args.out, cfg.to_dict())))
+        bar = tqdm(total=todo, unit="drive", desc=f"record -> {args.out}")
+
+        def progress(entry, _total):
+            o = entry["outcome"]
+            bar.set_postfix_str(f"{entry['task']} d{entry['drive']} {o['reason']} {entry['wall_s']:.0f} s "
+                                f"{entry['bytes'] / 2 ** 20:.1f} MiB")
+            bar.update()
+
+        index = record(cfg, args.out, workers=args.workers, progress=progress)
+        bar.close()
+    except DemoFormatError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 1
+    t = index.totals()
+    walls = [d["wall_s"] for d in index.drives]
+    print(f"{t['drives']} drives, {t['steps']} steps, {t['goal']} reached the goal, {t['bytes'] / 2 ** 20:.0f} MiB "
+          f"({t['bytes'] / 2 ** 20 / max(1, t['drives']):.1f} MiB and {sum(walls) / max(1, len(walls)):.1f} s per "
+          f"drive) -> {args.out}/index.json")
+    return 0
+
+
+TEACHER_ENV = "tadpo/OffRoad-mixed-teacher-v0"
+
+
+def cmd_fit(args) -> int:
+    import numpy as np
+    import torch
+
+    from learner.bc import BCConfig, LabelledStates, fit_bc
+    from policy.checkpoint import load_policy, policy_payload
+    from policy.networks import ActorCritic, NetConfig
+    from policy.spec import PolicySpec
+    from sim.config import WorldConfig
+    from sim.spec import action_space, observation_space
+    from teacher.demos import DemoFormatError, DemoIndex
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    try:
+        arrays = DemoIndex.load(args.demos).stack("teacher", only_goal=args.only_goal)
+    except DemoFormatError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 1
+    data = LabelledStates({k: torch.from_numpy(v) for k, v in arrays["obs"].items()},
+                          torch.from_numpy(arrays["mean"]), torch.from_numpy(arrays["std"]), arrays["group"])
+    if args.init:
+        model, _ = load_policy(args.init)
+    else:
+        torch.manual_seed(args.seed)
+        spec = PolicySpec.from_spaces(observation_space("teacher", WorldConfig()), action_space())
+        model = ActorCritic(spec, NetConfig())
+    cfg = BCConfig(lr=args.lr, epochs=args.epochs, batch_size=args.batch_size, loss=args.loss, seed=args.seed)
+    print(f"behaviour cloning on {len(data)} states of {len(np.unique(data.group))} drives from {args.demos}",
+          flush=True)
+    t0 = time.perf_counter()
+
+    def show(row):
+        val = f" val mean mse {row['val/losses/dagger_mean_mse']:.4f}" if "val/losses/dagger_mean_mse" in row else ""
+        print(f"  epoch {row['epoch']:.0f}: train loss {row['train/losses/dagger_loss']:.4f} mean mse "
+              f"{row['train/losses/dagger_mean_mse']:.4f}{val} ({time.perf_counter() - t0:.0f} s)", flush=True)
+
+    history = fit_bc(model, data, cfg, progress=show)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    torch.save(policy_payload(model, "bc", 0, TEACHER_ENV), args.out)
+    Path(args.out).with_suffix(".fit.json").write_text(json.dumps(
+        {"demos": args.demos, "states": len(data), "config": vars(cfg), "wall_s": time.perf_counter() - t0,
+         "history": history}, indent=1) + "\n")
+    print(f"policy -> {args.out} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
 def _task_options(p: argparse.ArgumentParser, max_tasks_help: str) -> None:
     """Which tasks a planner action drives, and the world they live in (shared by `dense` and `eval`)."""
     p.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
@@ -214,3 +298,41 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--markdown", metavar="FILE", help="write the Markdown table")
     e.add_argument("--quiet", action="store_true", help="no per-episode lines")
     e.set_defaults(func=cmd_eval)
+
+    r = tsub.add_parser("record", help="record planner demonstrations (both views, labels, rewards) for imitation",
+                        description="Drive every train task with MPPI + PID along its dense waypoints, --drives "
+                                    "times: drive 0 from the task start with the clean action, the others from a "
+                                    "perturbed start with AR(1) noise added to the executed action while the clean "
+                                    "action is stored as the label (DART). Writes one compressed .npz per drive and "
+                                    "OUT/index.json (format in teacher/demos.py; readable with numpy alone). "
+                                    "Resumable: finished drives are skipped.")
+    r.add_argument("--out", default="runs/demos", help="demonstration directory (default runs/demos)")
+    r.add_argument("--tasks-dir", default="teacher/tasks/train", help="tasks with dense waypoints "
+                   "(default teacher/tasks/train)")
+    r.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    r.add_argument("--drives", type=int, default=4, help="drives per task (default 4: one clean, three noisy)")
+    r.add_argument("--budget", choices=("rt", "nrt"), default="rt", help="planner budget (default rt: 3x cheaper; "
+                   "it tracks the dense path, which non-RT MPPI already found)")
+    r.add_argument("--noise-std", type=float, nargs=2, default=[0.15, 0.15], metavar=("THROTTLE", "STEER"),
+                   help="executed-action noise of the noisy drives (default 0.15 0.15)")
+    r.add_argument("--workers", type=int, default=2, help="processes, one per core (default 2)")
+    r.add_argument("--seed", type=int, default=0, help="seed of start offsets, noise and planners (default 0)")
+    r.set_defaults(func=cmd_record)
+
+    f = tsub.add_parser("fit", help="behaviour cloning: fit a teacher policy to recorded demonstrations",
+                        description="Fit the teacher-view policy (encoder + actor) to the planner's labels of every "
+                                    "recorded step (DAgger's supervised loss, learner/bc.py); every 10th drive is "
+                                    "held out for validation. Writes a policy-only checkpoint usable as --teacher, "
+                                    "--init-from and by `tadpo eval`, and CKPT.fit.json with the loss history.")
+    f.add_argument("--demos", default="runs/demos", help="demonstration directory (default runs/demos)")
+    f.add_argument("--out", default="runs/teacher_bc.pt", help="checkpoint to write (default runs/teacher_bc.pt)")
+    f.add_argument("--init", metavar="CKPT", help="start from this policy checkpoint (default: a fresh network)")
+    f.add_argument("--epochs", type=int, default=8, help="passes over the data (default 8)")
+    f.add_argument("--batch-size", type=int, default=256, help="minibatch (default 256)")
+    f.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
+    f.add_argument("--loss", choices=("mse", "kl"), default="mse", help="mse: mean + log-std regression; kl: "
+                   "KL(label || policy) (default mse)")
+    f.add_argument("--only-goal", action="store_true", help="only drives that reached the goal")
+    f.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")
+    f.add_argument("--seed", type=int, default=0, help="initialisation and minibatch seed (default 0)")
+    f.set_defaults(func=cmd_fit)

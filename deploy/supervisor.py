@@ -99,6 +99,8 @@ def actor_argv(args: argparse.Namespace, role: str, index: int, restarts: int) -
         argv += ["--env-kwarg", item]
     if role == "teacher" or (args.algo == "dagger" and args.teacher):
         argv += ["--teacher", args.teacher]  # DAgger: students carry the labeller
+    if role == "student" and args.algo == "dagger":
+        argv += ["--dagger-beta0", str(args.dagger_beta0), "--dagger-decay", str(args.dagger_decay)]
     return argv
 
 

@@ -64,7 +64,8 @@ class TeacherBuffer:
 
     def sample(self, batch_size: int, rng: np.random.Generator,
                replace: bool = True) -> dict[str, np.ndarray | dict[str, np.ndarray]]:
-        """Uniform minibatch: {"obs": {field: [B, ...]}, "actions": [B, A], "logp_mu": [B], ...}, fresh arrays.
+        """Uniform minibatch: {"obs": {field: [B, ...]}, "actions": [B, A], "logp_mu": [B], ..., "index": [B]},
+        fresh arrays.
 
         replace=False draws B distinct transitions (Algorithm 1's "without replacement"); needs B <= len(self).
         """
@@ -79,6 +80,7 @@ class TeacherBuffer:
         out: dict[str, np.ndarray | dict[str, np.ndarray]] = {k: v[idx] for k, v in self._data.items()}
         out["obs"] = {k: v[idx] for k, v in self._obs.items()}
         out["version"] = self._versions[idx]
+        out["index"] = idx  # slots: constant while the buffer is not added to (per-update caches key on them)
         return out
 
 

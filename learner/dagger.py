@@ -78,7 +78,7 @@ class DAgger(GradientAlgorithm):
         steps = self.cfg.n_epochs * math.ceil(n_new / self.cfg.batch_size) if len(self.aggregate) else 0
         for _ in range(steps):
             mb = self.aggregate.sample(self.cfg.batch_size, self.rng)
-            mean, std = self.model.actor(self.model.encoder(obs_to_torch(mb["obs"])))  # type: ignore[arg-type]
+            mean, std = self.model.policy(obs_to_torch(mb["obs"]))  # type: ignore[arg-type]
             t_std = mb.get("teacher_std")
             loss, metrics = dagger_loss(mean, std, torch.from_numpy(mb["teacher_mean"]),  # type: ignore[arg-type]
                                         None if t_std is None else torch.from_numpy(t_std),  # type: ignore[arg-type]

@@ -49,7 +49,7 @@ class PPOBC(PPO):
             return None
         tb = teacher_minibatch(teacher, self.cfg.teacher_batch_size or self.cfg.batch_size,
                                 self.teacher_rng)
-        mean, std = self.model.actor(self.model.encoder(tb["obs"]))
+        mean, std = self.model.policy(tb["obs"])
         loss, metrics = bc_kl_loss(mean, std, tb["mu_mean"], tb["mu_std"], bc_coef=self.cfg.bc_coef)
         acc.add(metrics)
         return loss

@@ -80,6 +80,24 @@ class TADPO(PPO):
     def _begin_update(self) -> None:
         if self.cfg.v_old == "snapshot":
             self._old.load_state_dict(self.model.state_dict())
+        self._v_old_cache: np.ndarray | None = None  # V_old per teacher-buffer slot, this update only
+
+    def _v_old(self, tb: dict[str, Any], n_slots: int) -> torch.Tensor:
+        """V_old(s_pi) of a teacher minibatch [B]. The snapshot is fixed for the whole update and the buffer is not
+        added to during it, so each slot's value is computed once per update, however often it is drawn."""
+        if self.cfg.v_old != "snapshot":
+            with torch.no_grad():
+                return self.model.value(tb["obs"])
+        if self._v_old_cache is None or len(self._v_old_cache) != n_slots:
+            self._v_old_cache = np.full(n_slots, np.nan, np.float32)
+        idx = tb["index"].numpy()
+        todo = np.flatnonzero(np.isnan(self._v_old_cache[idx]))
+        if len(todo):
+            rows = torch.from_numpy(todo)
+            with torch.no_grad():
+                v = self._old.value({k: x[rows] for k, x in tb["obs"].items()})
+            self._v_old_cache[idx[todo]] = v.numpy()
+        return torch.from_numpy(self._v_old_cache[idx])
 
     def _run_epoch(self, data: StudentBatch, teacher: TeacherBuffer, acc: MetricAccumulator) -> None:
         pending = list(minibatches(len(data), self.cfg.batch_size, self.rng))
@@ -107,11 +125,9 @@ class TADPO(PPO):
         n = self.cfg.teacher_batch_size or self.cfg.batch_size
         tb = teacher_minibatch(teacher, n, self.teacher_rng)
         obs = tb["obs"]
-        mean, std = self.model.actor(self.model.encoder(obs))  # the critic is not read with gradient
+        mean, std = self.model.policy(obs)  # the critic is not read with gradient
         logp_pi = gaussian_log_prob(tb["actions"], mean, std)
-        critic = self._old if self.cfg.v_old == "snapshot" else self.model
-        with torch.no_grad():
-            v_old = critic.value(obs)
+        v_old = self._v_old(tb, len(teacher))
         loss, metrics = tadpo_loss(logp_pi, tb["logp_mu"], tb["returns"], v_old, gaussian_entropy(std),
                                    eps_mu=self.cfg.eps_mu, tad_coef=self.cfg.tad_coef,
                                    ent_coef=self.cfg.teacher_ent_coef, delta_norm=self.cfg.delta_norm)

@@ -31,25 +31,44 @@ class NetConfig:
     feature_dim: int = 256  # fused encoder output
     hidden: int = 256  # width of the actor and critic MLPs
     vec_hidden: int = 128  # width of the MLP over the vector fields
-    cnn_channels: tuple[int, ...] = (16, 32, 32)  # conv widths for image fields (stride 2 each)
+    cnn_channels: tuple[int, ...] = (16, 32)  # conv widths for image fields
+    cnn_kernels: tuple[int, ...] = (4, 3)  # kernel size per conv (odd kernels pad 1, even ones 0)
+    cnn_strides: tuple[int, ...] = (4, 2)  # stride per conv: a 4x4 patchify first layer, then one 3x3 stride 2
+    channels_last: bool = True  # NHWC convolutions (mkldnn's fast path on CPU; weights and wire format unchanged)
     log_std_init: float = -0.5  # initial state-independent log-std
     critic_encoder: bool = False  # the critic gets an encoder of its own (then in the critic group); False = shared
 
+    def __post_init__(self) -> None:
+        if not (len(self.cnn_channels) == len(self.cnn_kernels) == len(self.cnn_strides)):
+            raise ValueError(f"cnn_channels, cnn_kernels and cnn_strides need one entry per conv, got "
+                             f"{self.cnn_channels}, {self.cnn_kernels}, {self.cnn_strides}")
+
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> NetConfig:
+        """From plain values. A dict with ``cnn_channels`` but no ``cnn_kernels`` was written before kernels were
+        configurable (checkpoints and weights of 2026-12-15 and earlier): it gets that layout, a 5x5 first conv and
+        3x3 after it, all stride 2, NCHW."""
         d = dict(d or {})
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"unknown NetConfig keys: {sorted(unknown)} (known: {sorted(known)})")
-        if "cnn_channels" in d:
-            d["cnn_channels"] = tuple(int(c) for c in d["cnn_channels"])
+        if "cnn_channels" in d and "cnn_kernels" not in d:
+            n = len(d["cnn_channels"])
+            d.update(cnn_kernels=(5,) + (3,) * (n - 1), cnn_strides=(2,) * n, channels_last=False)
+        for key in ("cnn_channels", "cnn_kernels", "cnn_strides"):
+            if key in d:
+                d[key] = tuple(int(c) for c in d[key])
         return cls(**d)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        d["cnn_channels"] = list(self.cnn_channels)
+        for key in ("cnn_channels", "cnn_kernels", "cnn_strides"):
+            d[key] = list(d[key])
         return d
+
+
+LEGACY_NET = {"cnn_channels": [16, 32, 32]}  # the network of 2026-12-15 (benchmarks compare against it)
 
 
 def is_image(shape: tuple[int, ...], dtype: str) -> bool:
@@ -57,20 +76,22 @@ def is_image(shape: tuple[int, ...], dtype: str) -> bool:
 
 
 class ImageEncoder(nn.Module):
-    def __init__(self, shape: tuple[int, ...], channels: tuple[int, ...]):
+    def __init__(self, shape: tuple[int, ...], cfg: NetConfig):
         super().__init__()
         layers: list[nn.Module] = []
         c = shape[0]
-        for i, out in enumerate(channels):
-            layers += [nn.Conv2d(c, out, kernel_size=5 if i == 0 else 3, stride=2, padding=1), nn.ReLU()]
+        for out, k, s in zip(cfg.cnn_channels, cfg.cnn_kernels, cfg.cnn_strides, strict=True):
+            layers += [nn.Conv2d(c, out, kernel_size=k, stride=s, padding=k % 2), nn.ReLU()]
             c = out
         layers.append(nn.Flatten())
         self.net = nn.Sequential(*layers)
         with torch.no_grad():
             self.out_dim = int(self.net(torch.zeros(1, *shape)).shape[1])
+        self.memory_format = torch.channels_last if cfg.channels_last else torch.contiguous_format
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x.to(torch.float32, copy=True).mul_(1.0 / 255.0))  # one copy, scaled in place
+        x = x.contiguous(memory_format=self.memory_format).to(torch.float32).mul_(1.0 / 255.0)
+        return self.net(x)
 
 
 class Encoder(nn.Module):
@@ -80,7 +101,7 @@ class Encoder(nn.Module):
         super().__init__()
         self.image_keys = sorted(k for k, f in spec.obs.items() if is_image(f.shape, f.dtype))
         self.vector_keys = sorted(k for k in spec.obs if k not in self.image_keys)
-        self.cnns = nn.ModuleDict({k: ImageEncoder(spec.obs[k].shape, cfg.cnn_channels) for k in self.image_keys})
+        self.cnns = nn.ModuleDict({k: ImageEncoder(spec.obs[k].shape, cfg) for k in self.image_keys})
         vec_dim = sum(int(np.prod(spec.obs[k].shape)) for k in self.vector_keys)
         self.vec = nn.Sequential(nn.Linear(vec_dim, cfg.vec_hidden), nn.Tanh()) if vec_dim else None
         fused = sum(c.out_dim for c in self.cnns.values()) + (cfg.vec_hidden if vec_dim else 0)
@@ -89,6 +110,8 @@ class Encoder(nn.Module):
             if isinstance(m, (nn.Linear, nn.Conv2d)):
                 nn.init.orthogonal_(m.weight, math.sqrt(2))
                 nn.init.zeros_(m.bias)
+        for cnn in self.cnns.values():  # conv weights in the input's memory format (load_state_dict keeps it)
+            cnn.to(memory_format=cnn.memory_format)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         parts = [self.cnns[k](obs[k]) for k in self.image_keys]
@@ -145,6 +168,10 @@ class ActorCritic(nn.Module):
         mean, std = self.actor(feat)
         vfeat = feat if self.critic_encoder is None else self.critic_encoder(obs)
         return mean, std, self.critic(vfeat).squeeze(-1)
+
+    def policy(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mean [B, A], std [B, A]) without reading the critic (distillation and imitation steps)."""
+        return self.actor(self.encoder(obs))
 
     def value(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         enc = self.encoder if self.critic_encoder is None else self.critic_encoder

@@ -162,12 +162,13 @@ class OffRoadEnv(gym.Env):
         d = self.data = self._data_for(w)
         m.geom_conaffinity[w.car.terrain_geom] = 6
         m.geom_friction[w.car.tyre_geoms, 0] = self.cfg.terrain.ground_mu
-        place_car(w.car, d, w.terrain, task.start[0], task.start[1], task.start[2], self.cfg.vehicle)
+        x0, y0, yaw0 = self._start_pose(task, options)
+        place_car(w.car, d, w.terrain, x0, y0, yaw0, self.cfg.vehicle)
         self._qpos, self._qvel, self._qacc, self._xmat = d.qpos, d.qvel, d.qacc, d.xmat
         self._sens = d.sensordata
         self._tyre_friction = m.geom_friction
         e = self.cfg.episode
-        start = np.array(task.start[:2])
+        start = np.array([x0, y0])
         self._trackers = {
             "student": WaypointTracker(start, task.sparse, e.sparse_radius_m, e.goal_radius_m),
             "teacher": WaypointTracker(start, task.dense, e.dense_radius_m, e.goal_radius_m),
@@ -192,6 +193,18 @@ class OffRoadEnv(gym.Env):
         self._frames: dict = {}
         self._cache_step = -1
         return self.observe(self.view), {"task": task.id, "category": task.category}
+
+    @staticmethod
+    def _start_pose(task: Task, options: dict | None) -> tuple[float, float, float]:
+        """The task's start, or ``options["start_pose"]`` = (x, y, yaw): demonstrations start off the nominal pose
+        so that a learner sees the states it will drift into."""
+        pose = (options or {}).get("start_pose")
+        if pose is None:
+            return float(task.start[0]), float(task.start[1]), float(task.start[2])
+        pose = tuple(float(v) for v in pose)
+        if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
+            raise ValueError(f"start_pose must be three finite numbers (x, y, yaw), got {pose!r}")
+        return pose
 
     def _update_pose(self) -> None:
         q = self._qpos

@@ -18,6 +18,7 @@ import numpy as np
 from sim.config import RewardConfig
 
 TERMS = ("progress", "collision", "damage", "jerk", "success")
+LOOKAHEAD = 8  # waypoints beyond the current one that a missed one may be skipped to (never the goal)
 
 
 class WaypointTracker:
@@ -61,7 +62,18 @@ class WaypointTracker:
                 reached += 1
             else:
                 break
-        return progress, reached
+        return progress, reached + self._skip_ahead(xy)
+
+    def _skip_ahead(self, xy: np.ndarray) -> int:
+        """A car within ``radius`` of one of the next LOOKAHEAD waypoints has missed the current one: move on to
+        that one's successor (one reached). Without this, a waypoint missed by more than twice its radius stays
+        current forever, and the reward and the observed waypoints point back at it for the rest of the episode."""
+        last = len(self.points) - 1
+        for j in range(self.index + 1, min(self.index + 1 + LOOKAHEAD, last)):
+            if math.dist(xy, self.points_list[j]) < self.radius:
+                self.index = j + 1
+                return 1
+        return 0
 
     def _passed(self, xy: np.ndarray) -> bool:
         a = self.points[self.index - 1] if self.index > 0 else self.start

@@ -98,9 +98,9 @@ class PlannerController:
         self._pinned = self._backing = 0
         e = self.env.unwrapped
         ep = e.cfg.episode
-        self.waypoints = WaypointTracker(np.asarray(e.task.start[:2]), e.task.sparse, ep.sparse_radius_m,
-                                         ep.goal_radius_m)
-        self._xy = np.asarray(e.task.start[:2], np.float64)
+        start = np.array([e.car_state["x"], e.car_state["y"]], np.float64)  # the task's start or a perturbed one
+        self.waypoints = WaypointTracker(start, e.task.sparse, ep.sparse_radius_m, ep.goal_radius_m)
+        self._xy = start
         cmap, grid, key = self.maps.get(self.env, self.route)
         self.planner.set_maps(cmap, grid, key)
         self.planner.reset()

@@ -25,11 +25,13 @@ class PlannerTeacher:
 
     version = 0  # planners have no weights; teacher chunks carry version 0
 
-    def __init__(self, kind: str, num_envs: int, seed: int = 0, budget: str = "rt"):
+    def __init__(self, kind: str, num_envs: int, seed: int = 0, budget: str = "rt", route: str = "sparse",
+                 track: bool = False):
         if kind not in PLANNERS:
             raise ValueError(f"unknown planner teacher {kind!r}; expected one of {PLANNERS}")
         self.kind, self.budget, self.num_envs, self.seed = kind, budget, num_envs, seed
-        self.name = f"{kind} ({budget}, {BUDGETS[(kind, budget)]})"
+        self.route, self.track = route, track
+        self.name = f"{kind} ({budget}, {route} route{', PID' if track else ''}, {BUDGETS[(kind, budget)]})"
         self._planners = [make_planner(kind, budget, seed=seed + i) for i in range(num_envs)]
         self._maps = TaskMaps(self._planners[0].cost_cfg)
         self._ctrl: list[PlannerController | None] = [None] * num_envs
@@ -54,7 +56,7 @@ class PlannerTeacher:
         e = env.unwrapped
         c = self._ctrl[i]
         if c is None or c.env is not env:
-            c = self._ctrl[i] = PlannerController(env, self._planners[i], route="sparse", track=False,
+            c = self._ctrl[i] = PlannerController(env, self._planners[i], route=self.route, track=self.track,
                                                   maps=self._maps)
             self._task[i] = None
         if self._task[i] != e.task.id:  # None after reset(i): a new episode, maybe on the same task
@@ -75,6 +77,17 @@ class PlannerTeacher:
         return 0.0  # a planner has no critic: R bootstraps on 0 at truncation
 
 
+PLANNER_TEACHERS = {  # --teacher NAME -> (planner, route, PID tracking)
+    "mppi": ("mppi", "sparse", False),
+    "cem": ("cem", "sparse", False),
+    # the demonstrations' controller: MPPI + PID along the dense waypoints (a teacher policy's DAgger labeller)
+    "mppi-dense": ("mppi", "dense", True),
+}
+
+
 def make_planner_teacher(name: str, num_envs: int = 1, seed: int = 0, budget: str = "rt") -> PlannerTeacher:
-    """The planner teacher ``name`` ("mppi" | "cem") at the real-time budget unless told otherwise."""
-    return PlannerTeacher(name, num_envs=num_envs, seed=seed, budget=budget)
+    """The planner teacher ``name`` (a key of PLANNER_TEACHERS) at the real-time budget unless told otherwise."""
+    if name not in PLANNER_TEACHERS:
+        raise ValueError(f"unknown planner teacher {name!r}; expected one of {sorted(PLANNER_TEACHERS)}")
+    kind, route, track = PLANNER_TEACHERS[name]
+    return PlannerTeacher(kind, num_envs=num_envs, seed=seed, budget=budget, route=route, track=track)

@@ -72,3 +72,17 @@ def test_driving_the_route_earns_its_length_in_progress():
     assert ep["progress"] == pytest.approx(length - final, rel=0.05)
     assert ep["success"] == len(env.task.sparse)  # one c5 per sparse waypoint, the goal included
     assert ep["return"] == pytest.approx(sum(ep[k] for k in TERMS))
+
+
+def test_a_waypoint_missed_wide_is_skipped_when_a_later_one_is_reached():
+    pts = np.array([[6.0, 0.0], [12.0, 0.0], [18.0, 0.0], [24.0, 0.0]])
+    tr = WaypointTracker((0, 0), pts, radius=3.0, goal_radius=2.0)
+    tr.update(np.array([0.0, 0.0]), np.array([6.0, 8.0]))  # 8 m off the first: neither reached nor passed
+    assert tr.index == 0
+    _, reached = tr.update(np.array([6.0, 8.0]), np.array([12.5, 1.0]))  # at the second: the first is given up
+    assert tr.index == 2 and reached == 1
+    tr2 = WaypointTracker((0, 0), pts, radius=3.0, goal_radius=2.0)
+    tr2.update(np.array([0.0, 0.0]), np.array([18.5, 1.0]))  # at the third: the first two are given up
+    assert tr2.index == 3 and not tr2.done
+    tr2.update(np.array([18.5, 1.0]), np.array([18.5, 1.0]))  # the goal (2.5 m on) is only reached, never skipped
+    assert tr2.index == 3

@@ -1,0 +1,170 @@
+"""Record planner demonstrations: MPPI (+ PID) drives train tasks along their dense waypoints, with DART-style noise.
+
+    cfg = RecordConfig(tasks_dir="teacher/tasks/train", drives=3)
+    record(cfg, "runs/demos", workers=2)             # resumable: finished drives are skipped
+
+Drive 0 of a task starts at the task's start and executes the planner's clean action. Drives 1.. start from a
+perturbed pose and execute the clean action plus temporally correlated Gaussian noise (AR(1)); the label stored is
+always the clean action, so the data covers the recovery states a learner will drift into (Laskey et al., DART 2017)
+while teaching what the planner would do there. Everything is deterministic in (seed, task, drive).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from teacher.demos import VIEW_FIELDS, DemoIndex, drive_name, write_drive
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """What a recording drives and how. Recorded in index.json; resuming needs the same values."""
+
+    tasks_dir: str = "teacher/tasks/train"  # tasks with dense waypoints (`tadpo teacher dense`)
+    categories: tuple[str, ...] = ("obstacles", "slopes", "hybrid")
+    drives: int = 3  # drives per task: drive 0 clean, the others perturbed and noisy
+    planner: str = "mppi"
+    budget: str = "nrt"  # planner budget (teacher.controllers.BUDGETS)
+    track: bool = True  # PID follows the plan (the "MPPI + PID" controller); False: the plan's first action
+    noise_std: tuple[float, float] = (0.15, 0.15)  # executed-action noise of drives >= 1 (throttle, steer)
+    noise_corr: float = 0.8  # AR(1) coefficient of that noise per control step
+    start_offset_m: float = 1.0  # drives >= 1 start up to this far from the task start (each axis)
+    start_yaw_rad: float = 0.3  # ... and turned up to this much
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["categories"], d["noise_std"] = list(self.categories), list(self.noise_std)
+        return d
+
+
+def drive_rng(cfg: RecordConfig, task_id: str, drive: int) -> np.random.Generator:
+    """A generator that depends only on (seed, task, drive): resumed and parallel recordings draw alike."""
+    key = [cfg.seed, drive] + [ord(c) for c in task_id]
+    return np.random.default_rng(key)
+
+
+def start_pose(cfg: RecordConfig, task, drive: int, rng: np.random.Generator) -> tuple[float, float, float]:
+    x, y, yaw = (float(v) for v in task.start[:3])
+    if drive == 0:
+        return x, y, yaw
+    dx, dy = rng.uniform(-cfg.start_offset_m, cfg.start_offset_m, 2)
+    return x + dx, y + dy, yaw + rng.uniform(-cfg.start_yaw_rad, cfg.start_yaw_rad)
+
+
+class _Steps:
+    """Per-step arrays of one drive, appended as it goes."""
+
+    def __init__(self):
+        self.cols: dict[str, list] = {}
+
+    def add(self, **fields) -> None:
+        for k, v in fields.items():
+            self.cols.setdefault(k, []).append(v)
+
+    def add_views(self, views: dict[str, dict[str, np.ndarray]]) -> None:
+        for view, obs in views.items():
+            for f in VIEW_FIELDS:
+                self.cols.setdefault(f"{view}.{f}", []).append(obs[f])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.stack(v) for k, v in self.cols.items()}
+
+
+def drive(env, controller, cfg: RecordConfig, task, drive_no: int) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """One demonstration drive on ``env`` (a teacher-view OffRoadEnv holding ``task``): (arrays, entry fields)."""
+    rng = drive_rng(cfg, task.id, drive_no)
+    pose = start_pose(cfg, task, drive_no, rng)
+    env.reset(seed=cfg.seed, options={"task": task.id, "start_pose": pose})
+    controller.reset()
+    noise_std = np.asarray(cfg.noise_std if drive_no else (0.0, 0.0), np.float32)
+    innov = noise_std * np.float32(np.sqrt(1.0 - cfg.noise_corr ** 2))
+    noise = np.zeros(2, np.float32)
+    steps = _Steps()
+    while True:
+        views = {v: env.observe(v) for v in ("teacher", "student")}
+        clean = np.clip(controller.act(), -1.0, 1.0).astype(np.float32)
+        std = controller.last_plan.std if controller.last_plan is not None else np.full(2, 0.05, np.float32)
+        noise = (cfg.noise_corr * noise + innov * rng.standard_normal(2)).astype(np.float32)
+        action = np.clip(clean + noise, -1.0, 1.0).astype(np.float32)
+        controller.u_prev = action  # the planner's smoothness cost sees what was executed
+        _, _, terminated, truncated, info = env.step(action)
+        steps.add_views(views)
+        steps.add(action=action, mean=clean, std=np.asarray(std, np.float32),
+                  reward_teacher=np.float32(info["reward_by_view"]["teacher"]),
+                  reward_student=np.float32(info["reward_by_view"]["student"]),
+                  terminated=bool(terminated), truncated=bool(truncated))
+        if terminated or truncated:
+            ep = info["episode"]
+            outcome = {k: ep[k] for k in ("sr", "cp", "ms", "reason", "length", "collisions", "return_teacher",
+                                          "return_student")}
+            return steps.arrays(), {"task": task.id, "category": task.category, "drive": drive_no,
+                                    "start_pose": list(pose), "noise_std": noise_std.tolist(), "outcome": outcome}
+
+
+_WORKER: dict = {}
+
+
+def _worker_drive(job: tuple[dict, str, str, int]) -> dict[str, Any]:
+    """Pool job: drive (task, drive) and write its file; envs and planners are built once per worker process."""
+    cfg_d, root, task_id, drive_no = job
+    cfg = RecordConfig(**{**cfg_d, "categories": tuple(cfg_d["categories"]), "noise_std": tuple(cfg_d["noise_std"])})
+    if not _WORKER:
+        import torch
+
+        torch.set_num_threads(1)
+    from sim.env import OffRoadEnv
+    from teacher.controllers import PlannerController, make_planner
+
+    cat = task_id.split("-")[0]
+    if cat not in _WORKER:
+        env = OffRoadEnv(category=cat, view="teacher", tasks_dir=cfg.tasks_dir)
+        planner = make_planner(cfg.planner, cfg.budget, seed=cfg.seed)
+        _WORKER[cat] = (env, PlannerController(env, planner, route="dense", track=cfg.track))
+    env, ctrl = _WORKER[cat]
+    ctrl.planner.gen.manual_seed(int(drive_rng(cfg, task_id, drive_no).integers(2 ** 31)))
+    task = next(t for t in env.tasks if t.id == task_id)
+    t0 = time.perf_counter()
+    arrays, entry = drive(env, ctrl, cfg, task, drive_no)
+    entry["wall_s"] = round(time.perf_counter() - t0, 2)
+    entry.update(write_drive(Path(root) / drive_name(task_id, drive_no), arrays))
+    return entry
+
+
+def jobs(cfg: RecordConfig, index: DemoIndex) -> list[tuple[str, int]]:
+    """(task, drive) pairs still to record, in task order."""
+    from sim.tasks import load_tasks
+
+    done = index.done()
+    tasks = load_tasks(cfg.tasks_dir, cfg.categories)
+    return [(t.id, k) for t in tasks for k in range(cfg.drives) if (t.id, k) not in done]
+
+
+def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None) -> DemoIndex:
+    """Record every missing drive into ``root`` with ``workers`` processes; index.json is rewritten after each."""
+    import multiprocessing as mp
+
+    index = DemoIndex.create(root, cfg.to_dict())
+    todo = jobs(cfg, index)
+    args = [(cfg.to_dict(), str(root), t, k) for t, k in todo]
+    if workers <= 1:
+        results = map(_worker_drive, args)
+        pool = None
+    else:
+        pool = mp.get_context("spawn").Pool(workers)
+        results = pool.imap_unordered(_worker_drive, args)
+    try:
+        for entry in results:
+            index.add(entry)
+            if progress:
+                progress(entry, len(todo))
+    finally:
+        if pool is not None:
+            pool.terminate()
+    return index
