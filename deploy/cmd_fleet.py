@@ -109,6 +109,10 @@ def cmd_actor(args: argparse.Namespace) -> int:
         dagger_beta0=args.dagger_beta0, dagger_decay=args.dagger_decay,
         weights_timeout_s=args.weights_timeout, session=session_config_from_args(args, listens=False),
     )
+    if cfg.role == "teacher" and cfg.teacher.startswith("demos:"):  # recorded drives: no env, no policy
+        from teacher.pool import run_demo_pool
+
+        return run_demo_pool(cfg, cfg.teacher[len("demos:"):], rate=args.replay_rate)
     teacher = None
     if cfg.teacher in PLANNER_TEACHERS:  # a teacher actor's mu, or a student's DAgger labeller
         from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
@@ -210,9 +214,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_common(p)
     p.add_argument("--role", choices=("student", "teacher"), default="student", help="default student")
     p.add_argument("--id", help="actor id, unique in the run (default ROLE-0)")
-    p.add_argument("--teacher", metavar="CKPT|mppi|cem|mppi-dense",
-                   help="teacher role: a teacher policy checkpoint, or a planner (mu = Gaussian around its action); "
-                        "student role: a DAgger labeller (every state labelled, beta-mixed driving)")
+    p.add_argument("--teacher", metavar="CKPT|mppi|cem|mppi-dense|demos:DIR",
+                   help="teacher role: a teacher policy checkpoint, a planner (mu = Gaussian around its action), or "
+                        "demos:DIR, recorded drives (`tadpo teacher record`) streamed as teacher chunks; student "
+                        "role: a DAgger labeller (every state labelled, beta-mixed driving)")
+    p.add_argument("--replay-rate", type=float, default=1500.0,
+                   help="teacher --teacher demos:DIR: at most this many recorded steps/s (default 1500, about one "
+                        "simulator core)")
     p.add_argument("--max-steps", type=int, default=0, help="stop after this many env steps (0: never)")
     p.add_argument("--weights-timeout", type=float, default=300.0, help="seconds to wait for first weights")
     add_actor_args(p)

@@ -360,6 +360,10 @@ class OffRoadEnv(gym.Env):
             return "time_limit"
         return None
 
+    def episode_summary(self, reason: str) -> dict:
+        """info["episode"] of the episode so far, as if it ended now for ``reason`` (drives cut short by a caller)."""
+        return self._episode_summary(float(np.linalg.norm(self._xy - self._goal)), reason)
+
     def _episode_summary(self, goal_d: float, reason: str) -> dict:
         out = {
             "sr": float(goal_d < self.cfg.episode.goal_radius_m),

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from teacher.demos import VIEW_FIELDS, DemoIndex, drive_name, write_drive
+from teacher.demos import VIEW_FIELDS, DemoFormatError, DemoIndex, drive_name, write_drive
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,7 @@ class RecordConfig:
     noise_corr: float = 0.8  # AR(1) coefficient of that noise per control step
     start_offset_m: float = 1.0  # drives >= 1 start up to this far from the task start (each axis)
     start_yaw_rad: float = 0.3  # ... and turned up to this much
+    max_steps: int = 0  # end a drive after this many steps, marked truncated (0: the episode's own end; tests)
     seed: int = 0
 
     def to_dict(self) -> dict[str, Any]:
@@ -63,6 +64,9 @@ class _Steps:
 
     def __init__(self):
         self.cols: dict[str, list] = {}
+
+    def __len__(self) -> int:
+        return len(self.cols.get("action", ()))
 
     def add(self, **fields) -> None:
         for k, v in fields.items():
@@ -95,6 +99,8 @@ def drive(env, controller, cfg: RecordConfig, task, drive_no: int) -> tuple[dict
         action = np.clip(clean + noise, -1.0, 1.0).astype(np.float32)
         controller.u_prev = action  # the planner's smoothness cost sees what was executed
         _, _, terminated, truncated, info = env.step(action)
+        if cfg.max_steps and len(steps) + 1 >= cfg.max_steps and not (terminated or truncated):
+            truncated, info["episode"] = True, env.unwrapped.episode_summary("cap")
         steps.add_views(views)
         steps.add(action=action, mean=clean, std=np.asarray(std, np.float32),
                   reward_teacher=np.float32(info["reward_by_view"]["teacher"]),
@@ -104,8 +110,29 @@ def drive(env, controller, cfg: RecordConfig, task, drive_no: int) -> tuple[dict
             ep = info["episode"]
             outcome = {k: ep[k] for k in ("sr", "cp", "ms", "reason", "length", "collisions", "return_teacher",
                                           "return_student")}
-            return steps.arrays(), {"task": task.id, "category": task.category, "drive": drive_no,
+            return steps.arrays(), {"task": task.id, "category": task.category, "drive": drive_no, "seed": cfg.seed,
                                     "start_pose": list(pose), "noise_std": noise_std.tolist(), "outcome": outcome}
+
+
+def replay(env, entry: dict[str, Any], arrays: dict[str, np.ndarray]) -> dict[str, float]:
+    """Drive ``env`` (teacher view) from the drive's start pose with its recorded actions; the largest absolute
+    difference per recorded field between what the env shows now and what was stored (all 0: the world is
+    deterministic and the file is what the recorder saw)."""
+    env.reset(seed=entry.get("seed", 0), options={"task": entry["task"], "start_pose": entry["start_pose"]})
+    worst: dict[str, float] = {}
+    for t, action in enumerate(arrays["action"]):
+        for view in ("teacher", "student"):
+            obs = env.observe(view)
+            for f in VIEW_FIELDS:
+                k = f"{view}.{f}"
+                d = float(np.abs(obs[f].astype(np.float64) - arrays[k][t]).max())
+                worst[k] = max(worst.get(k, 0.0), d)
+        _, _, terminated, truncated, info = env.step(action)
+        d = abs(float(np.float32(info["reward_by_view"]["student"])) - float(arrays["reward_student"][t]))
+        worst["reward_student"] = max(worst.get("reward_student", 0.0), d)
+        if terminated or truncated:
+            break
+    return worst
 
 
 _WORKER: dict = {}
@@ -151,6 +178,7 @@ def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None)
     import multiprocessing as mp
 
     index = DemoIndex.create(root, cfg.to_dict())
+    lock = _lock(Path(root))
     todo = jobs(cfg, index)
     args = [(cfg.to_dict(), str(root), t, k) for t, k in todo]
     if workers <= 1:
@@ -167,4 +195,19 @@ def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None)
     finally:
         if pool is not None:
             pool.terminate()
+        lock.close()
     return index
+
+
+def _lock(root: Path):
+    """An exclusive lock on ROOT/.lock for the recording's life: two recorders on one directory would both rewrite
+    index.json, each without the other's drives."""
+    import fcntl
+
+    f = open(root / ".lock", "w")  # noqa: SIM115 (held until record() returns)
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.close()
+        raise DemoFormatError(f"{root}: another recording is writing here (lock {root / '.lock'})") from None
+    return f

@@ -1,0 +1,148 @@
+"""Recorded demonstrations: a real (short) MPPI drive round-trips through the on-disk format; every kind of damage
+is named; a resumed recording skips finished drives; the bytes are reproducible."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from teacher.demos import DRIVE_KEYS, DemoFormatError, DemoIndex
+from teacher.record import RecordConfig, record
+
+ROOT = Path(__file__).resolve().parents[2]
+TASKS = str(ROOT / "teacher" / "tasks" / "train")
+
+
+def _cfg(**kw) -> RecordConfig:
+    base = dict(tasks_dir=TASKS, categories=("obstacles",), drives=2, max_steps=12)
+    return RecordConfig(**{**base, **kw})
+
+
+def _record_first_task(root: Path, progress=None) -> None:
+    """Record the drives of the first obstacles task only (the others would cost a minute)."""
+    import teacher.record as rec
+
+    jobs = rec.jobs
+    rec.jobs = lambda cfg, index: [j for j in jobs(cfg, index) if j[0] == "obstacles-train-000"]
+    try:
+        record(_cfg(), root, workers=1, progress=progress)
+    finally:
+        rec.jobs = jobs
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> Path:
+    """Two 12-step drives (one clean, one noisy) of the first obstacles task."""
+    root = tmp_path_factory.mktemp("demos")
+    _record_first_task(root)
+    return root
+
+
+def test_a_drive_round_trips_with_both_views_labels_and_outcome(recorded):
+    idx = DemoIndex.load(recorded)
+    assert [(d["task"], d["drive"]) for d in idx.drives] == [("obstacles-train-000", 0), ("obstacles-train-000", 1)]
+    clean, noisy = (idx.read(d) for d in idx.drives)
+    assert set(clean) == set(DRIVE_KEYS)
+    assert clean["teacher.map"].shape == (12, 9, 48, 48) and clean["teacher.map"].dtype == np.uint8
+    assert clean["student.waypoints"].shape == (12, 6) and clean["teacher.waypoints"].shape == (12, 10)
+    assert np.array_equal(clean["action"], clean["mean"])  # drive 0 executes the clean action
+    assert not np.array_equal(noisy["action"], noisy["mean"])  # drive 1 adds noise; the label stays clean
+    assert (clean["std"] > 0).all() and clean["truncated"][-1] and not clean["truncated"][:-1].any()
+    assert idx.drives[1]["start_pose"] != idx.drives[0]["start_pose"]
+    assert idx.drives[0]["outcome"]["reason"] == "cap" and idx.totals()["steps"] == 24
+    raw = np.load(recorded / idx.drives[0]["file"])  # numpy alone reads it
+    assert np.array_equal(raw["mean"], clean["mean"])
+
+
+def test_stack_gives_one_array_per_field_with_drive_groups(recorded):
+    s = DemoIndex.load(recorded).stack("student")
+    assert s["obs"]["map"].shape == (24, 9, 48, 48) and s["mean"].shape == (24, 2)
+    assert s["group"].tolist() == [0] * 12 + [1] * 12
+
+
+def test_recording_again_skips_finished_drives_and_gives_the_same_bytes(recorded, tmp_path):
+    before = DemoIndex.load(recorded)
+    recorded_now = []
+    _record_first_task(recorded, progress=lambda entry, n: recorded_now.append(entry))
+    assert recorded_now == []  # both drives were finished: nothing is driven again
+    (recorded / before.drives[1]["file"]).unlink()  # a lost file is recorded again on resume
+    _record_first_task(recorded, progress=lambda entry, n: recorded_now.append(entry))
+    assert [(e["task"], e["drive"]) for e in recorded_now] == [("obstacles-train-000", 1)]
+    # ... with the same bytes: the data set regenerates bit for bit from its config
+    assert DemoIndex.load(recorded).drives[1]["sha256"] == before.drives[1]["sha256"]
+
+
+def test_a_different_config_is_refused_on_resume(recorded):
+    with pytest.raises(DemoFormatError, match="another config"):
+        DemoIndex.create(recorded, _cfg(noise_std=(0.3, 0.3)).to_dict())
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    dst.mkdir()
+    for p in src.iterdir():
+        (dst / p.name).write_bytes(p.read_bytes())
+    return dst
+
+
+@pytest.mark.parametrize("damage, message", [
+    ("missing", "missing"),
+    ("truncated", "truncated or replaced"),
+    ("edited", "checksum"),
+    ("version", "format version"),
+    ("no_index", "no index.json"),
+    ("bad_json", "unreadable index"),
+])
+def test_damage_is_named(recorded, tmp_path, damage, message):
+    root = _copy(recorded, tmp_path / "copy")
+    idx = json.loads((root / "index.json").read_text())
+    f = root / idx["drives"][0]["file"]
+    if damage == "missing":
+        f.unlink()
+    elif damage == "truncated":
+        f.write_bytes(f.read_bytes()[:1000])
+    elif damage == "edited":
+        b = bytearray(f.read_bytes())
+        b[len(b) // 2] ^= 0xFF
+        f.write_bytes(bytes(b))
+    elif damage == "version":
+        idx["version"] = 99
+        (root / "index.json").write_text(json.dumps(idx))
+    elif damage == "no_index":
+        (root / "index.json").unlink()
+    elif damage == "bad_json":
+        (root / "index.json").write_text("{not json")
+    with pytest.raises(DemoFormatError, match=message):
+        DemoIndex.load(root)
+
+
+def test_a_drive_with_a_missing_array_is_refused(recorded, tmp_path):
+    root = _copy(recorded, tmp_path / "copy")
+    idx = DemoIndex.load(root)
+    entry = idx.drives[0]
+    p = root / entry["file"]
+    with zipfile.ZipFile(p) as z:
+        names = [n for n in z.namelist() if n != "mean.npy"]
+        content = {n: z.read(n) for n in names}
+    with zipfile.ZipFile(p, "w") as z:
+        for n, b in content.items():
+            z.writestr(n, b)
+    from teacher.demos import sha256
+
+    entry.update(bytes=p.stat().st_size, sha256=sha256(p))  # consistent index, incomplete drive
+    with pytest.raises(DemoFormatError, match="unreadable drive"):
+        idx.read(entry)
+
+
+def test_a_second_recorder_on_the_same_directory_is_refused(recorded):
+    from teacher.record import _lock
+
+    held = _lock(recorded)
+    try:
+        with pytest.raises(DemoFormatError, match="another recording"):
+            _record_first_task(recorded)
+    finally:
+        held.close()
