@@ -103,9 +103,9 @@ def run_demo_pool(cfg: ActorConfig, root: str, rate: float = DEFAULT_RATE) -> in
 
 
 def _replay(cfg: ActorConfig, member: FleetMember, pub, ep_pub, stream: DemoStream, rate: float) -> int:
-    encoder, seq, steps, episodes, paused = Encoder(), 0, 0, 0, False
+    encoder, seq, steps, paused = Encoder(), 0, 0, False
     t0, next_stats = time.monotonic(), 0.0
-    for entry, chunks in stream:
+    for episodes, (entry, chunks) in enumerate(stream):  # episodes: drives sent so far
         for chunk in chunks:
             while not member.stopping:
                 for msg in member.drain_controls():
@@ -126,7 +126,6 @@ def _replay(cfg: ActorConfig, member: FleetMember, pub, ep_pub, stream: DemoStre
                                          "chunks": seq, "episodes": episodes, "rejects": member.rejects.total,
                                          "rss_mb": rss_mb(), "num_envs": 1.0, "paused": float(paused)})
         ep_pub.put(_episode(cfg, entry))
-        episodes += 1
         if cfg.max_steps and steps >= cfg.max_steps:
             break
     return 0
