@@ -47,6 +47,9 @@ class PPOConfig:
     target_kl: float = 0.0  # stop the epochs early once an epoch's mean approx_kl exceeds this; 0 = off
     adam_eps: float = 1e-5  # Adam epsilon
     max_batch_steps: int = 0  # train on at most this many samples per update (the newest chunks); 0 = all given
+    critic_warmup_updates: int = 0  # the first this-many updates train the critic alone (value loss on the critic
+    #                                 group; encoder and actor frozen): fine-tuning an imitated policy, a cold critic's
+    #                                 advantages would otherwise undo the imitation in the first updates
 
     def __post_init__(self) -> None:
         if self.lr <= 0 or self.n_epochs < 1 or self.batch_size < 1:
@@ -54,8 +57,8 @@ class PPOConfig:
                              f"{self.batch_size})")
         if not (0.0 <= self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0):
             raise ValueError("gamma and gae_lambda must lie in [0, 1]")
-        if self.max_batch_steps < 0:
-            raise ValueError("max_batch_steps must be >= 0")
+        if self.max_batch_steps < 0 or self.critic_warmup_updates < 0:
+            raise ValueError("max_batch_steps and critic_warmup_updates must be >= 0")
         if self.clip_range <= 0 or self.clip_range_vf < 0 or self.max_grad_norm <= 0:
             raise ValueError("need clip_range > 0, clip_range_vf >= 0, max_grad_norm > 0")
 
@@ -256,8 +259,25 @@ class PPO(GradientAlgorithm):
         for idx in minibatches(len(data), self.cfg.batch_size, self.rng):
             self._ppo_step(data, idx, teacher, acc)
 
+    def _critic_step(self, data: StudentBatch, idx: np.ndarray, acc: MetricAccumulator) -> None:
+        """Critic warm-up: the value loss on the critic group only (a shared encoder is read without gradient)."""
+        i = torch.from_numpy(idx)
+        obs = {k: v[i] for k, v in data.obs.items()}
+        if self.model.critic_encoder is None:
+            with torch.no_grad():
+                feat = self.model.encoder(obs)
+            value = self.model.critic(feat).squeeze(-1)
+        else:
+            value = self.model.value(obs)
+        v_loss = 0.5 * ((value - data.returns[i]) ** 2).mean()
+        acc.add({"losses/value_loss": v_loss.detach()})
+        acc.count("charts/critic_warmup_minibatches")
+        self._step(self.cfg.vf_coef * v_loss, self.model.groups()["critic"], acc)
+
     def _ppo_step(self, data: StudentBatch, idx: np.ndarray, teacher: TeacherBuffer,
                   acc: MetricAccumulator) -> None:
+        if self.updates < self.cfg.critic_warmup_updates:
+            return self._critic_step(data, idx, acc)
         i = torch.from_numpy(idx)
         obs = {k: v[i] for k, v in data.obs.items()}
         mean, std, value = self.model(obs)

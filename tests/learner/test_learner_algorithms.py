@@ -257,3 +257,19 @@ def test_max_batch_steps_keeps_the_newest_chunks():
     assert [c["seq"] for c in newest_chunks(chunks, 10)] == [3]  # never empty
     out = make_algorithm("ppo", model, {**FAST, "max_batch_steps": 96}).update(chunks, TeacherBuffer(1))
     assert out["charts/batch_samples"] == 96.0
+
+
+@pytest.mark.parametrize("critic_encoder", [False, True])
+def test_critic_warmup_moves_only_the_critic_for_its_updates(critic_encoder):
+    model = small_model(critic_encoder=critic_encoder)
+    algo = make_algorithm("ppo", model, {**FAST, "critic_warmup_updates": 2}, seed=0)
+    chunks = [student_chunk(model, seed=s) for s in range(2)]
+    frozen = {g: _params(getattr(model, g)) for g in ("encoder", "actor")}
+    critic = _params(model.critic)
+    for _ in range(2):
+        out = algo.update(chunks, TeacherBuffer(1))
+        assert out["charts/critic_warmup_minibatches"] > 0 and "losses/policy_loss" not in out
+    assert not any(_changed(frozen[g], getattr(model, g)) for g in frozen)
+    assert _changed(critic, model.critic)
+    out = algo.update(chunks, TeacherBuffer(1))  # warm-up over: PPO moves everything again
+    assert "losses/policy_loss" in out and _changed(frozen["actor"], model.actor)
