@@ -1,8 +1,9 @@
 """Teachers an actor can run: the distribution mu(.|s_mu) for each of its envs.
 
 A teacher gives, for E envs, the Gaussian mean and std of its action on the teacher's view; the teacher actor samples
-from it, so ``logp_mu`` is exact. ``CheckpointTeacher`` is a trained policy; planners (teacher/, e.g. MPPI with its
-sampling spread as std) implement the same interface and are chosen by the deploy layer (``--teacher mppi``).
+from it, so ``logp_mu`` is exact. ``PolicyTeacher`` is a trained policy (``CheckpointTeacher``: one read from a file);
+planners (teacher/, e.g. MPPI with its sampling spread as std) implement the same interface and are chosen by the
+deploy layer (``--teacher mppi``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import torch
 
 from actors.envs import VecEnv
 from policy.checkpoint import load_policy
-from policy.networks import obs_to_torch
+from policy.networks import ActorCritic, obs_to_torch
 from policy.spec import PolicySpec
 
 
@@ -35,12 +36,11 @@ class Teacher(Protocol):
         """Bootstrap value of one observation (no batch axis) at a truncated episode end; 0 if it has none."""
 
 
-class CheckpointTeacher:
-    """A trained policy checkpoint acting on the teacher view."""
+class PolicyTeacher:
+    """A trained policy (an ``ActorCritic``) acting on the teacher view: mu is its Gaussian, its critic bootstraps."""
 
-    def __init__(self, path: str):
-        self.model, ckpt = load_policy(path)
-        self.name, self.version = f"checkpoint {path}", int(ckpt["version"])
+    def __init__(self, model: ActorCritic, name: str = "policy", version: int = 0):
+        self.model, self.name, self.version = model.eval(), name, int(version)
 
     def check(self, envs: VecEnv) -> None:
         self.check_space(envs.observation_space, envs.action_space, envs.env_id)
@@ -62,3 +62,11 @@ class CheckpointTeacher:
     @torch.no_grad()
     def value(self, obs: dict[str, np.ndarray]) -> float:
         return float(self.model.value(obs_to_torch({k: v[None] for k, v in obs.items()}))[0])
+
+
+class CheckpointTeacher(PolicyTeacher):
+    """A trained policy checkpoint (policy.checkpoint format) acting on the teacher view."""
+
+    def __init__(self, path: str):
+        model, ckpt = load_policy(path)
+        super().__init__(model, f"checkpoint {path}", int(ckpt["version"]))

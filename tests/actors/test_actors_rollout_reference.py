@@ -5,13 +5,14 @@ student, a teacher with exact returns, a teacher with n-step returns on the stud
 that also terminates at random and is cut at 40 steps, so truncation, termination, the student reward of a teacher
 env and the long-episode flush all occur. The networks' weights are stored with it, so a change of initialisation
 elsewhere does not move the reference. ``run_actor`` runs over real loopback sessions; the same runs through the
-transport-free rollout core must give the same bytes.
+transport-free rollout core (actors/rollout.py) must give the same bytes.
 
 Regenerate (only for a deliberate change of behaviour): ``TADPO_RECORD_ROLLOUTS=1 pytest tests/actors/<this file>``.
 """
 
 from __future__ import annotations
 
+import copy
 import os
 import threading
 import time
@@ -23,7 +24,8 @@ import pytest
 import torch
 
 from actors.config import ActorConfig
-from actors.worker import run_actor
+from actors.envs import VecEnv
+from actors.worker import make_rollout, run_actor
 from benchmarks.tadpo_sanity import TwoViewPendulum
 from policy.checkpoint import policy_payload
 from policy.networks import ActorCritic, NetConfig
@@ -162,7 +164,7 @@ def _as_arrays(name: str, chunks: list, episodes: list) -> dict[str, np.ndarray]
     out: dict[str, np.ndarray] = {f"{name}/n_chunks": np.array(len(chunks)),
                                   f"{name}/n_episodes": np.array(len(episodes))}
     for i, msg in enumerate(sorted(chunks, key=lambda m: m["seq"])):
-        _flatten(f"{name}/chunk{i}/", msg.body, out)
+        _flatten(f"{name}/chunk{i}/", getattr(msg, "body", msg), out)
     for i, ep in enumerate(episodes):
         for k in EPISODE_FIELDS:
             out[f"{name}/episode{i}/{k}"] = np.asarray(ep[k])
@@ -206,3 +208,28 @@ def test_actor_reproduces_the_recorded_chunks(name, reference, tmp_path):
         return
     assert len(chunks) >= 3, "too short to say anything"
     _assert_same(got, reference, name)
+
+
+def _run_core(cfg: ActorConfig, student: ActorCritic) -> tuple[list, list]:
+    """The same run with no session: the rollout alone, chunks numbered as the shell numbers them."""
+    envs = VecEnv(cfg.env_id, cfg.num_envs, cfg.seed, cfg.env_kwargs)
+    rollout = make_rollout(cfg, envs)
+    if rollout.needs_weights:
+        rollout.set_policy(student, WEIGHTS_VERSION)
+    chunks, episodes = [], []
+    while envs.total_steps < cfg.max_steps:
+        out = rollout.step()
+        episodes += [{"version": rollout.version, "ret": ep.ret, "length": ep.length, "terminated": ep.terminated}
+                     for ep in out.episodes]
+        for c in out.chunks:  # fields are buffers the next step reuses: copied, as encoding would
+            chunks.append(copy.deepcopy({"seq": len(chunks), "version": c.version, **c.fields}))
+    envs.close()
+    return chunks, episodes
+
+
+@pytest.mark.skipif(RECORD, reason="recording")
+@pytest.mark.parametrize("name", list(CASES))
+def test_rollout_core_reproduces_the_recorded_chunks_without_transport(name, reference, tmp_path):
+    cfg, student, _ = case_setup(name, reference, tmp_path)
+    chunks, episodes = _run_core(cfg, student)
+    _assert_same(_as_arrays(name, chunks, episodes), reference, name)
