@@ -4,8 +4,8 @@ The service loop (learner/service.py) is::
 
     algo = make_algorithm(name, model, options, seed)
     while running:
-        batch = assemble(student chunks)          # list of decoded `rollout` messages, lag-filtered
-        metrics = algo.update(batch, teacher_buffer)
+        batch = assemble(pending student chunks)  # learner/batch.py: lag-filtered, newest batch_steps, already cut
+        metrics = algo.update(batch.chunks, teacher_buffer)
         version += 1; publish(to_arrays(algo.model))
 
 ``update`` must only read the messages (their arrays are read-only views) and return float metrics under the
@@ -79,6 +79,11 @@ class Algorithm(ABC):
 
     @abstractmethod
     def load_optimizer_state(self, state: dict[str, Any]) -> None: ...
+
+    def max_batch_steps(self) -> int:
+        """At most this many student samples per update (the assembler keeps the newest chunks); 0: no cap. An
+        algorithm option (``--set max_batch_steps=N``) where the algorithm's Config has it."""
+        return int(getattr(self.cfg, "max_batch_steps", 0))
 
     def hparams(self) -> dict[str, float]:
         return {k: float(getattr(self.cfg, k)) for k in self.live_hparams}

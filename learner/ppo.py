@@ -46,7 +46,8 @@ class PPOConfig:
     normalize_advantage: bool = True  # per-minibatch advantage normalisation
     target_kl: float = 0.0  # stop the epochs early once an epoch's mean approx_kl exceeds this; 0 = off
     adam_eps: float = 1e-5  # Adam epsilon
-    max_batch_steps: int = 0  # train on at most this many samples per update (the newest chunks); 0 = all given
+    max_batch_steps: int = 0  # train on at most this many samples per update (the newest chunks, cut by the learner's
+    #                           batch assembler, learner/batch.py); 0 = all of the batch
     critic_warmup_updates: int = 0  # the first this-many updates train the critic alone (value loss on the critic
     #                                 group; encoder and actor frozen): fine-tuning an imitated policy, a cold critic's
     #                                 advantages would otherwise undo the imitation in the first updates
@@ -103,23 +104,6 @@ class StudentBatch:
                    logp=torch.from_numpy(np.concatenate([flat(m["logp"]) for m in batch])),
                    values=torch.from_numpy(np.concatenate([flat(m["values"]) for m in batch])),
                    advantages=torch.cat(adv), returns=torch.cat(ret), extras=ex)
-
-
-def newest_chunks(batch: list[Message], max_steps: int) -> list[Message]:
-    """The newest chunks (highest version, then latest in the list) holding at most ``max_steps`` samples (at least
-    one chunk); all of them when ``max_steps`` is 0. A fleet whose actors outrun the learner hands over more than
-    one batch; on-policy updates want the freshest samples and a fixed batch size."""
-    if max_steps <= 0:
-        return batch
-    order = sorted(range(len(batch)), key=lambda i: (batch[i]["version"], i), reverse=True)
-    keep, total = [], 0
-    for i in order:
-        n = batch[i]["actions"].shape[0] * batch[i]["actions"].shape[1]
-        if keep and total + n > max_steps:
-            break
-        keep.append(i)
-        total += n
-    return [batch[i] for i in sorted(keep)]
 
 
 def minibatches(n: int, batch_size: int, rng: np.random.Generator) -> Iterator[np.ndarray]:
@@ -249,8 +233,7 @@ class PPO(GradientAlgorithm):
         return self._finish(acc, len(data))
 
     def prepare(self, batch: list[Message]) -> StudentBatch:
-        return StudentBatch.from_messages(newest_chunks(batch, self.cfg.max_batch_steps), self.cfg.gamma,
-                                          self.cfg.gae_lambda)
+        return StudentBatch.from_messages(batch, self.cfg.gamma, self.cfg.gae_lambda)
 
     def _begin_update(self) -> None:
         """Hook: called once per update before the first minibatch."""

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from learner.algorithm import UpdateInterrupted, make_algorithm
+from learner.batch import FUTURE, STALE, admit, assemble, chunk_steps
 from learner.buffers import TeacherBuffer
 from learner.checkpoint import load_resume, save_checkpoint
 from learner.config import LearnerConfig
@@ -144,18 +145,18 @@ class LearnerService:
                     continue
 
     def _route(self, msg: Message) -> None:
+        steps = chunk_steps(msg)
         if msg.kind == "teacher":
             self.teacher.add(msg)
             self.counters["teacher_chunks"] += 1
-            self.counters["teacher_steps"] += msg["actions"].shape[0] * msg["actions"].shape[1]
+            self.counters["teacher_steps"] += steps
             return
-        steps = msg["actions"].shape[0] * msg["actions"].shape[1]
         self.counters["student_chunks"] += 1
         self.counters["student_steps"] += steps
-        lag = self.version - msg["version"]
-        if lag < 0:
+        verdict = admit(msg["version"], self.version, self.cfg.max_policy_lag)
+        if verdict == FUTURE:
             self.counters["dropped_future"] += 1  # an actor holding weights this learner never published
-        elif lag > self.cfg.max_policy_lag:
+        elif verdict == STALE:
             self.counters["dropped_stale"] += 1
             self.counters["dropped_stale_steps"] += steps
         else:
@@ -164,23 +165,14 @@ class LearnerService:
 
     # --- update -----------------------------------------------------------------------------------------------
     def _update(self) -> None:
-        fresh = [m for m in self.pending if self.version - m["version"] <= self.cfg.max_policy_lag]
-        self.counters["dropped_stale"] += len(self.pending) - len(fresh)
+        # the version only moves here and pending is emptied here: every pending chunk passed the lag filter against
+        # this version when it arrived, so the only cut left is the newest batch
+        batch = assemble(self.pending, self.version, self.cfg.batch_steps, self.algo.max_batch_steps())
         self.pending, self.pending_steps = [], 0
-        # actors that outrun the learner leave more than a batch pending: train on the newest batch_steps, drop the
-        # rest (on-policy data wants the newest), so an update's cost stays fixed
-        batch, steps = [], 0
-        for m in reversed(fresh):
-            if steps >= self.cfg.batch_steps:
-                self.counters["dropped_excess_steps"] += m["actions"].shape[0] * m["actions"].shape[1]
-                continue
-            batch.append(m)
-            steps += m["actions"].shape[0] * m["actions"].shape[1]
-        batch.reverse()
-        if not batch:
+        self.counters["dropped_excess_steps"] += batch.dropped_steps
+        if not batch.chunks:
             return
-        diffs = np.array([self.version - m["version"] for m in batch], np.float64)
-        self.last_version_diff = (float(diffs.min()), float(diffs.mean()), float(diffs.max()))
+        self.last_version_diff = batch.version_diff
         # every way out of an update but success restores weights AND optimizer/RNG state, so Adam's moments never
         # keep what a discarded update did and a checkpoint taken next is the state of a published version
         before = {k: v.clone() for k, v in self.model.state_dict().items()}
@@ -192,7 +184,7 @@ class LearnerService:
 
         t0 = time.perf_counter()
         try:
-            metrics = self.algo.update(batch, self.teacher)
+            metrics = self.algo.update(batch.chunks, self.teacher)
         except UpdateInterrupted:
             log.info("stop requested during an update: update discarded after %.1f s, staying at version %d",
                      time.perf_counter() - t0, self.version)
@@ -210,10 +202,9 @@ class LearnerService:
             self.counters["nonfinite_updates"] += 1
             return
         dt = time.perf_counter() - t0
-        steps = sum(m["actions"].shape[0] * m["actions"].shape[1] for m in batch)
-        self.counters["trained_steps"] += steps
+        self.counters["trained_steps"] += batch.steps
         self.version += 1
-        self.last_metrics = {**metrics, "charts/update_s": dt, "charts/update_samples_s": steps / max(dt, 1e-9)}
+        self.last_metrics = {**metrics, "charts/update_s": dt, "charts/update_samples_s": batch.steps / max(dt, 1e-9)}
 
     def weights_payload(self) -> bytes:
         return encode("weights", version=self.version, params=to_arrays(self.model), spec=self.spec.to_dict(),

@@ -246,19 +246,6 @@ def test_label_buffer_fifo():
     np.testing.assert_array_equal(s["obs"]["x"], s["teacher_mean"])
 
 
-def test_max_batch_steps_keeps_the_newest_chunks():
-    model = small_model()
-    chunks = [student_chunk(model, seed=s, version=v) for s, v in ((0, 1), (1, 3), (2, 2), (3, 3))]  # 32 each
-    from learner.ppo import newest_chunks
-
-    assert newest_chunks(chunks, 0) is chunks
-    kept = newest_chunks(chunks, 64)  # the two version-3 chunks, in their original order
-    assert [c["seq"] for c in kept] == [1, 3]
-    assert [c["seq"] for c in newest_chunks(chunks, 10)] == [3]  # never empty
-    out = make_algorithm("ppo", model, {**FAST, "max_batch_steps": 96}).update(chunks, TeacherBuffer(1))
-    assert out["charts/batch_samples"] == 96.0
-
-
 @pytest.mark.parametrize("critic_encoder", [False, True])
 def test_critic_warmup_moves_only_the_critic_for_its_updates(critic_encoder):
     model = small_model(critic_encoder=critic_encoder)
