@@ -50,9 +50,8 @@ def trained_view(ckpt: dict[str, Any]) -> str:
     try:
         import gymnasium as gym
 
-        from actors.envs import import_env_packages
+        import sim  # noqa: F401  registers the off-road ids; sim imports nothing of ours, so this points down
 
-        import_env_packages()
         return str(gym.spec(env_id).kwargs.get("view", "student"))
     except Exception:  # an env this install does not know: the default view
         return "student"
