@@ -18,6 +18,7 @@ cut of over-long episodes. Chunk fields are views of buffers the next ``step`` r
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -32,6 +33,7 @@ from actors.views import observe, observe_one, student_reward, view_space
 from policy.mixing import dagger_beta
 from policy.networks import ActorCritic, gaussian_log_prob, obs_to_torch
 from policy.spec import PolicySpec
+from protocol.codec import Message
 
 
 @dataclass
@@ -39,6 +41,12 @@ class Chunk:
     kind: str  # message kind: rollout | teacher
     version: int  # the policy version stamped on it
     fields: dict[str, Any]
+
+
+def as_message(chunk: Chunk, actor: str = "local", seq: int = 0) -> Message:
+    """The message an actor would send, with its own copy of the arrays: for learners in the same process."""
+    body = {"actor": actor, "seq": seq, "version": chunk.version, **copy.deepcopy(chunk.fields)}
+    return Message(chunk.kind, body)
 
 
 @dataclass

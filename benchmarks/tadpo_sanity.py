@@ -12,8 +12,9 @@ the student, zero bootstrap at the 200-step time limit: with gamma = 0.9 that cu
 teacher buffer of ``--teacher-buffer`` transitions, exactly as the fleet's teacher actors feed the learner. Student
 env steps are on the x-axis; teacher steps come on top, as in the thesis.
 
-Everything runs in this process with the actors' code (``actors.envs.VecEnv``, ``actors.chunks.StudentChunk``) and the
-learner's algorithms. The same env runs in the fleet (the teacher actors get the -teacher id)::
+Everything runs in this process with the actors' rollout core (``actors.rollout.StudentRollout`` and
+``TeacherRollout``, as the fleet's actors run them) and the learner's algorithms. The same env runs in the fleet
+(the teacher actors get the -teacher id)::
 
     tadpo run --env benchmarks.tadpo_sanity:tadpo-bench/PendulumTwoView-student-v0 --algo tadpo \\
         --teachers 1 --teacher CKPT
@@ -22,7 +23,6 @@ learner's algorithms. The same env runs in the fleet (the teacher actors get the
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import sys
 import time
@@ -85,64 +85,56 @@ for _view in ("student", "teacher"):
         gym.register(_id, entry_point=TwoViewPendulum, kwargs={"view": _view}, max_episode_steps=200)
 
 
-def discounted(rewards: list[float], gamma: float) -> np.ndarray:
-    out, acc = np.zeros(len(rewards), np.float32), 0.0
-    for t in range(len(rewards) - 1, -1, -1):
-        acc = rewards[t] + gamma * acc
-        out[t] = acc
-    return out
-
-
 class TeacherRunner:
-    """Runs the teacher on its own env; yields teacher-chunk dicts ([n, 1] fields) of finished episodes."""
+    """The teacher actors' rollout (``actors.rollout.TeacherRollout``) on one env of its own, in this process: its
+    teacher chunks ([<= 200, 1] fields, R under the student's reward, zero bootstrap at the time limit)."""
 
     def __init__(self, teacher, gamma: float, seed: int):
-        import torch
+        from actors.envs import VecEnv
+        from actors.rollout import TeacherReturns, TeacherRollout
+        from actors.teachers import PolicyTeacher
 
-        self.teacher, self.gamma = teacher, gamma
-        self.env = gym.make(TEACHER_ENV)
-        self.gen = torch.Generator().manual_seed(10_000 + seed)
-        self.seed = seed
-        self.steps = 0
-        self._episode = 0
+        self.envs = VecEnv(TEACHER_ENV, 1, 10_000 + seed)
+        self.rollout = TeacherRollout(self.envs, PolicyTeacher(teacher, "pendulum teacher"), chunk_steps=200,
+                                      seed=10_000 + seed, returns=TeacherReturns(gamma=gamma, bootstrap="zero"))
 
-    def collect(self, n_steps: int) -> list[dict[str, Any]]:
-        import torch
+    @property
+    def steps(self) -> int:
+        return self.envs.total_steps
 
-        from policy.networks import gaussian_log_prob
+    def collect(self, n_steps: int) -> list:
+        """The chunks of the next ``n_steps`` teacher steps (episodes still running stay buffered)."""
+        from actors.rollout import as_message
 
-        out, done_steps = [], 0
-        while done_steps < n_steps:
-            t_obs, _ = self.env.reset(seed=self.seed * 100_000 + self._episode)
-            self._episode += 1
-            ep: dict[str, list] = {"obs": [], "actions": [], "logp_mu": [], "mu_mean": [], "mu_std": [],
-                                   "rewards": []}
-            done = False
-            while not done:
-                s_obs = self.env.unwrapped.observe("student")
-                with torch.no_grad():
-                    mean, std, _ = self.teacher({"obs": torch.as_tensor(t_obs)[None]})
-                    a = mean + std * torch.randn(mean.shape, generator=self.gen)
-                    logp = gaussian_log_prob(a, mean, std)
-                ep["obs"].append(s_obs)
-                ep["actions"].append(a[0].numpy())
-                ep["logp_mu"].append(float(logp[0]))
-                ep["mu_mean"].append(mean[0].numpy())
-                ep["mu_std"].append(std[0].numpy())
-                t_obs, r, term, trunc, _ = self.env.step(self.teacher.clip_action(a)[0].numpy())
-                ep["rewards"].append(float(r))
-                done = term or trunc
-            n = len(ep["rewards"])
-            done_steps += n
-            self.steps += n
-            out.append({
-                "version": 0, "obs": {"obs": np.stack(ep["obs"])[:, None]},
-                "actions": np.stack(ep["actions"])[:, None], "logp_mu": np.array(ep["logp_mu"], np.float32)[:, None],
-                "mu_mean": np.stack(ep["mu_mean"])[:, None], "mu_std": np.stack(ep["mu_std"])[:, None],
-                "returns": discounted(ep["rewards"], self.gamma)[:, None],
-                "rewards": np.array(ep["rewards"], np.float32)[:, None],
-            })
+        out, target = [], self.envs.total_steps + n_steps
+        while self.envs.total_steps < target:
+            out += [as_message(c, "teacher-0", len(out)) for c in self.rollout.step().chunks]
         return out
+
+
+def _student_setup(algo_name: str, options: dict[str, Any], teacher, seed: int, hp: dict[str, Any]):
+    """(rollout, model, algorithm, teacher runner or None): the student actor's rollout on the student env, with the
+    teacher as DAgger's labeller when ``algo_name`` is dagger."""
+    import torch
+
+    from actors.envs import VecEnv
+    from actors.rollout import StudentRollout
+    from actors.teachers import PolicyTeacher
+    from learner.algorithm import make_algorithm
+    from policy.networks import ActorCritic, NetConfig
+    from policy.spec import PolicySpec
+
+    torch.manual_seed(seed)
+    envs = VecEnv(STUDENT_ENV, hp["n_envs"], seed)
+    model = ActorCritic(PolicySpec.from_spaces(envs.observation_space, envs.action_space), NetConfig.from_dict(NET))
+    opts = {**(_ppo_options(hp) if algo_name != "dagger" else {"lr": hp["lr"], "batch_size": hp["batch_size"]}),
+            **options}
+    algo = make_algorithm(algo_name, model, opts, seed=seed)
+    labeller = PolicyTeacher(teacher, "pendulum teacher") if algo_name == "dagger" else None
+    rollout = StudentRollout(envs, hp["n_steps"], seed, labeller)  # DAgger: beta(version) of policy.mixing
+    rollout.set_policy(model, algo.updates)
+    runner = TeacherRunner(teacher, hp["gamma"], seed) if algo_name in ("tadpo", "ppo-bc") else None
+    return rollout, model, algo, runner
 
 
 def run_student(algo_name: str, options: dict[str, Any], teacher, seed: int, steps: int, hp: dict[str, Any],
@@ -150,75 +142,35 @@ def run_student(algo_name: str, options: dict[str, Any], teacher, seed: int, ste
                 eval_episodes: int) -> dict[str, Any]:
     import torch
 
-    from actors.chunks import StudentChunk
-    from actors.envs import VecEnv
-    from learner.algorithm import make_algorithm
+    from actors.rollout import as_message
     from learner.buffers import TeacherBuffer
-    from policy.mixing import dagger_beta
-    from policy.networks import ActorCritic, NetConfig, obs_to_torch
-    from policy.spec import PolicySpec
 
-    torch.manual_seed(seed)
-    envs = VecEnv(STUDENT_ENV, hp["n_envs"], seed)
-    spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
-    model = ActorCritic(spec, NetConfig.from_dict(NET))
-    opts = {**(_ppo_options(hp) if algo_name != "dagger" else {"lr": hp["lr"], "batch_size": hp["batch_size"]}),
-            **options}
-    algo = make_algorithm(algo_name, model, opts, seed=seed)
-    buffer = TeacherBuffer(teacher_buffer)
-    runner = TeacherRunner(teacher, hp["gamma"], seed) if algo_name in ("tadpo", "ppo-bc") else None
-    gen = torch.Generator().manual_seed(seed)
-    mix_rng = np.random.default_rng(seed)
-    obs = envs.reset()
-    chunk = StudentChunk(hp["n_steps"], hp["n_envs"], spec.action_dim, obs)
-    labels_mean = np.zeros((hp["n_steps"], hp["n_envs"], spec.action_dim), np.float32)
-    labels_std = np.zeros_like(labels_mean)
+    rollout, model, algo, runner = _student_setup(algo_name, options, teacher, seed, hp)
+    envs, buffer = rollout.envs, TeacherBuffer(teacher_buffer)
     curve: list[dict[str, float]] = []
     last_metrics: dict[str, float] = {}
     next_eval, t0 = 0, time.perf_counter()
 
-    def evaluate() -> float:
-        def act(o):
-            with torch.no_grad():
-                mean, _, _ = model({"obs": torch.as_tensor(o, dtype=torch.float32)[None]})
-                return model.clip_action(mean)[0].numpy()
-
-        return float(np.mean(evaluate_policy_fn(act, STUDENT_ENV, eval_episodes)))
+    def act(o):
+        with torch.no_grad():
+            mean, _, _ = model({"obs": torch.as_tensor(o, dtype=torch.float32)[None]})
+            return model.clip_action(mean)[0].numpy()
 
     while True:
         if envs.total_steps >= next_eval:
-            curve.append({"steps": envs.total_steps, "return": evaluate(),
-                          "teacher_steps": runner.steps if runner else 0,
-                          **{k: last_metrics[k] for k in ("tadpo/share", "tadpo/delta_pos_frac", "losses/bc_kl",
-                                                          "losses/dagger_loss") if k in last_metrics}})
+            curve.append({"steps": envs.total_steps, "return": float(np.mean(evaluate_policy_fn(
+                act, STUDENT_ENV, eval_episodes))), "teacher_steps": runner.steps if runner else 0,
+                **{k: last_metrics[k] for k in ("tadpo/share", "tadpo/delta_pos_frac", "losses/bc_kl",
+                                                "losses/dagger_loss") if k in last_metrics}})
             next_eval += eval_every
         if envs.total_steps >= steps:
             break
-        if runner is not None and chunk.t == 0:
+        if runner is not None and rollout.between_chunks:
             for tchunk in runner.collect(teacher_steps_per_update):
                 buffer.add(tchunk)
-        action, logp, value = model.act(obs_to_torch(obs), generator=gen)
-        executed = model.clip_action(action).numpy()
-        if algo_name == "dagger":  # the teacher labels every visited state; beta-mixture decides who drives
-            t_obs = np.stack([e.unwrapped.observe("teacher") for e in envs.envs])
-            with torch.no_grad():
-                t_mean, t_std, _ = teacher({"obs": torch.as_tensor(t_obs)})
-            labels_mean[chunk.t], labels_std[chunk.t] = t_mean.numpy(), t_std.numpy()
-            use_teacher = mix_rng.random(hp["n_envs"]) < dagger_beta(algo.updates)
-            executed = np.where(use_teacher[:, None], teacher.clip_action(t_mean).numpy(), executed)
-        res = envs.step(executed)
-        chunk.add(obs, action.numpy(), logp.numpy(), value.numpy(), res.rewards, res.terminated, res.truncated)
-        for i, fo in res.final_obs.items():
-            with torch.no_grad():
-                chunk.set_trunc_value(i, float(model.value(obs_to_torch({k: v[None] for k, v in fo.items()}))[0]))
-        obs = res.obs
-        if chunk.full:
-            with torch.no_grad():
-                boot = model.value(obs_to_torch(obs)).numpy()
-            msg = copy.deepcopy({"version": algo.updates, **chunk.fields(boot)})
-            if algo_name == "dagger":
-                msg["teacher_mean"], msg["teacher_std"] = labels_mean.copy(), labels_std.copy()
-            last_metrics = algo.update([msg], buffer)
+        for chunk in rollout.step().chunks:
+            last_metrics = algo.update([as_message(chunk, "student-0")], buffer)
+            rollout.set_policy(model, algo.updates)
     envs.close()
     return {"algo": algo_name, "options": options, "seed": seed, "train_s": time.perf_counter() - t0,
             "curve": curve, "final_return": curve[-1]["return"],
