@@ -3,7 +3,7 @@
     python -m benchmarks.field_ppo --env Pendulum-v1 --steps 100000 --seeds 0 1 2 --json docs/figures/ppo_pendulum.json
 
 Modes for tadpo (``--tadpo-mode``):
-- local: the actors' own code (``actors.envs.VecEnv``, ``actors.chunks.StudentChunk``, the same ``ActorCritic.act``)
+- local: the actors' own rollout core (``actors.rollout.StudentRollout``, what a student actor runs)
   produces rollout chunks in this process and ``learner.ppo.PPO.update`` consumes them; no wire, no lag. It checks
   the algorithm.
 - fleet: ``tadpo run`` (learner + one student actor process over Zenoh on loopback) until the step budget's number of
@@ -18,7 +18,6 @@ are skipped and said so.
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import shutil
@@ -69,14 +68,14 @@ def _ppo_options(hp: dict[str, Any]) -> dict[str, Any]:
 def run_tadpo_local(env_id: str, steps: int, seed: int, hp: dict[str, Any], net: dict[str, Any],
                     algo_name: str = "ppo", options: dict[str, Any] | None = None,
                     curve: list | None = None) -> tuple[Any, float]:
-    """Train in-process with the actors' chunk code. Returns (model, seconds)."""
+    """Train in-process with the actors' rollout core (``actors.rollout.StudentRollout``). Returns (model, seconds)."""
     import torch
 
-    from actors.chunks import StudentChunk
     from actors.envs import VecEnv
+    from actors.rollout import StudentRollout, as_message
     from learner.algorithm import make_algorithm
     from learner.buffers import TeacherBuffer
-    from policy.networks import ActorCritic, NetConfig, obs_to_torch
+    from policy.networks import ActorCritic, NetConfig
     from policy.spec import PolicySpec
 
     torch.manual_seed(seed)
@@ -84,26 +83,17 @@ def run_tadpo_local(env_id: str, steps: int, seed: int, hp: dict[str, Any], net:
     spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
     model = ActorCritic(spec, NetConfig.from_dict(net))
     algo = make_algorithm(algo_name, model, {**_ppo_options(hp), **(options or {})}, seed=seed)
-    gen = torch.Generator().manual_seed(seed)
-    obs = envs.reset()
-    chunk = StudentChunk(hp["n_steps"], hp["n_envs"], spec.action_dim, obs)
+    rollout = StudentRollout(envs, hp["n_steps"], seed)
+    rollout.set_policy(model, algo.updates)
     teacher = TeacherBuffer(1)
     t0 = time.perf_counter()
     returns: list[float] = []
     while envs.total_steps < steps:
-        action, logp, value = model.act(obs_to_torch(obs), generator=gen)
-        res = envs.step(model.clip_action(action).numpy())
-        chunk.add(obs, action.numpy(), logp.numpy(), value.numpy(), res.rewards, res.terminated, res.truncated)
-        for i, fo in res.final_obs.items():
-            with torch.no_grad():
-                chunk.set_trunc_value(i, float(model.value(obs_to_torch({k: v[None] for k, v in fo.items()}))[0]))
-        returns += [ep.ret for ep in res.episodes]
-        obs = res.obs
-        if chunk.full:
-            with torch.no_grad():
-                boot = model.value(obs_to_torch(obs)).numpy()
-            msg = copy.deepcopy({"version": algo.updates, **chunk.fields(boot)})
-            algo.update([msg], teacher)
+        out = rollout.step()
+        returns += [ep.ret for ep in out.episodes]
+        for chunk in out.chunks:
+            algo.update([as_message(chunk)], teacher)
+            rollout.set_policy(model, algo.updates)
             if curve is not None and returns:
                 curve.append((envs.total_steps, float(np.mean(returns[-10:]))))
     envs.close()
