@@ -102,7 +102,7 @@ class StudentRollout:
                 labeller.check_space(space, envs.action_space, envs.env_id)
             for i in range(envs.num_envs):
                 labeller.reset(i)
-        self.mix_rng = np.random.default_rng(seed + 7)
+        self.mix_rng = np.random.default_rng(seed + 7)  # who drives: a stream apart from the sampler's
         self.gen = torch.Generator().manual_seed(seed)
         self.obs = envs.reset()
         self.chunk = StudentChunk(chunk_steps, envs.num_envs, self.weights_spec.action_dim, self.obs)
