@@ -139,7 +139,7 @@ def run_sb3(env_id: str, steps: int, seed: int, hp: dict[str, Any]):
     return model, dt
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parse(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--env", default="Pendulum-v1")
     ap.add_argument("--steps", type=int, default=100_000, help="env steps per run (default 100000)")
@@ -150,7 +150,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--fleet-timeout", type=float, default=900.0, help="seconds a fleet run may take")
     ap.add_argument("--json", metavar="FILE")
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per implementation: mean return over seeds, its spread across seeds, mean training time."""
+    summary: dict[str, Any] = {}
+    for impl in sorted({r["impl"] for r in rows}):
+        ok = [r for r in rows if r["impl"] == impl and "return_mean" in r]
+        if ok:
+            summary[impl] = {"return_mean": float(np.mean([r["return_mean"] for r in ok])),
+                             "return_seed_std": float(np.std([r["return_mean"] for r in ok])),
+                             "train_s_mean": float(np.mean([r["train_s"] for r in ok])), "seeds": len(ok)}
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parse(argv)
 
     import torch
 
@@ -198,13 +214,7 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append({"impl": "sb3", "seed": seed, "train_s": dt, "return_mean": float(np.mean(rets)),
                              "return_std": float(np.std(rets))})
             print(json.dumps(rows[-1]), flush=True)
-    summary: dict[str, Any] = {}
-    for impl in sorted({r["impl"] for r in rows}):
-        ok = [r for r in rows if r["impl"] == impl and "return_mean" in r]
-        if ok:
-            summary[impl] = {"return_mean": float(np.mean([r["return_mean"] for r in ok])),
-                             "return_seed_std": float(np.std([r["return_mean"] for r in ok])),
-                             "train_s_mean": float(np.mean([r["train_s"] for r in ok])), "seeds": len(ok)}
+    summary = _summary(rows)
     out = {"env": args.env, "steps": args.steps, "threads": args.threads, "hparams": hp, "tadpo_net": net,
            "rows": rows, "summary": summary, "torch": torch.__version__}
     print(json.dumps(summary, indent=1))
