@@ -20,8 +20,6 @@ from collections.abc import Callable
 from dataclasses import fields
 from typing import Any
 
-import torch
-
 from learner.buffers import TeacherBuffer
 from policy.networks import ActorCritic
 from protocol.codec import Message
@@ -67,7 +65,6 @@ class Algorithm(ABC):
     def __init__(self, model: ActorCritic, options: dict[str, Any] | None = None, seed: int = 0):
         self.model = model
         self.cfg = config_from_dict(self.Config, options)
-        self.generator = torch.Generator().manual_seed(seed)
         self.should_stop: Callable[[], bool] = lambda: False
 
     @abstractmethod

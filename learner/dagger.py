@@ -20,8 +20,8 @@ import numpy as np
 import torch
 
 from learner.buffers import LabelBuffer, TeacherBuffer
+from learner.gradient import GradientAlgorithm, MetricAccumulator
 from learner.losses import DAGGER_LOSSES, dagger_loss
-from learner.ppo import GradientAlgorithm, MetricAccumulator
 from policy.mixing import dagger_beta
 from policy.networks import ActorCritic, obs_to_torch
 from protocol.codec import Message

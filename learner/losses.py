@@ -58,15 +58,6 @@ def compute_gae(rewards: torch.Tensor, values: torch.Tensor, terminated: torch.T
 
 
 @torch.no_grad()
-def discounted_returns(rewards: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
-                       trunc_values: torch.Tensor, bootstrap_values: torch.Tensor, gamma: float) -> torch.Tensor:
-    """Monte-Carlo returns with the same bootstrap rules as ``compute_gae`` (it is GAE with lambda = 1 and V = 0
-    inside the trace). [T, E] -> [T, E]. Used for the teacher's R when the actor sends rewards only."""
-    zeros = torch.zeros_like(rewards)
-    adv, _ = compute_gae(rewards, zeros, terminated, truncated, trunc_values, bootstrap_values, gamma, 1.0)
-    return adv
-
-
 def explained_variance(y_pred: torch.Tensor, y_true: torch.Tensor) -> float:
     """1 - Var[y_true - y_pred] / Var[y_true]; NaN when Var[y_true] == 0. [N], [N] -> float."""
     var = torch.var(y_true, unbiased=False)

@@ -10,25 +10,25 @@ One ``update`` is one learner iteration::
 
 The ratio is taken to the BEHAVIOUR log-prob each sample carries (the policy version that acted), not to a
 recomputed "old" log-prob: in a fleet the actor's weights lag the learner's, and the sample was drawn from the
-actor's policy. ``GradientAlgorithm`` holds what every update here shares: one Adam over the model, a step that skips
-(and counts) non-finite losses and gradients, metric averaging, optimizer/RNG state for checkpoints.
+actor's policy. What every gradient algorithm shares (``GradientAlgorithm``, ``MetricAccumulator``, ``minibatches``,
+``teacher_minibatch``) is learner/gradient.py; this module re-exports it for older imports.
 """
 
 from __future__ import annotations
 
-from collections import defaultdict
-from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import torch
 
-from learner.algorithm import Algorithm, UpdateInterrupted
 from learner.buffers import TeacherBuffer
+from learner.gradient import GradientAlgorithm, MetricAccumulator, minibatches, teacher_minibatch
 from learner.losses import compute_gae, explained_variance, ppo_loss
-from policy.networks import ActorCritic, gaussian_entropy, gaussian_log_prob, obs_to_torch
+from policy.networks import gaussian_entropy, gaussian_log_prob
 from protocol.codec import Message
+
+__all__ = ["PPO", "PPOConfig", "StudentBatch", "GradientAlgorithm", "MetricAccumulator", "minibatches",
+           "teacher_minibatch"]  # the shared part lives in learner/gradient.py; re-exported for older imports
 
 
 @dataclass
@@ -106,107 +106,6 @@ class StudentBatch:
                    advantages=torch.cat(adv), returns=torch.cat(ret), extras=ex)
 
 
-def minibatches(n: int, batch_size: int, rng: np.random.Generator) -> Iterator[np.ndarray]:
-    """A permutation of range(n) in max(1, n // batch_size) nearly equal parts (none smaller than batch_size
-    unless n is)."""
-    perm = rng.permutation(n)
-    yield from np.array_split(perm, max(1, n // batch_size))
-
-
-class MetricAccumulator:
-    """Per-minibatch metrics averaged (``add``) and counters summed (``count``)."""
-
-    def __init__(self) -> None:
-        self.sums: dict[str, float] = defaultdict(float)
-        self.counts: dict[str, int] = defaultdict(int)
-        self.totals: dict[str, float] = defaultdict(float)
-
-    def add(self, metrics: dict[str, torch.Tensor | float]) -> None:
-        for k, v in metrics.items():
-            self.sums[k] += float(v)
-            self.counts[k] += 1
-
-    def count(self, key: str, n: float = 1.0) -> None:
-        self.totals[key] += n
-
-    def merge(self, other: MetricAccumulator) -> None:
-        for k in other.sums:
-            self.sums[k] += other.sums[k]
-            self.counts[k] += other.counts[k]
-        for k, v in other.totals.items():
-            self.totals[k] += v
-
-    def means(self) -> dict[str, float]:
-        return {**{k: self.sums[k] / self.counts[k] for k in self.sums}, **self.totals}
-
-
-class GradientAlgorithm(Algorithm):
-    """One Adam over all parameters, steps that skip non-finite losses or gradients, RNG and metrics."""
-
-    def __init__(self, model: ActorCritic, options: dict[str, Any] | None = None, seed: int = 0):
-        super().__init__(model, options, seed)
-        # two streams: student minibatch order, and the p-draws + teacher samples, so that the student order does
-        # not depend on p (TADPO with p = 0 gives PPO's weights exactly)
-        student_seq, teacher_seq = np.random.SeedSequence(seed).spawn(2)
-        self.rng = np.random.default_rng(student_seq)
-        self.teacher_rng = np.random.default_rng(teacher_seq)
-        self.optimizer = torch.optim.Adam(model.parameters(), lr=self.cfg.lr, eps=self.cfg.adam_eps)
-        self.updates = 0  # completed update() calls
-        self.nonfinite_skips = 0  # steps skipped over the whole run
-
-    def _set_lr(self) -> None:
-        for g in self.optimizer.param_groups:
-            g["lr"] = float(self.cfg.lr)
-
-    def _step(self, loss: torch.Tensor, params: list[torch.nn.Parameter], acc: MetricAccumulator) -> bool:
-        """Backward + clip + Adam step on ``params`` only (every other parameter keeps grad None, so Adam leaves its
-        value and its moments alone). A non-finite loss or gradient norm skips the step and is counted.
-        Raises ``UpdateInterrupted`` before touching anything once ``should_stop()`` is true."""
-        if self.should_stop():
-            raise UpdateInterrupted
-        self.optimizer.zero_grad(set_to_none=True)
-        if not torch.isfinite(loss):
-            return self._skip(acc)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, self.cfg.max_grad_norm)
-        if not torch.isfinite(grad_norm):
-            return self._skip(acc)
-        self.optimizer.step()
-        acc.add({"losses/grad_norm": grad_norm})
-        return True
-
-    def _skip(self, acc: MetricAccumulator) -> bool:
-        self.optimizer.zero_grad(set_to_none=True)
-        self.nonfinite_skips += 1
-        acc.count("charts/nonfinite_skips")
-        return False
-
-    def _finish(self, acc: MetricAccumulator, n_samples: int) -> dict[str, float]:
-        self.updates += 1
-        out = acc.means()
-        out.setdefault("charts/nonfinite_skips", 0.0)
-        out["charts/nonfinite_skips_total"] = float(self.nonfinite_skips)
-        out["charts/batch_samples"] = float(n_samples)
-        out["charts/updates"] = float(self.updates)
-        for k, v in self.hparams().items():
-            out[f"hparams/{k}"] = v
-        return out
-
-    def optimizer_state(self) -> dict[str, Any]:
-        return {"optimizer": self.optimizer.state_dict(), "rng": self.rng.bit_generator.state,
-                "teacher_rng": self.teacher_rng.bit_generator.state,
-                "updates": self.updates, "nonfinite_skips": self.nonfinite_skips}
-
-    def load_optimizer_state(self, state: dict[str, Any]) -> None:
-        self.optimizer.load_state_dict(state["optimizer"])
-        if "rng" in state:
-            self.rng.bit_generator.state = state["rng"]
-        if "teacher_rng" in state:
-            self.teacher_rng.bit_generator.state = state["teacher_rng"]
-        self.updates = int(state.get("updates", 0))
-        self.nonfinite_skips = int(state.get("nonfinite_skips", 0))
-
-
 class PPO(GradientAlgorithm):
     """Plain PPO on the student batch; the teacher buffer is ignored."""
 
@@ -279,11 +178,3 @@ class PPO(GradientAlgorithm):
     def _extra_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator) -> torch.Tensor | None:
         """Hook: a term added to every PPO minibatch's loss (PPO+BC's KL to the teacher)."""
         return None
-
-
-def teacher_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator) -> dict[str, Any]:
-    """``n`` teacher transitions without replacement (with, if the buffer holds fewer), as torch tensors."""
-    tb = teacher.sample(n, rng, replace=len(teacher) < n)
-    out: dict[str, Any] = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in tb.items() if k != "obs"}
-    out["obs"] = obs_to_torch(tb["obs"])  # type: ignore[arg-type]
-    return out

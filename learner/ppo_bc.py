@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import torch
 
 from learner.buffers import TeacherBuffer
+from learner.gradient import MetricAccumulator, teacher_minibatch
 from learner.losses import bc_kl_loss
-from learner.ppo import PPO, MetricAccumulator, PPOConfig, teacher_minibatch
+from learner.ppo import PPO, PPOConfig
 from protocol.codec import Message
 
 

@@ -15,7 +15,6 @@ import queue
 import threading
 import time
 
-import numpy as np
 import torch
 
 from learner.algorithm import UpdateInterrupted, make_algorithm
@@ -60,7 +59,6 @@ class LearnerService:
         if cfg.torch_threads > 0:
             torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
-        self.np_rng = np.random.default_rng(cfg.seed)
         self.model = ActorCritic(spec, NetConfig.from_dict(cfg.net))
         self.algo = make_algorithm(cfg.algo, self.model, cfg.algo_options, seed=cfg.seed)
         self.teacher = TeacherBuffer(cfg.teacher_buffer, fill_once=cfg.teacher_fill_once)
@@ -93,8 +91,6 @@ class LearnerService:
         for k, v in ckpt.get("hparams", {}).items():
             self.algo.set_hparam(k, v)
         torch.set_rng_state(ckpt["torch_rng"])
-        self.algo.generator.set_state(ckpt["algo_rng"])
-        self.np_rng.bit_generator.state = ckpt["numpy_rng"]
         self.version = int(ckpt["version"])
         self.counters.update(ckpt["extra"].get("counters", {}))
         log.info("resumed from %s/latest.pt at version %d", self.cfg.checkpoint_dir, self.version)
@@ -113,7 +109,7 @@ class LearnerService:
 
     def checkpoint(self) -> None:
         path = save_checkpoint(self.cfg.checkpoint_dir, model=self.model, algo=self.algo, version=self.version,
-                               np_rng=self.np_rng, extra={"counters": dict(self.counters), "env": self.env_id})
+                               extra={"counters": dict(self.counters), "env": self.env_id})
         self.counters["checkpoints"] += 1
         log.info("checkpoint %s (version %d)", path, self.version)
 

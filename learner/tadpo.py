@@ -26,8 +26,9 @@ import numpy as np
 import torch
 
 from learner.buffers import TeacherBuffer
+from learner.gradient import MetricAccumulator, minibatches, teacher_minibatch
 from learner.losses import DELTA_NORMS, tadpo_loss
-from learner.ppo import PPO, MetricAccumulator, PPOConfig, StudentBatch, minibatches, teacher_minibatch
+from learner.ppo import PPO, PPOConfig, StudentBatch
 from policy.networks import ActorCritic, gaussian_entropy, gaussian_log_prob
 from protocol.codec import Message
 

@@ -14,7 +14,6 @@ from learner.losses import (
     bc_kl_loss,
     compute_gae,
     dagger_loss,
-    discounted_returns,
     explained_variance,
     gaussian_kl,
     normalize_delta,
@@ -58,7 +57,7 @@ def test_gae_lambda_one_is_monte_carlo_with_bootstrap():
     # gamma = 0.5, r = (1, 1), V = 0, chunk edge V(s_T) = 8: R_1 = 1 + .5*8 = 5, R_0 = 1 + .5*5 = 3.5
     rewards, zeros = t([[1.0], [1.0]]), torch.zeros(2, 1)
     no = torch.zeros(2, 1, dtype=torch.bool)
-    ret = discounted_returns(rewards, no, no, zeros, t([8.0]), 0.5)
+    _, ret = compute_gae(rewards, zeros, no, no, zeros, t([8.0]), 0.5, 1.0)  # Monte-Carlo: lambda 1, V 0
     torch.testing.assert_close(ret, t([[3.5], [5.0]]))
 
 

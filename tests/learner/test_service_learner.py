@@ -77,12 +77,13 @@ def test_checkpoint_and_resume_restore_version_weights_optimizer_and_rng(tmp_pat
         s._update()
     assert s.version == 4
     s.checkpoint()
+    saved_rng = torch.get_rng_state()
     r = service(tmp_path, resume=True)
     assert r.version == 4
+    assert torch.equal(torch.get_rng_state(), saved_rng)  # re-seeded by the new service, then restored
     for k, v in s.model.state_dict().items():
         assert torch.equal(v, r.model.state_dict()[k])
     assert r.algo.optimizer_state()["state"].keys() == s.algo.optimizer_state()["state"].keys()
-    assert r.np_rng.integers(1 << 30) == s.np_rng.integers(1 << 30)
 
 
 def test_resume_refuses_a_checkpoint_of_another_spec(tmp_path):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch
 
@@ -19,7 +18,7 @@ SPEC = PolicySpec(obs={"obs": ObsField((3,), "float32")}, action_low=(-1.0,), ac
 def _checkpoint(tmp_path, env: str):
     model = ActorCritic(SPEC)
     return save_checkpoint(tmp_path / env.replace("/", "_"), model=model, algo=TrivialAlgorithm(model), version=3,
-                           np_rng=np.random.default_rng(0), extra={"env": env})
+                           extra={"env": env})
 
 
 @pytest.mark.parametrize(("env", "view"), [("tadpo/OffRoad-mixed-teacher-v0", "teacher"),

@@ -52,7 +52,7 @@ def test_a_policy_checkpoint_loads_with_its_trained_view_or_the_one_asked(tmp_pa
     env = OffRoadEnv(category="obstacles", view="teacher", split="test")
     model = ActorCritic(PolicySpec.from_spaces(env.observation_space, env.action_space))
     path = save_checkpoint(tmp_path, model=model, algo=TrivialAlgorithm(model), version=2,
-                           np_rng=np.random.default_rng(0), extra={"env": env_id})
+                           extra={"env": env_id})
     args = argparse.Namespace(controller="policy", checkpoint=str(path), config=None, view=None)
     ctrl, name = make_controller(args)
     assert ctrl.view == "teacher" and "v2" in name
