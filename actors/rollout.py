@@ -28,7 +28,7 @@ import torch
 
 from actors.chunks import StudentChunk, TeacherEpisodes
 from actors.envs import EpisodeEnd, VecEnv
-from actors.teachers import Teacher
+from actors.policy_teacher import Teacher
 from actors.views import observe, observe_one, student_reward, view_space
 from policy.mixing import dagger_beta
 from policy.networks import ActorCritic, gaussian_log_prob, obs_to_torch

@@ -18,14 +18,14 @@ import torch
 
 from actors.config import ActorConfig
 from actors.envs import EpisodeEnd, VecEnv
+from actors.policy_teacher import CheckpointTeacher, Teacher
 from actors.rollout import Rollout, StepOutput, StudentRollout, TeacherReturns, TeacherRollout
-from actors.teachers import CheckpointTeacher, Teacher
 from policy.mixing import dagger_beta
 from policy.networks import ActorCritic
 from policy.spec import PolicySpec
 from policy.weights import load_arrays, model_from_weights
 from protocol import keys
-from protocol.codec import Encoder, Message, encode
+from protocol.codec import Message, MessageEncoder, encode
 from protocol.member import FleetMember, rss_mb
 from protocol.transport import WeightsReceiver, declare_event_publisher, declare_rollout_publisher
 
@@ -79,7 +79,7 @@ class ActorShell:
         member.on_close(self.pub.undeclare)
         self.ep_pub = declare_event_publisher(member.session, keys.episodes(cfg.run, cfg.role, cfg.actor_id))
         member.on_close(self.ep_pub.undeclare)
-        self.encoder = Encoder()  # one reused buffer: Zenoh copies the payload during put
+        self.encoder = MessageEncoder()  # one reused buffer: Zenoh copies the payload during put
         self.receiver: WeightsReceiver | None = None
         self.model: ActorCritic | None = None  # the learner's policy, as the rollout uses it
         self.weights_version = -1

@@ -41,8 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _measure(category: str, steps: int, rounds: int, config: dict | None = None) -> dict:
     import numpy as np
 
-    from sim.controllers import PurePursuit
     from sim.env import OffRoadEnv
+    from sim.pursuit import PurePursuit
 
     env = OffRoadEnv(category=category, view="student", split="train", config=config)
     ctrl = PurePursuit(env.cfg)

@@ -91,8 +91,8 @@ class TeacherRunner:
 
     def __init__(self, teacher, gamma: float, seed: int):
         from actors.envs import VecEnv
+        from actors.policy_teacher import PolicyTeacher
         from actors.rollout import TeacherReturns, TeacherRollout
-        from actors.teachers import PolicyTeacher
 
         self.envs = VecEnv(TEACHER_ENV, 1, 10_000 + seed)
         self.rollout = TeacherRollout(self.envs, PolicyTeacher(teacher, "pendulum teacher"), chunk_steps=200,
@@ -118,8 +118,8 @@ def _student_setup(algo_name: str, options: dict[str, Any], teacher, seed: int, 
     import torch
 
     from actors.envs import VecEnv
+    from actors.policy_teacher import PolicyTeacher
     from actors.rollout import StudentRollout
-    from actors.teachers import PolicyTeacher
     from learner.algorithm import make_algorithm
     from policy.networks import ActorCritic, NetConfig
     from policy.spec import PolicySpec

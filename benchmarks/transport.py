@@ -207,7 +207,7 @@ def bench_throughput(sizes: list[float], phase_mib: int, reps: int, endpoint: st
     import zenoh
 
     from protocol import keys
-    from protocol.codec import Encoder, encode
+    from protocol.codec import MessageEncoder, encode
     from protocol.session import SessionConfig, open_session
     from protocol.transport import declare_rollout_publisher
 
@@ -239,7 +239,7 @@ def bench_throughput(sizes: list[float], phase_mib: int, reps: int, endpoint: st
                 buf = encode("rollout", **body)
                 n = max(8, int(phase_mib / (len(buf) / MiB)))
 
-                encoder = Encoder()  # what an actor does: one reusable buffer per rollout publisher
+                encoder = MessageEncoder()  # what an actor does: one reusable buffer per rollout publisher
 
                 def send_proto(i: int, body=body, encoder=encoder) -> None:
                     body["seq"] = i

@@ -31,7 +31,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     import sys
 
     from policy.checkpoint import load_policy
-    from policy.controller import trained_view
+    from policy.eval_controller import trained_view
     from policy.export import check_export, export_policy, load_exported
 
     try:

@@ -46,12 +46,12 @@ def make_controller(args):
     """(controller, name) from --controller / --checkpoint."""
     if args.controller == "scripted":
         from sim.config import WorldConfig
-        from sim.controllers import PurePursuit
+        from sim.pursuit import PurePursuit
 
         return PurePursuit(WorldConfig.from_dict(_config(args))), "scripted pure pursuit"
     if not args.checkpoint:
         raise SystemExit("tadpo: --controller policy needs --checkpoint CKPT")
-    from policy.controller import load_controller
+    from policy.eval_controller import load_controller
 
     try:
         controller = load_controller(args.checkpoint, view=getattr(args, "view", None))

@@ -2,7 +2,7 @@
 
 
 def load_controller(path, view=None):
-    """See ``policy.controller.load_controller`` (imported lazily: torch stays out of ``import policy``)."""
-    from policy.controller import load_controller as load
+    """See ``policy.eval_controller.load_controller`` (imported lazily: torch stays out of ``import policy``)."""
+    from policy.eval_controller import load_controller as load
 
     return load(path, view)

@@ -4,9 +4,9 @@ Wire envelope: one msgpack map ``{"v": SCHEMA_VERSION, "kind": str, ...fields}``
 ``{"dtype": str, "shape": [int, ...], "data": bin}`` in C order, little-endian. Nothing is pickled.
 
 Encoding packs arrays through byte memoryviews (no ``tobytes`` copy) and copies each array's bytes once, into the
-message; ``Encoder`` reuses one buffer for a publisher that sends big messages in a loop. Decoding turns each array
-into a read-only ``np.frombuffer`` view: of the payload itself for bytes payloads of ``VIEWS_MIN_BYTES`` or more
-(``protocol.msgview``), of the bin copies msgpack makes for smaller ones. It then validates the message against
+message; ``MessageEncoder`` reuses one buffer for a publisher that sends big messages in a loop. Decoding turns each
+array into a read-only ``np.frombuffer`` view: of the payload itself for bytes payloads of ``VIEWS_MIN_BYTES`` or
+more (``protocol.msgview``), of the bin copies msgpack makes for smaller ones. It then validates the message against
 ``protocol.schema``: a bad message raises ``DecodeError`` with a short reason code and a one-line detail.
 """
 
@@ -174,7 +174,7 @@ def _parts(kind: str, body: dict[str, Any]) -> list:
     return parts
 
 
-class Encoder:
+class MessageEncoder:
     """Encodes into one reusable buffer, for a publisher that sends big messages in a loop (rollout chunks).
 
     A fresh multi-MiB bytes object per message costs page faults that dwarf the copy itself (see docs/BENCHMARKS.md);

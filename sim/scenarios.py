@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from sim.config import TerrainConfig
-from sim.planner import path_length, resample
+from sim.route import path_length, resample
 from sim.tasks import Task
 from sim.terrain import Obstacle, Terrain
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.config import CATEGORIES, TaskConfig, TerrainConfig, WorldConfig
-from sim.planner import path_length, plan_route, resample
+from sim.route import path_length, plan_route, resample
 from sim.terrain import Terrain, generate_ground, place_obstacles
 
 FORMAT_VERSION = 1

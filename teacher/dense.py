@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from sim.config import CATEGORIES
-from sim.planner import resample
+from sim.route import resample
 from sim.tasks import Task
 
 FAILED_SOURCE = "astar:mppi-failed"

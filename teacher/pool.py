@@ -22,7 +22,7 @@ import numpy as np
 from actors.chunks import discounted_returns
 from actors.config import ActorConfig
 from protocol import keys
-from protocol.codec import Encoder, encode
+from protocol.codec import MessageEncoder, encode
 from protocol.member import FleetMember, rss_mb
 from protocol.transport import declare_event_publisher, declare_rollout_publisher
 from teacher.demos import VIEW_FIELDS, DemoIndex
@@ -103,7 +103,7 @@ def run_demo_pool(cfg: ActorConfig, root: str, rate: float = DEFAULT_RATE) -> in
 
 
 def _replay(cfg: ActorConfig, member: FleetMember, pub, ep_pub, stream: DemoStream, rate: float) -> int:
-    encoder, seq, steps, paused = Encoder(), 0, 0, False
+    encoder, seq, steps, paused = MessageEncoder(), 0, 0, False
     t0, next_stats = time.monotonic(), 0.0
     for episodes, (entry, chunks) in enumerate(stream):  # episodes: drives sent so far
         for chunk in chunks:

@@ -485,7 +485,7 @@ def test_msgview_rejects_what_msgpack_rejects(buf: bytes) -> None:
 
 
 def test_encoder_reuses_one_buffer_and_matches_encode() -> None:
-    encoder = codec.Encoder()
+    encoder = codec.MessageEncoder()
     small, big = BODIES["stats"](), BODIES["weights"](size=1 << 12)
     for body, kind in ((big, "weights"), (small, "stats"), (big, "weights")):
         out = encoder.encode(kind, **body)

@@ -4,9 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from sim.controllers import PurePursuit
 from sim.env import OffRoadEnv
 from sim.evaluate import evaluate, markdown_table, run_episode
+from sim.pursuit import PurePursuit
 from sim.scenarios import scenario_env
 
 

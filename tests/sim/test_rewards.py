@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sim.config import RewardConfig
-from sim.controllers import PurePursuit
+from sim.pursuit import PurePursuit
 from sim.rewards import TERMS, WaypointTracker, reward_terms
 from sim.scenarios import barrel, scenario_env
 

@@ -12,8 +12,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "deploy"))
 from fleet_utils import ROOT, collect_teacher_chunks, free_port  # noqa: E402
 
-from actors.teachers import CheckpointTeacher  # noqa: E402
-from policy.controller import trained_view  # noqa: E402
+from actors.policy_teacher import CheckpointTeacher  # noqa: E402
+from policy.eval_controller import trained_view  # noqa: E402
 from policy.networks import gaussian_log_prob  # noqa: E402
 from sim.env import OffRoadEnv  # noqa: E402
 

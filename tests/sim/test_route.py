@@ -3,7 +3,7 @@ import math
 import numpy as np
 
 from sim.config import TaskConfig
-from sim.planner import astar, plan_route, resample
+from sim.route import astar, plan_route, resample
 from sim.scenarios import scenario, wall
 
 

@@ -7,7 +7,7 @@ import torch
 
 from learner.checkpoint import save_checkpoint
 from learner.trivial import TrivialAlgorithm
-from policy.controller import load_controller, trained_view
+from policy.eval_controller import load_controller, trained_view
 from policy.export import export_policy, load_exported
 from policy.networks import ActorCritic
 from policy.spec import ObsField, PolicySpec
@@ -51,7 +51,7 @@ def test_older_learner_checkpoints_give_the_env_in_their_json_extras():
 
 
 def test_a_policy_only_export_drops_the_learner_state_and_serves_as_a_teacher(tmp_path, capsys):
-    from actors.teachers import CheckpointTeacher
+    from actors.policy_teacher import CheckpointTeacher
     from deploy.cli import main
 
     full = _checkpoint(tmp_path, "tadpo/OffRoad-slopes-teacher-v0")
