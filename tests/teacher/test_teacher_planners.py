@@ -17,8 +17,9 @@ from sim.evaluate import run_episode
 from sim.scenarios import barrel, scenario, wall
 from teacher.calibrate import CALIBRATION_FILE, _drive, open_loop_errors
 from teacher.controllers import make_controller
+from teacher.cost import CostConfig, CostMap, crash_cost, speed_limit, tilt_terms, trajectory_cost
 from teacher.dense import dense_from_path
-from teacher.model import VehicleParams, state_from_env
+from teacher.model import TerrainGrid, VehicleParams, rollout, state_from_env
 from teacher.pid import PIDTracker
 from teacher.teachers import make_planner_teacher
 
@@ -124,6 +125,112 @@ def test_a_car_pinned_against_a_fence_backs_out_and_still_reaches_the_goal():
             break
     assert ctrl.recoveries >= 1
     assert reason == "goal", (reason, env.car_state)
+
+
+# ---------------------------------------------------------------------------------------------------- cost
+
+
+def test_crash_is_paid_once_and_discounted():
+    """A crash costs crash * 0.97 ** t once, at its first step t: paid on every remaining step instead, the cost
+    ranked rollouts by how long they avoid a crash, and standing still won when every moving sample crashed."""
+    cfg = CostConfig()
+    flags = torch.zeros(3, 60, dtype=torch.bool)
+    flags[0, 0:] = True  # crashed from the first step on
+    flags[1, 10:12] = True  # a crash at step 10, then clear again
+    J = crash_cost(cfg, flags)
+    # 1e4 * 0.97 ** 0 = 10000; 1e4 * 0.97 ** 10 = 7374.2; no crash: 0
+    assert J.tolist() == pytest.approx([10000.0, 7374.24, 0.0], abs=0.1)
+
+
+def test_speed_limit_falls_on_descents_and_side_slopes():
+    cfg = CostConfig()
+    lim = speed_limit(cfg, torch.tensor([0.2, -0.08, -0.28, -0.5, 0.0]), torch.tensor([0.0, 0.0, 0.0, 0.0, 0.35]))
+    # uphill and flat: 5.5; 0.28 rad nose down: 5.5 - 12 * 0.20 = 3.1; 0.5 rad: floor 2.0; roll 0.35: 5.5 - 10 * 0.2
+    assert lim.tolist() == pytest.approx([5.5, 5.5, 3.1, 2.0, 3.5], abs=1e-4)
+
+
+def _corrugated(a=0.2, period=4.8):
+    n, cell = 256, 0.8
+    c = np.arange(n) * cell
+    return (a * np.sin(2 * math.pi * c[None, :] / period) * np.sin(2 * math.pi * c[:, None] / period)).astype(
+        np.float32)
+
+
+def test_breakover_reads_blurred_heights_so_rough_ground_is_not_a_wall():
+    """Bumps of 0.4 m every 4.8 m swing the raw cell gradient so far that the pitch 2.4 m ahead of the car differs
+    from the pitch under it by more than the 0.35 rad breakover limit at every other bump: every rollout of a car on
+    rough ground was a crash. The car spans the bumps; on the blurred heights the same drive is clear."""
+    task, terrain = scenario([(30.0, 100.0), (100.0, 100.0)], heights=_corrugated())
+    cfg = CostConfig()
+    cmap = CostMap(terrain, np.array([task.start[:2], task.goal]), cfg)
+    x = torch.linspace(30.0, 90.0, 200)
+    y = torch.full_like(x, 100.0)
+    _, _, brk = tilt_terms(cfg, cmap, x, y, torch.zeros_like(x))
+    assert float(brk.max()) < 0.5 * cfg.breakover_crash
+    raw = CostMap(terrain, np.array([task.start[:2], task.goal]), CostConfig(slope_sigma_cells=0.0))
+    _, _, brk_raw = tilt_terms(cfg, raw, x, y, torch.zeros_like(x))
+    assert float((brk_raw > cfg.breakover_crash).float().mean()) > 0.2  # what the raw gradient said
+
+
+def test_a_start_beyond_the_breakover_limit_does_not_crash_every_rollout():
+    """A car parked where the breakover test already fails (here: raw gradient on bumps): without a start-relative
+    limit every rollout crashes from its first step, and the crash cost stops ranking them. Only going beyond the
+    start's value (+ start_margin) is a crash: driving on over the same bumps is then no crash at all."""
+    task, terrain = scenario([(30.0, 100.0), (100.0, 100.0)], heights=_corrugated())
+    cfg = CostConfig(slope_sigma_cells=0.0)  # the raw gradient: a start beyond the limit
+    cmap = CostMap(terrain, np.array([task.start[:2], task.goal]), cfg)
+    grid = TerrainGrid(terrain)
+    xs = torch.arange(30.0, 34.0, 0.1)
+    _, _, b = tilt_terms(cfg, cmap, xs, torch.full_like(xs, 100.0), torch.zeros_like(xs))
+    assert float(b.max()) > cfg.breakover_crash
+    s0 = torch.tensor([float(xs[int(b.argmax())]), 100.0, 0.0, 0.0, 0.0])
+    U = torch.zeros(1, 40, 2)
+    U[0, :, 0] = 0.6  # drive on along the bumps
+    S = rollout(VehicleParams.load(), grid, s0, U)
+    relative = float(trajectory_cost(cfg, cmap, grid, S, U, torch.zeros(2), 0, s0=s0)[0])
+    absolute = float(trajectory_cost(cfg, cmap, grid, S, U, torch.zeros(2), 0, s0=None)[0])
+    assert absolute - relative == pytest.approx(cfg.crash, rel=1e-3)  # the absolute limit: a crash at step 0
+
+
+def test_traction_limited_sand_slopes_are_blocked_in_the_cost_to_go():
+    """A 0.3 grade climbs on firm ground but not on sand (traction 0.64 mu g: mu 0.3 holds 0.18): the cost-to-go
+    across a sandy ramp costs the blocked rate per metre, so the route goes round where it can."""
+    n, cell = 256, 0.8
+    ramp = np.clip((np.arange(n) * cell - 50.0) * 0.3, 0.0, 12.0)[None, :].repeat(n, 0).astype(np.float32)
+    route = [(30.0, 100.0), (110.0, 100.0)]
+    c2g = {}
+    for mu in (1.0, 0.3):
+        task, terrain = scenario(route, heights=ramp, friction=np.full((n, n), mu, np.float32))
+        cmap = CostMap(terrain, np.array([task.start[:2], task.goal]), CostConfig())
+        c2g[mu] = float(cmap.cost_to_go(torch.tensor([45.0]), torch.tensor([100.0]))[0])
+    # 40 m of ramp: firm (1 + 40 * 0.15^2 = 1.9 per m) about 76; sand blocked (30 per m) about 1200
+    assert c2g[0.3] > 5 * c2g[1.0], c2g
+
+
+def test_descent_speed_limit_holds_the_car_back_downhill():
+    """A 40 m descent at grade 0.3 (0.29 rad): the planner keeps the car near the slope's speed limit (3.0 m/s)
+    instead of the 5.5 m/s cruise; a car that runs down steep sand cannot brake any more."""
+    n, cell = 256, 0.8
+    h = np.clip(12.0 - (np.arange(n) * cell - 50.0) * 0.3, 0.0, 12.0)[None, :].repeat(n, 0).astype(np.float32)
+    task, terrain = scenario([(30.0, 100.0), (120.0, 100.0)], heights=h)
+    env = OffRoadEnv(tasks=[task], terrains={task.id: terrain})
+    ep = run_episode(env, make_controller("mppi", "rt", env, seed=0), task.id, record_path=True)
+    assert ep["reason"] == "goal", ep["reason"]
+    path = np.array(ep["path"])
+    on_ramp = (path[:-1, 0] > 60.0) & (path[:-1, 0] < 85.0)
+    speed = np.linalg.norm(np.diff(path, axis=0), axis=1) / 0.1
+    assert speed[on_ramp].max() < 4.2, speed[on_ramp].max()
+
+
+def test_the_planned_path_keeps_a_metre_from_a_barrel_beside_the_route():
+    """A barrel 1.5 m beside the straight route: the car passes with about 1 m between its side and the barrel
+    (a learner tracking the dense path drifts that much), not the 0.25 m the crash radius alone allows."""
+    env, task = _env([(30.0, 100.0), (100.0, 100.0)], [barrel(60.0, 101.5)])
+    ep = run_episode(env, make_controller("mppi", "rt", env, seed=0), task.id, record_path=True)
+    assert ep["reason"] == "goal" and ep["collisions"] == 0
+    path = np.array(ep["path"])
+    gap = np.linalg.norm(path - (60.0, 101.5), axis=1).min() - 0.3 - 1.0  # barrel radius, car half width
+    assert gap > 0.8, gap
 
 
 # ---------------------------------------------------------------------------------------------------- dense waypoints
