@@ -60,11 +60,17 @@ class Rollout(Protocol):
     needs_weights: bool  # waits for the learner's weights before the first step
     weights_spec: PolicySpec | None  # what those weights must fit (None: this env cannot tell)
     version: int  # stamped on chunks and episode reports
-    envs: VecEnv
+    envs: VecEnv  # what the shell reads of it: num_envs, total_steps (a replay has a counter with those alone)
 
     def set_policy(self, model: ActorCritic, version: int) -> None: ...
 
     def step(self) -> StepOutput: ...
+
+    def wait_s(self) -> float:
+        """Seconds before the next step may run (a paced replay); 0: now."""
+
+    def finished(self, max_steps: int) -> bool:
+        """Whether an actor with a budget of ``max_steps`` env steps stops here."""
 
     @property
     def between_chunks(self) -> bool: ...
@@ -115,6 +121,12 @@ class StudentRollout:
     @property
     def between_chunks(self) -> bool:
         return self.chunk.t == 0
+
+    def wait_s(self) -> float:
+        return 0.0
+
+    def finished(self, max_steps: int) -> bool:
+        return self.envs.total_steps >= max_steps
 
     def describe(self) -> str:
         return f"student, version {self.version}" + (f", DAgger labeller {self.labeller.name}" if self.labeller else "")
@@ -204,6 +216,12 @@ class TeacherRollout:
     @property
     def between_chunks(self) -> bool:
         return True  # teacher chunks do not depend on the critic's version
+
+    def wait_s(self) -> float:
+        return 0.0
+
+    def finished(self, max_steps: int) -> bool:
+        return self.envs.total_steps >= max_steps
 
     def describe(self) -> str:
         return f"teacher {self.teacher.name} (version {self.version})"

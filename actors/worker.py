@@ -1,6 +1,6 @@
 """The actor process: one shell around a rollout (actors/rollout.py) for both roles.
 
-The shell does what is the same for every actor, once: join the fleet (liveliness token, control, SIGTERM), wait
+The shell does what is the same for every actor, once: join the fleet (liveliness token, control, stop flag), wait
 for the learner's first weights when the rollout needs them, step the rollout, stamp and send its chunks, report
 each finished episode, take the newest weights between chunks (latest only), pause and resume, stats about once a
 second, and stop (signal, ``stop`` control or ``max_steps``). Student role: ``rollout`` chunks of T steps stamped
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 
 import torch
 
@@ -26,7 +27,7 @@ from policy.spec import PolicySpec
 from policy.weights import load_arrays, model_from_weights
 from protocol import keys
 from protocol.codec import Message, MessageEncoder, encode
-from protocol.member import FleetMember, rss_mb
+from protocol.member import FleetMember, ProcessHooks
 from protocol.transport import WeightsReceiver, declare_event_publisher, declare_rollout_publisher
 
 log = logging.getLogger("tadpo.actor")
@@ -60,14 +61,25 @@ def make_rollout(cfg: ActorConfig, envs: VecEnv, teacher: Teacher | None = None)
     return TeacherRollout(envs, teacher or CheckpointTeacher(cfg.teacher), cfg.chunk_steps, cfg.seed, returns)
 
 
-def run_actor(cfg: ActorConfig, teacher: Teacher | None = None) -> int:
+def run_actor(cfg: ActorConfig, teacher: Teacher | None = None, hooks: ProcessHooks | None = None) -> int:
     """Run one actor until stopped. ``teacher``: a teacher actor's mu or a student's DAgger labeller (default:
-    ``CheckpointTeacher(cfg.teacher)``)."""
-    torch.set_num_threads(cfg.torch_threads)
-    with FleetMember(cfg.session, cfg.run, cfg.role, cfg.actor_id, control_targets=("actors", "all")) as member:
+    ``CheckpointTeacher(cfg.teacher)``); ``hooks``: the process's stop flag and stats probe (deploy/process.py)."""
+
+    def build(member: FleetMember) -> Rollout:
         envs = VecEnv(cfg.env_id, cfg.num_envs, cfg.seed, cfg.env_kwargs)
         member.on_close(envs.close)
-        return ActorShell(cfg, member).run(make_rollout(cfg, envs, teacher))
+        return make_rollout(cfg, envs, teacher)
+
+    return run_rollout(cfg, build, hooks)
+
+
+def run_rollout(cfg: ActorConfig, build: Callable[[FleetMember], Rollout], hooks: ProcessHooks | None = None) -> int:
+    """Join the fleet, build the rollout (``build(member)``, which may register cleanups) and run it in the shell:
+    every actor process, env-stepping or not (teacher/pool.py replays recorded drives), goes through here."""
+    torch.set_num_threads(cfg.torch_threads)
+    with FleetMember(cfg.session, cfg.run, cfg.role, cfg.actor_id, control_targets=("actors", "all"),
+                     hooks=hooks) as member:
+        return ActorShell(cfg, member).run(build(member))
 
 
 class ActorShell:
@@ -98,6 +110,10 @@ class ActorShell:
             if self.paused:
                 member.sleep(0.1)
                 continue
+            wait = rollout.wait_s()
+            if wait > 0:  # a paced rollout (recorded drives) is ahead of its rate
+                member.sleep(min(0.1, max(wait, 0.01)))
+                continue
             self._send(rollout, rollout.step())
             if self.receiver is not None and rollout.between_chunks:
                 self._refresh(rollout)
@@ -106,7 +122,7 @@ class ActorShell:
                 rate = (envs.total_steps - steps0) / max(now - t0, 1e-9)
                 steps0, t0, next_stats = envs.total_steps, now, now + cfg.stats_every_s
                 self._publish_stats(rollout, rate)
-            if cfg.max_steps and envs.total_steps >= cfg.max_steps:
+            if cfg.max_steps and rollout.finished(cfg.max_steps):
                 break
         log.info("%s: stopping after %d env steps, %d %s chunks", cfg.actor_id, envs.total_steps, self.seq,
                  rollout.kind)
@@ -145,14 +161,15 @@ class ActorShell:
             self.weight_updates += 1
 
     def _send(self, rollout: Rollout, out: StepOutput) -> None:
+        """Chunks, then the episodes that ended with them (a replayed drive's report follows its last chunk)."""
         cfg = self.cfg
-        for ep in out.episodes:
-            self.ep_pub.put(episode_message(cfg, ep, rollout.version))
-            self.episodes += 1
         for chunk in out.chunks:
             self.pub.put(self.encoder.encode(chunk.kind, actor=cfg.actor_id, seq=self.seq, version=chunk.version,
                                              **chunk.fields))
             self.seq += 1
+        for ep in out.episodes:
+            self.ep_pub.put(episode_message(cfg, ep, rollout.version))
+            self.episodes += 1
 
     def _handle_controls(self) -> None:
         for msg in self.member.drain_controls():
@@ -165,6 +182,6 @@ class ActorShell:
         envs = rollout.envs
         self.member.publish_stats(rollout.version, {
             "env_steps_s": rate, "env_steps": envs.total_steps, "chunks": self.seq, "episodes": self.episodes,
-            "weight_updates": self.weight_updates, "rejects": self.member.rejects.total, "rss_mb": rss_mb(),
+            "weight_updates": self.weight_updates, "rejects": self.member.rejects.total,
             "num_envs": envs.num_envs, "paused": float(self.paused),
         })

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 
 from deploy.common import apply_config_file, env_policy_spec, parse_kv, setup_logging
-from protocol.session import DEFAULT_ENDPOINT, add_session_args, session_config_from_args
+from deploy.session_args import add_session_args, session_config_from_args
+from protocol.session import DEFAULT_ENDPOINT
 
 DEFAULT_ENV = "Pendulum-v1"
 ALGOS = ("trivial", "ppo", "tadpo", "ppo-bc", "dagger")
@@ -88,11 +89,12 @@ def add_common(p: argparse.ArgumentParser) -> None:
 def cmd_learner(args: argparse.Namespace) -> int:
     apply_config_file(args, args._parser)
     setup_logging(args.log_level)
+    from deploy.process import process_hooks
     from learner.service import run_learner
 
     session = session_config_from_args(args, listens=True)
     spec = env_policy_spec(args.env, parse_kv(getattr(args, "env_kwarg", None), "--env-kwarg"))
-    return run_learner(learner_config_from_args(args, session), spec, args.env)
+    return run_learner(learner_config_from_args(args, session), spec, args.env, process_hooks("learner/0"))
 
 
 def cmd_actor(args: argparse.Namespace) -> int:
@@ -100,6 +102,7 @@ def cmd_actor(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     from actors.config import ActorConfig
     from actors.worker import run_actor
+    from deploy.process import process_hooks
 
     cfg = ActorConfig(
         env_id=args.env, role=args.role, actor_id=args.id or f"{args.role}-0", run=args.run,
@@ -109,16 +112,17 @@ def cmd_actor(args: argparse.Namespace) -> int:
         dagger_beta0=args.dagger_beta0, dagger_decay=args.dagger_decay,
         weights_timeout_s=args.weights_timeout, session=session_config_from_args(args, listens=False),
     )
+    name = f"{cfg.role}/{cfg.actor_id}"
     if cfg.role == "teacher" and cfg.teacher.startswith("demos:"):  # recorded drives: no env, no policy
         from teacher.pool import run_demo_pool
 
-        return run_demo_pool(cfg, cfg.teacher[len("demos:"):], rate=args.replay_rate)
+        return run_demo_pool(cfg, cfg.teacher[len("demos:"):], rate=args.replay_rate, hooks=process_hooks(name))
     teacher = None
     if cfg.teacher in PLANNER_TEACHERS:  # a teacher actor's mu, or a student's DAgger labeller
         from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
 
         teacher = make_planner_teacher(cfg.teacher, num_envs=cfg.num_envs, seed=cfg.seed)
-    return run_actor(cfg, teacher)
+    return run_actor(cfg, teacher, process_hooks(name))
 
 
 def cmd_run(args: argparse.Namespace) -> int:

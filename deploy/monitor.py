@@ -16,9 +16,10 @@ from typing import IO, Any
 
 import zenoh
 
+from deploy.session_args import session_config_from_args
 from protocol import keys
 from protocol.codec import DecodeError, decode
-from protocol.session import open_session, session_config_from_args
+from protocol.session import open_session
 
 RECENT_EPISODES = 50
 STALE_S = 5.0

@@ -270,7 +270,7 @@ class Supervisor:
             loop.add_signal_handler(sig, self.stopping.set)
         controls: asyncio.Queue = asyncio.Queue()
         member = FleetMember(member_config(args.endpoint), args.run, "supervisor", "0",
-                             control_targets=("supervisor",), handle_signals=False)
+                             control_targets=("supervisor",))  # no hooks: the event loop owns the signals
         member.__enter__()
         stats_sub = member.session.declare_subscriber(keys.stats_all(args.run), self.on_stats)
         member.on_close(stats_sub.undeclare)

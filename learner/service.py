@@ -28,7 +28,7 @@ from policy.spec import PolicySpec
 from policy.weights import to_arrays
 from protocol import keys
 from protocol.codec import DecodeError, Message, decode, encode
-from protocol.member import FleetMember, rss_mb
+from protocol.member import FleetMember, ProcessHooks
 from protocol.transport import Inbox, WeightsBroadcaster
 
 log = logging.getLogger("tadpo.learner")
@@ -235,7 +235,6 @@ class LearnerService:
             "pending_steps": self.pending_steps, "teacher_buffer": len(self.teacher),
             "version_diff_min": vmin, "version_diff_avg": vavg, "version_diff_max": vmax,
             "rejects": member.rejects.total, "inbox_overflow": self._inbox.overflow, "paused": float(self.paused),
-            "rss_mb": rss_mb(),
         }
         for k in ("student_chunks", "teacher_chunks", "trained_steps", "dropped_stale", "dropped_stale_steps",
                   "dropped_excess_steps", "dropped_future", "update_errors", "nonfinite_updates", "interrupted_updates",
@@ -265,9 +264,10 @@ class LearnerService:
                     member.publish_stats(self.version, {**self._last_values, "busy_s": idle})
 
     # --- main loop --------------------------------------------------------------------------------------------
-    def run(self) -> int:
+    def run(self, hooks: ProcessHooks | None = None) -> int:
         cfg = self.cfg
-        with FleetMember(cfg.session, cfg.run, "learner", "0", control_targets=("learner", "all")) as member:
+        with FleetMember(cfg.session, cfg.run, "learner", "0", control_targets=("learner", "all"),
+                         hooks=hooks) as member:
             sub = member.session.declare_subscriber(keys.rollout_all(cfg.run), self._inbox.callback)
             member.on_close(sub.undeclare)
             broadcaster = WeightsBroadcaster(member.session, cfg.run)
@@ -317,6 +317,7 @@ class LearnerService:
         return 0
 
 
-def run_learner(cfg: LearnerConfig, spec: PolicySpec, env_id: str = "") -> int:
-    return LearnerService(cfg, spec, env_id).run()
+def run_learner(cfg: LearnerConfig, spec: PolicySpec, env_id: str = "", hooks: ProcessHooks | None = None) -> int:
+    """``hooks``: the process's stop flag and stats probe (deploy/process.py); none in-process."""
+    return LearnerService(cfg, spec, env_id).run(hooks)
 

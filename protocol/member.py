@@ -1,9 +1,11 @@
 """What every long-lived fleet process does the same way: join, announce itself, report, obey control, stop cleanly.
 
 ``FleetMember`` opens the session, holds the liveliness token ``alive/<role>/<id>``, publishes stats on
-``stats/<role>/<id>``, listens on the control keys that concern it, and turns SIGTERM/SIGINT into a stop flag::
+``stats/<role>/<id>``, listens on the control keys that concern it, and keeps the stop flag. The process around it
+(signals, resident memory: deploy/process.py) comes in as ``ProcessHooks``: the flag SIGTERM/SIGINT set, and a probe
+whose values join every stats message::
 
-    with FleetMember(session_cfg, run, role, pid, control_targets=("learner", "all")) as m:
+    with FleetMember(session_cfg, run, role, pid, control_targets=("learner", "all"), hooks=hooks) as m:
         while not m.stopping:
             ...
             m.publish_stats(version, {"steps_s": ...})
@@ -14,9 +16,10 @@ from __future__ import annotations
 import logging
 import os
 import queue
-import signal
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import zenoh
@@ -29,15 +32,23 @@ from protocol.transport import RejectCounter, declare_event_publisher
 log = logging.getLogger(__name__)
 
 
+@dataclass
+class ProcessHooks:
+    """What the process around a member supplies (deploy/process.py builds them for a command-line process)."""
+
+    stop: threading.Event = field(default_factory=threading.Event)  # set by a signal, or by a ``stop`` control
+    probe: Callable[[], dict[str, float]] = dict  # values added to every stats message (resident memory)
+
+
 class FleetMember:
     def __init__(self, session_cfg: SessionConfig, run: str, role: str, pid: str,
-                 control_targets: tuple[str, ...] = ("all",), handle_signals: bool = True):
+                 control_targets: tuple[str, ...] = ("all",), hooks: ProcessHooks | None = None):
         self.run = keys.check_id("run", run)
         self.role, self.pid = role, keys.check_id("process id", pid)
         self._session_cfg = session_cfg
         self._control_targets = control_targets
-        self._handle_signals = handle_signals
-        self._stop = threading.Event()
+        self.hooks = hooks or ProcessHooks()
+        self._stop = self.hooks.stop
         self.controls: queue.Queue[Message] = queue.Queue(maxsize=1000)
         self.rejects = RejectCounter(log)
         self.session: zenoh.Session | None = None
@@ -45,9 +56,6 @@ class FleetMember:
 
     # lifecycle
     def __enter__(self) -> FleetMember:
-        if self._handle_signals and threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, self._on_signal)
-            signal.signal(signal.SIGINT, self._on_signal)
         self.session = open_session(self._session_cfg)
         self._token = self.session.liveliness().declare_token(keys.alive(self.run, self.role, self.pid))
         self._stats_pub = declare_event_publisher(self.session, keys.stats(self.run, self.role, self.pid))
@@ -76,12 +84,6 @@ class FleetMember:
     def on_close(self, fn: Any) -> None:
         """Register a cleanup run (in reverse order) before the session closes."""
         self._closers.append(fn)
-
-    def _on_signal(self, signum: int, frame: Any) -> None:
-        if self._stop.is_set():  # second signal: leave now
-            raise KeyboardInterrupt
-        log.info("%s/%s: got %s, stopping", self.role, self.pid, signal.Signals(signum).name)
-        self._stop.set()
 
     def request_stop(self) -> None:
         self._stop.set()
@@ -119,7 +121,8 @@ class FleetMember:
     # reporting
     def publish_stats(self, version: int, values: dict[str, float]) -> None:
         payload = encode("stats", role=self.role, id=self.pid, time=time.time(), version=int(version),
-                         values={"pid": float(os.getpid()), **{k: float(v) for k, v in values.items()}})
+                         values={"pid": float(os.getpid()),
+                                 **{k: float(v) for k, v in {**self.hooks.probe(), **values}.items()}})
         self._stats_pub.put(payload)
 
 
@@ -137,12 +140,3 @@ def send_control(session: zenoh.Session, run: str, target: str, command: str, ar
     time.sleep(0.2)  # let the message leave before the caller closes the session
     pub.undeclare()
     return matched
-
-
-def rss_mb() -> float:
-    try:
-        import psutil
-
-        return psutil.Process().memory_info().rss / 2**20
-    except Exception:
-        return -1.0

@@ -3,12 +3,12 @@
 Defaults make a one-machine fleet work with no flags: peer mode, multicast scouting off, the learner listening on
 ``tcp/127.0.0.1:7447`` and every other process connecting there. Several machines: give the learner
 ``--listen tcp/0.0.0.0:7447`` and the others ``--connect tcp/LEARNER_HOST:7447`` (or a router's address). Any other
-Zenoh option comes from a JSON5 config file (``--zenoh-config FILE``), applied first, then overridden by the flags.
+Zenoh option comes from a JSON5 config file (``--zenoh-config FILE``), applied first, then overridden by the flags
+(the flags themselves are deploy/session_args.py's).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from dataclasses import dataclass, field
@@ -53,33 +53,6 @@ def listener_config(endpoint: str = DEFAULT_ENDPOINT) -> SessionConfig:
 def member_config(endpoint: str = DEFAULT_ENDPOINT) -> SessionConfig:
     """Actors, monitors, the supervisor: listen on an ephemeral loopback port, connect to the learner."""
     return SessionConfig(listen=["tcp/127.0.0.1:0"], connect=[endpoint])
-
-
-def add_session_args(parser: argparse.ArgumentParser, *, listens: bool) -> None:
-    """Adds --listen / --connect / --mode / --zenoh-config. ``listens``: this process is the fleet's anchor."""
-    g = parser.add_argument_group("Zenoh session")
-    if listens:
-        g.add_argument("--listen", action="append", metavar="ENDPOINT",
-                       help=f"endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})")
-        g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
-                       help="endpoint to connect to, e.g. a router (repeatable; default none)")
-    else:
-        g.add_argument("--connect", action="append", metavar="ENDPOINT",
-                       help=f"learner or router endpoint (repeatable; default {DEFAULT_ENDPOINT})")
-        g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
-                       help="endpoint to listen on (default tcp/127.0.0.1:0, an ephemeral loopback port)")
-    g.add_argument("--mode", choices=("peer", "client", "router"), default="peer", help="Zenoh mode (default peer)")
-    g.add_argument("--zenoh-config", metavar="FILE", help="JSON5 Zenoh config applied before the flags above")
-
-
-def session_config_from_args(args: argparse.Namespace, *, listens: bool) -> SessionConfig:
-    if listens:
-        listen = args.listen or [DEFAULT_ENDPOINT]
-        connect = args.connect or []
-    else:
-        listen = args.listen or ["tcp/127.0.0.1:0"]
-        connect = args.connect or [DEFAULT_ENDPOINT]
-    return SessionConfig(mode=args.mode, listen=listen, connect=connect, config_file=args.zenoh_config)
 
 
 def open_session(cfg: SessionConfig, retry_s: float = 10.0) -> zenoh.Session:

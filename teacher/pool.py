@@ -7,27 +7,26 @@ drive), the executed action, log mu of that action under the planner's recorded 
 std = its sampling spread), the student's reward and R, the discounted return of the drive under the student's
 reward (0 after the drive's end: a planner has no critic). Drives are replayed in a seeded random order, again and
 again, paced at ``rate`` steps/s (by default about what one simulator core makes) so the pool does not flood the
-learner. ``DemoStream`` is the math; ``run_demo_pool`` the process around it.
+learner. ``DemoStream`` is the math, ``DemoRollout`` the rollout the one actor shell runs (actors/worker.py).
 """
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from actors.chunks import discounted_returns
 from actors.config import ActorConfig
-from protocol import keys
-from protocol.codec import MessageEncoder, encode
-from protocol.member import FleetMember, rss_mb
-from protocol.transport import declare_event_publisher, declare_rollout_publisher
+from actors.envs import EpisodeEnd
+from actors.rollout import Chunk, StepOutput
+from actors.worker import run_rollout
+from protocol.member import ProcessHooks
 from teacher.demos import VIEW_FIELDS, DemoIndex
 
-log = logging.getLogger("tadpo.pool")
 PREFIX = "demos:"
 DEFAULT_RATE = 1500.0  # steps/s: about one core's off-road simulation (docs/BENCHMARKS.md, bench sim)
 
@@ -81,51 +80,69 @@ class DemoStream:
                 yield entry, drive_chunks(self.index.read(entry, self.KEYS), self.chunk_steps, self.gamma)
 
 
-def _episode(cfg: ActorConfig, entry: dict[str, Any]) -> bytes:
+@dataclass
+class ReplayedSteps:
+    """What the actor shell reads of a rollout's envs: one drive at a time, recorded steps sent so far."""
+
+    num_envs: int = 1
+    total_steps: int = 0
+
+
+class DemoRollout:
+    """Recorded drives as a rollout for the one actor shell (actors/worker.py): each ``step`` is one chunk of the
+    current drive (version 0), the drive's episode report after its last chunk; paced at ``rate`` steps/s on
+    average (time spent paused counts, so a resumed pool catches up); a step budget ends at a drive's end."""
+
+    kind, needs_weights, weights_spec, version = "teacher", False, None, 0
+
+    def __init__(self, stream: DemoStream, rate: float, root: str = ""):
+        self.stream, self.rate, self.root = stream, rate, root
+        self.envs = ReplayedSteps()
+        self._drives = iter(stream)
+        self._pending: list[dict[str, Any]] = []
+        self._entry: dict[str, Any] | None = None
+        self._t0: float | None = None
+
+    def set_policy(self, model: Any, version: int) -> None:
+        """A replay acts without weights."""
+
+    @property
+    def between_chunks(self) -> bool:
+        return not self._pending  # at a drive's end
+
+    def describe(self) -> str:
+        return f"replaying {len(self.stream.drives)} recorded drives from {self.root} at up to {self.rate:.0f} steps/s"
+
+    def wait_s(self) -> float:
+        if self._t0 is None:
+            self._t0 = time.monotonic()
+        return self.envs.total_steps / self.rate - (time.monotonic() - self._t0)
+
+    def finished(self, max_steps: int) -> bool:
+        return not self._pending and self.envs.total_steps >= max_steps
+
+    def step(self) -> StepOutput:
+        if not self._pending:
+            self._entry, self._pending = next(self._drives)
+            self._pending = list(self._pending)
+        fields = self._pending.pop(0)
+        self.envs.total_steps += int(fields["rewards"].shape[0])
+        out = StepOutput(chunks=[Chunk(self.kind, self.version, fields)])
+        if not self._pending:
+            out.episodes.append(_episode_end(self._entry))
+        return out
+
+
+def _episode_end(entry: dict[str, Any]) -> EpisodeEnd:
+    """A drive's report, in the form every actor sends (actors.worker.episode_message reads ``info["episode"]``)."""
     o = entry["outcome"]
-    metrics = {k: float(v) for k, v in o.items() if isinstance(v, int | float) and not isinstance(v, bool)}
-    return encode("episode", role="teacher", id=cfg.actor_id, time=time.time(), version=0, env=cfg.env_id,
-                  task=entry["task"], category=entry["category"], ret=float(o["return_student"]),
-                  length=int(entry["steps"]), terminated=o["reason"] not in ("time_limit", "cap"), metrics=metrics)
+    metrics = {k: v for k, v in o.items() if isinstance(v, int | float) and not isinstance(v, bool)}
+    info = {"episode": {**metrics, "task": entry["task"], "category": entry["category"]}}
+    return EpisodeEnd(index=0, ret=float(o["return_student"]), length=int(entry["steps"]),
+                      terminated=o["reason"] not in ("time_limit", "cap"), info=info)
 
 
-def run_demo_pool(cfg: ActorConfig, root: str, rate: float = DEFAULT_RATE) -> int:
+def run_demo_pool(cfg: ActorConfig, root: str, rate: float = DEFAULT_RATE, hooks: ProcessHooks | None = None) -> int:
     """Stream ``root``'s drives as teacher chunks (version 0) until stopped; pause/resume like any actor."""
-    stream = DemoStream(root, cfg.chunk_steps, cfg.gamma, cfg.seed)
-    with FleetMember(cfg.session, cfg.run, "teacher", cfg.actor_id, control_targets=("actors", "all")) as member:
-        pub = declare_rollout_publisher(member.session, keys.rollout(cfg.run, "teacher", cfg.actor_id))
-        member.on_close(pub.undeclare)
-        ep_pub = declare_event_publisher(member.session, keys.episodes(cfg.run, "teacher", cfg.actor_id))
-        member.on_close(ep_pub.undeclare)
-        log.info("%s: replaying %d recorded drives from %s at up to %.0f steps/s", cfg.actor_id,
-                 len(stream.drives), root, rate)
-        return _replay(cfg, member, pub, ep_pub, stream, rate)
-
-
-def _replay(cfg: ActorConfig, member: FleetMember, pub, ep_pub, stream: DemoStream, rate: float) -> int:
-    encoder, seq, steps, paused = MessageEncoder(), 0, 0, False
-    t0, next_stats = time.monotonic(), 0.0
-    for episodes, (entry, chunks) in enumerate(stream):  # episodes: drives sent so far
-        for chunk in chunks:
-            while not member.stopping:
-                for msg in member.drain_controls():
-                    paused = {"pause": True, "resume": False}.get(msg["command"], paused)
-                ahead = steps / rate - (time.monotonic() - t0)  # pacing: never faster than ``rate`` on average
-                if not paused and ahead <= 0:
-                    break
-                member.sleep(min(0.1, max(ahead, 0.01)))
-            if member.stopping:
-                return 0
-            pub.put(encoder.encode("teacher", actor=cfg.actor_id, seq=seq, version=0, **chunk))
-            seq += 1
-            steps += int(chunk["rewards"].shape[0])
-            now = time.monotonic()
-            if now >= next_stats:
-                next_stats = now + cfg.stats_every_s
-                member.publish_stats(0, {"env_steps": steps, "env_steps_s": steps / max(now - t0, 1e-9),
-                                         "chunks": seq, "episodes": episodes, "rejects": member.rejects.total,
-                                         "rss_mb": rss_mb(), "num_envs": 1.0, "paused": float(paused)})
-        ep_pub.put(_episode(cfg, entry))
-        if cfg.max_steps and steps >= cfg.max_steps:
-            break
-    return 0
+    stream = DemoStream(root, cfg.chunk_steps, cfg.gamma, cfg.seed)  # a damaged directory stops here, by name
+    return run_rollout(cfg, lambda member: DemoRollout(stream, rate, root), hooks)
