@@ -22,15 +22,21 @@ class ActorConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
     teacher: str | None = None  # teacher role: the teacher (checkpoint, or a planner name); student role: the
     #                             DAgger labeller (every state gets its mean/std; beta decides who drives)
+    # the next four are the actor's defaults: the learner's weights carry its own values (``actor_hparams``), which
+    # replace them, except those named in ``pinned``
     dagger_beta0: float = 1.0  # student with a labeller: beta at version 0 (see policy/mixing.py)
     dagger_decay: float = 0.9  # beta = max(beta_min, beta0 * decay ** version)
     dagger_beta_min: float = 0.0
     gamma: float = 0.99  # teacher role: discount of the return R sent with teacher chunks
+    pinned: tuple[str, ...] = ()  # of gamma, dagger_beta0, dagger_decay: given by this actor's (deprecated) flags,
+    #                               kept over the learner's values (a fleet started by an older `tadpo run`)
     teacher_bootstrap: str = "critic"  # teacher role: R at a truncated end bootstraps on "critic" (mu's) or "zero"
     max_episode_steps: int = 10_000  # teacher role: an episode longer than this is cut and flushed
     teacher_horizon: int = 0  # teacher role: >0 sends steps of running episodes once this many later rewards are in,
     #                           with n-step returns bootstrapped on the STUDENT's critic (0: exact episode returns)
-    weights_timeout_s: float = 300.0  # student role: how long to wait for the learner's first weights
+    weights_timeout_s: float = 300.0  # how long to wait for the learner's first weights
+    wait_for_weights: bool = False  # wait for them even when the rollout needs no network (a teacher with exact
+    #                                 returns): its gamma comes with them (`tadpo run` sets this)
     max_steps: int = 0  # stop after this many env steps (0: run until stopped)
     stats_every_s: float = 1.0  # stats period
     torch_threads: int = 1  # actors share machines: one intra-op thread each

@@ -64,6 +64,9 @@ class Rollout(Protocol):
 
     def set_policy(self, model: ActorCritic, version: int) -> None: ...
 
+    def set_hparams(self, values: dict[str, float]) -> None:
+        """The learner's actor hyper-parameters, from a weights message (gamma, dagger_*); unknown names ignored."""
+
     def step(self) -> StepOutput: ...
 
     def wait_s(self) -> float:
@@ -117,6 +120,11 @@ class StudentRollout:
 
     def set_policy(self, model: ActorCritic, version: int) -> None:
         self.model, self.version = model, int(version)
+
+    def set_hparams(self, values: dict[str, float]) -> None:
+        update = getattr(self.beta, "update", None)  # a DaggerSchedule; a plain function stays as it is
+        if update is not None and self.labeller is not None:
+            update(values)
 
     @property
     def between_chunks(self) -> bool:
@@ -212,6 +220,10 @@ class TeacherRollout:
 
     def set_policy(self, model: ActorCritic, version: int) -> None:
         self.critic = model  # the chunks keep the teacher's version
+
+    def set_hparams(self, values: dict[str, float]) -> None:
+        if "gamma" in values:  # returns of episodes that end from now on
+            self.returns.gamma = self.buf.gamma = float(values["gamma"])
 
     @property
     def between_chunks(self) -> bool:

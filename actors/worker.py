@@ -21,7 +21,7 @@ from actors.config import ActorConfig
 from actors.envs import EpisodeEnd, VecEnv
 from actors.policy_teacher import CheckpointTeacher, Teacher
 from actors.rollout import Rollout, StepOutput, StudentRollout, TeacherReturns, TeacherRollout
-from policy.mixing import dagger_beta
+from policy.mixing import DaggerSchedule
 from policy.networks import ActorCritic
 from policy.spec import PolicySpec
 from policy.weights import load_arrays, model_from_weights
@@ -55,7 +55,7 @@ def make_rollout(cfg: ActorConfig, envs: VecEnv, teacher: Teacher | None = None)
     if cfg.role == "student":
         labeller = teacher or (CheckpointTeacher(cfg.teacher) if cfg.teacher else None)
         return StudentRollout(envs, cfg.chunk_steps, cfg.seed, labeller,
-                              beta=lambda v: dagger_beta(v, cfg.dagger_beta0, cfg.dagger_decay, cfg.dagger_beta_min))
+                              beta=DaggerSchedule(cfg.dagger_beta0, cfg.dagger_decay, cfg.dagger_beta_min))
     returns = TeacherReturns(gamma=cfg.gamma, bootstrap=cfg.teacher_bootstrap, horizon=cfg.teacher_horizon,
                              max_episode_steps=cfg.max_episode_steps)
     return TeacherRollout(envs, teacher or CheckpointTeacher(cfg.teacher), cfg.chunk_steps, cfg.seed, returns)
@@ -93,6 +93,7 @@ class ActorShell:
         member.on_close(self.ep_pub.undeclare)
         self.encoder = MessageEncoder()  # one reused buffer: Zenoh copies the payload during put
         self.receiver: WeightsReceiver | None = None
+        self.hparams: dict[str, float] = {}  # the learner's actor hyper-parameters last applied
         self.model: ActorCritic | None = None  # the learner's policy, as the rollout uses it
         self.weights_version = -1
         self.seq = self.episodes = self.weight_updates = 0
@@ -100,7 +101,9 @@ class ActorShell:
 
     def run(self, rollout: Rollout) -> int:
         cfg, member = self.cfg, self.member
-        if rollout.needs_weights and not self._first_weights(rollout):
+        self.receiver = WeightsReceiver(member.session, cfg.run, rejects=member.rejects)  # every rollout follows the
+        member.on_close(self.receiver.close)  # learner's actor hyper-parameters; some need its weights too
+        if (rollout.needs_weights or cfg.wait_for_weights) and not self._first_weights(rollout):
             return 0 if member.stopping else NO_WEIGHTS
         envs = rollout.envs
         log.info("%s: %s; stepping %d x %s", cfg.actor_id, rollout.describe(), envs.num_envs, cfg.env_id)
@@ -115,7 +118,7 @@ class ActorShell:
                 member.sleep(min(0.1, max(wait, 0.01)))
                 continue
             self._send(rollout, rollout.step())
-            if self.receiver is not None and rollout.between_chunks:
+            if rollout.between_chunks:
                 self._refresh(rollout)
             now = time.monotonic()
             if now >= next_stats:
@@ -130,8 +133,6 @@ class ActorShell:
 
     def _first_weights(self, rollout: Rollout) -> bool:
         cfg, member = self.cfg, self.member
-        self.receiver = WeightsReceiver(member.session, cfg.run, rejects=member.rejects)
-        member.on_close(self.receiver.close)
         log.info("%s: waiting for weights on %s", cfg.actor_id, self.receiver.key)
         msg = self.receiver.wait(cfg.weights_timeout_s, stop=lambda: member.stopping)
         if msg is None:
@@ -143,6 +144,10 @@ class ActorShell:
         return True
 
     def _load(self, rollout: Rollout, msg: Message) -> None:
+        self._apply_hparams(rollout, msg.get("actor_hparams") or {})
+        self.weights_version = int(msg["version"])
+        if not rollout.needs_weights:  # only the hyper-parameters: no network is built
+            return
         if self.model is None:
             self.model = model_from_weights(msg["spec"], msg["net"], msg["params"])
             if rollout.weights_spec is not None:  # None: the env cannot tell this view's space; the first forward will
@@ -150,15 +155,22 @@ class ActorShell:
             self.model.eval()
         else:
             load_arrays(self.model, msg["params"])
-        self.weights_version = int(msg["version"])
         rollout.set_policy(self.model, self.weights_version)
+
+    def _apply_hparams(self, rollout: Rollout, values: dict[str, float]) -> None:
+        """The learner's values, except those this actor was given by a deprecated flag (``cfg.pinned``)."""
+        values = {k: v for k, v in values.items() if k not in self.cfg.pinned}
+        if values and values != self.hparams:
+            log.info("%s: actor hyper-parameters from the learner: %s", self.cfg.actor_id, values)
+            rollout.set_hparams(values)
+            self.hparams = values
 
     def _refresh(self, rollout: Rollout) -> None:
         """Any version but ours: a learner resumed from a checkpoint counts down again, and its weights win."""
         new = self.receiver.poll()
         if new is not None and new["version"] != self.weights_version:
             self._load(rollout, new)
-            self.weight_updates += 1
+            self.weight_updates += rollout.needs_weights
 
     def _send(self, rollout: Rollout, out: StepOutput) -> None:
         """Chunks, then the episodes that ended with them (a replayed drive's report follows its last chunk)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 from deploy.common import apply_config_file, env_policy_spec, parse_kv, setup_logging
 from deploy.session_args import add_session_args, session_config_from_args
@@ -11,6 +12,7 @@ from protocol.session import DEFAULT_ENDPOINT
 DEFAULT_ENV = "Pendulum-v1"
 ALGOS = ("trivial", "ppo", "tadpo", "ppo-bc", "dagger")
 PLANNER_TEACHERS = ("mppi", "cem", "mppi-dense")  # `--teacher NAME`: a planner (teacher.teachers) for a checkpoint
+log = logging.getLogger("tadpo.cli")
 
 
 # --- shared option groups --------------------------------------------------------------------------------------
@@ -61,17 +63,47 @@ def add_actor_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("actor")
     g.add_argument("--num-envs", type=int, default=4, help="environments per actor, stepped together (default 4)")
     g.add_argument("--chunk-steps", type=int, default=64, help="T, steps per chunk (default 64)")
-    g.add_argument("--gamma", type=float, default=0.99, help="teacher: discount of the return R (default 0.99)")
+    g.add_argument("--gamma", type=float, default=None, help="deprecated: the learner's gamma (`--set gamma=G`) "
+                   "reaches the actors with its weights; given here, it is kept over the learner's (default 0.99)")
     g.add_argument("--teacher-bootstrap", choices=("critic", "zero"), default="critic",
                    help="teacher: R at a truncated episode end bootstraps on mu's critic or on 0")
     g.add_argument("--teacher-horizon", type=int, default=0,
                    help="teacher: send steps of running episodes once H later rewards are in, with n-step returns "
                         "bootstrapped on the student's critic (for slow teachers such as MPPI; 0: whole episodes)")
     g.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="passed to gymnasium.make")
-    g.add_argument("--dagger-beta0", type=float, default=1.0, help="DAgger students: probability of executing the "
-                   "labeller's action at version 0 (default 1; 0: the policy always drives)")
-    g.add_argument("--dagger-decay", type=float, default=0.9,
-                   help="DAgger students: beta = beta0 * decay ** version (default 0.9)")
+    g.add_argument("--dagger-beta0", type=float, default=None, help="deprecated, use the learner's `--set beta0=B`, "
+                   "which reaches the students with the weights: probability of executing the labeller's action at "
+                   "version 0 (default 1; 0: the policy always drives)")
+    g.add_argument("--dagger-decay", type=float, default=None, help="deprecated, use the learner's "
+                   "`--set beta_decay=D`: DAgger students' beta = beta0 * decay ** version (default 0.9)")
+
+
+# the actor flags that the learner's weights now carry: actor field -> (flag, the learner's option)
+DEPRECATED_ACTOR_FLAGS = {"gamma": ("--gamma", "gamma"), "dagger_beta0": ("--dagger-beta0", "beta0"),
+                          "dagger_decay": ("--dagger-decay", "beta_decay")}
+
+
+def pinned_actor_hparams(args: argparse.Namespace) -> dict[str, float]:
+    """The deprecated actor flags given (they win over the learner's values, as before), each with a warning."""
+    out = {}
+    for name, (flag, option) in DEPRECATED_ACTOR_FLAGS.items():
+        value = getattr(args, name)
+        if value is not None:
+            log.warning("%s is deprecated (kept for one release): the learner's `--set %s=...` reaches the actors "
+                        "with its weights; %s=%s given here is kept over it", flag, option, name, value)
+            out[name] = float(value)
+    return out
+
+
+def actor_teacher(args: argparse.Namespace) -> str | None:
+    """``--labeller`` is a student's DAgger labeller; ``--teacher`` on a student still means it, with a warning."""
+    labeller = getattr(args, "labeller", None)
+    if args.role == "student" and args.teacher and not labeller:
+        log.warning("--teacher on a student is deprecated (kept for one release): use --labeller %s", args.teacher)
+        return args.teacher
+    if labeller and args.role != "student":
+        raise SystemExit("tadpo actor: --labeller is for students; a teacher actor takes --teacher")
+    return labeller or args.teacher
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
@@ -104,13 +136,14 @@ def cmd_actor(args: argparse.Namespace) -> int:
     from actors.worker import run_actor
     from deploy.process import process_hooks
 
+    pinned = pinned_actor_hparams(args)
     cfg = ActorConfig(
         env_id=args.env, role=args.role, actor_id=args.id or f"{args.role}-0", run=args.run,
         num_envs=args.num_envs, chunk_steps=args.chunk_steps, seed=args.seed,
-        env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), teacher=args.teacher, gamma=args.gamma,
+        env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), teacher=actor_teacher(args),
         teacher_bootstrap=args.teacher_bootstrap, teacher_horizon=args.teacher_horizon, max_steps=args.max_steps,
-        dagger_beta0=args.dagger_beta0, dagger_decay=args.dagger_decay,
-        weights_timeout_s=args.weights_timeout, session=session_config_from_args(args, listens=False),
+        weights_timeout_s=args.weights_timeout, wait_for_weights=args.wait_for_weights,
+        session=session_config_from_args(args, listens=False), pinned=tuple(pinned), **pinned,
     )
     name = f"{cfg.role}/{cfg.actor_id}"
     if cfg.role == "teacher" and cfg.teacher.startswith("demos:"):  # recorded drives: no env, no policy
@@ -220,8 +253,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--id", help="actor id, unique in the run (default ROLE-0)")
     p.add_argument("--teacher", metavar="CKPT|mppi|cem|mppi-dense|demos:DIR",
                    help="teacher role: a teacher policy checkpoint, a planner (mu = Gaussian around its action), or "
-                        "demos:DIR, recorded drives (`tadpo teacher record`) streamed as teacher chunks; student "
-                        "role: a DAgger labeller (every state labelled, beta-mixed driving)")
+                        "demos:DIR, recorded drives (`tadpo teacher record`) streamed as teacher chunks; on a student, "
+                        "a deprecated spelling of --labeller")
+    p.add_argument("--labeller", metavar="CKPT|mppi|cem|mppi-dense",
+                   help="student role: a DAgger labeller (every state labelled, beta-mixed driving)")
+    p.add_argument("--wait-for-weights", action="store_true",
+                   help="wait for the learner's first weights even when the rollout needs no network (a teacher with "
+                        "exact returns): its actor hyper-parameters (gamma) come with them")
     p.add_argument("--replay-rate", type=float, default=1500.0,
                    help="teacher --teacher demos:DIR: at most this many recorded steps/s (default 1500, about one "
                         "simulator core)")

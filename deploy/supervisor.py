@@ -60,7 +60,7 @@ def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
             "--torch-threads", str(args.torch_threads), "--max-message-mb", str(args.max_message_mb),
             "--log-level", args.log_level]
     argv += _opt("--p", args.p) + _opt("--eps-mu", args.eps_mu) + _opt("--lr", args.lr)
-    for item in args.set or []:
+    for item in [*(args.set or []), *forwarded_beta(args)]:
         argv += ["--set", item]
     for item in args.net or []:
         argv += ["--net", item]
@@ -75,32 +75,40 @@ def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
     return argv
 
 
-def _learner_gamma(args: argparse.Namespace) -> float | None:
-    for item in args.set or []:
-        key, _, value = item.partition("=")
-        if key.strip() == "gamma":
-            return float(value)
-    return None
+def _set_keys(args: argparse.Namespace) -> set[str]:
+    return {item.partition("=")[0].strip() for item in args.set or []}
+
+
+def forwarded_beta(args: argparse.Namespace) -> list[str]:
+    """The deprecated ``--dagger-beta0`` / ``--dagger-decay`` of `tadpo run` become the learner's ``--set beta0`` /
+    ``beta_decay`` (a ``--set`` given wins): the students then get them with the weights, and the learner reports
+    the beta they drive by."""
+    if args.algo != "dagger":
+        return []
+    given = _set_keys(args)
+    pairs = (("beta0", args.dagger_beta0), ("beta_decay", args.dagger_decay))
+    return [f"{key}={value}" for key, value in pairs if value is not None and key not in given]
 
 
 def actor_argv(args: argparse.Namespace, role: str, index: int, restarts: int) -> list[str]:
     env = args.env if role == "student" else (args.teacher_env or args.env.replace("-student", "-teacher"))
     seed = args.seed + 1000 * (index + 1) + (500_000 if role == "teacher" else 0) + 100_000 * restarts
     num_envs = args.teacher_num_envs if role == "teacher" and args.teacher_num_envs else args.num_envs
-    # teacher returns R must be discounted like the learner's returns: --set gamma=G wins over --gamma
-    gamma = _learner_gamma(args)
-    gamma = args.gamma if gamma is None else gamma
     argv = [sys.executable, "-m", "deploy.cli", "actor", "--role", role, "--id", f"{role}-{index}", "--run",
             args.run, "--env", env, "--seed", str(seed), "--num-envs", str(num_envs), "--chunk-steps",
-            str(args.chunk_steps), "--gamma", str(gamma), "--teacher-bootstrap", args.teacher_bootstrap,
+            str(args.chunk_steps), "--teacher-bootstrap", args.teacher_bootstrap,
             "--teacher-horizon", str(args.teacher_horizon),
             "--connect", args.endpoint, "--log-level", args.log_level]
     for item in args.env_kwarg or []:
         argv += ["--env-kwarg", item]
-    if role == "teacher" or (args.algo == "dagger" and args.teacher):
-        argv += ["--teacher", args.teacher]  # DAgger: students carry the labeller
-    if role == "student" and args.algo == "dagger":
-        argv += ["--dagger-beta0", str(args.dagger_beta0), "--dagger-decay", str(args.dagger_decay)]
+    if role == "teacher":
+        # R is discounted with the learner's gamma, which comes with its weights: wait for them. A deprecated
+        # --gamma given to `tadpo run` (and no --set gamma) is kept over it, as before
+        argv += ["--teacher", args.teacher, "--wait-for-weights"]
+        if args.gamma is not None and "gamma" not in _set_keys(args):
+            argv += ["--gamma", str(args.gamma)]
+    elif args.algo == "dagger" and args.teacher:
+        argv += ["--labeller", args.teacher]  # the beta schedule comes with the weights
     return argv
 
 
@@ -326,6 +334,11 @@ class Supervisor:
 
 
 def run_fleet(args: argparse.Namespace) -> int:
+    for flag, value, instead in (("--gamma", args.gamma, "--set gamma=G"), ("--dagger-beta0", args.dagger_beta0,
+                                 "--set beta0=B"), ("--dagger-decay", args.dagger_decay, "--set beta_decay=D")):
+        if value is not None:
+            log.warning("%s is deprecated (kept for one release): use %s, the learner's, which reaches the actors "
+                        "with its weights", flag, instead)
     if args.algo == "dagger" and not args.teacher:
         raise SystemExit("tadpo run --algo dagger: needs --teacher CKPT|mppi (the students' labeller)")
     if args.teachers > 0 and not args.teacher:

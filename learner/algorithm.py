@@ -82,6 +82,12 @@ class Algorithm(ABC):
         algorithm option (``--set max_batch_steps=N``) where the algorithm's Config has it."""
         return int(getattr(self.cfg, "max_batch_steps", 0))
 
+    def actor_hparams(self) -> dict[str, float]:
+        """What the actors must apply as this algorithm does (sent in every weights message): gamma, where the
+        algorithm discounts (teacher actors' returns R use it)."""
+        gamma = getattr(self.cfg, "gamma", None)
+        return {} if gamma is None else {"gamma": float(gamma)}
+
     def hparams(self) -> dict[str, float]:
         return {k: float(getattr(self.cfg, k)) for k in self.live_hparams}
 

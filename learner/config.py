@@ -14,7 +14,7 @@ class LearnerConfig:
     """The learner process: what it trains, how big its batches are, when it checkpoints."""
 
     run: str = "default"  # run namespace (key expressions tadpo/<run>/...)
-    algo: str = "trivial"  # trivial | ppo | tadpo | ppo-bc | dagger
+    algo: str = "ppo"  # ppo | tadpo | ppo-bc | dagger | trivial (the command line's default too)
     algo_options: dict[str, Any] = field(default_factory=dict)  # the algorithm's Config fields
     net: dict[str, Any] = field(default_factory=dict)  # NetConfig fields
     batch_steps: int = 2048  # student steps per update (whole chunks; the last chunk may overshoot)

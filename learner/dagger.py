@@ -37,7 +37,7 @@ class DAggerConfig:
     std_coef: float = 1.0  # weight of the log-std regression in the mse loss
     max_grad_norm: float = 0.5  # global gradient-norm clip
     adam_eps: float = 1e-5  # Adam epsilon
-    beta0: float = 1.0  # beta schedule (reported as dagger/beta; the actors apply it): beta0 * decay ** version
+    beta0: float = 1.0  # beta schedule, beta0 * decay ** version: sent to the actors with the weights, which apply it
     beta_decay: float = 0.9
     beta_min: float = 0.0
 
@@ -53,6 +53,11 @@ class DAgger(GradientAlgorithm):
     name = "dagger"
     Config = DAggerConfig
     live_hparams = ("lr",)
+
+    def actor_hparams(self) -> dict[str, float]:
+        """The mixing schedule the students drive by (so ``--set beta0=...`` reaches them)."""
+        return {"dagger_beta0": self.cfg.beta0, "dagger_decay": self.cfg.beta_decay,
+                "dagger_beta_min": self.cfg.beta_min}
 
     def __init__(self, model: ActorCritic, options: dict[str, Any] | None = None, seed: int = 0):
         super().__init__(model, options, seed)

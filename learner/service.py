@@ -204,7 +204,8 @@ class LearnerService:
 
     def weights_payload(self) -> bytes:
         return encode("weights", version=self.version, params=to_arrays(self.model), spec=self.spec.to_dict(),
-                      net=self.model.cfg.to_dict(), algo=self.algo.name, time=time.time())
+                      net=self.model.cfg.to_dict(), algo=self.algo.name, time=time.time(),
+                      actor_hparams=self.algo.actor_hparams())
 
     # --- control ----------------------------------------------------------------------------------------------
     def _apply_control(self, msg: Message) -> None:

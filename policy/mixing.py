@@ -13,6 +13,8 @@ below 0.05 after 29 versions.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 
 def dagger_beta(version: int, beta0: float = 1.0, decay: float = 0.9, beta_min: float = 0.0) -> float:
     """Probability that the teacher's action is executed at policy ``version``."""
@@ -20,3 +22,23 @@ def dagger_beta(version: int, beta0: float = 1.0, decay: float = 0.9, beta_min: 
         raise ValueError(f"need 0 <= beta_min <= beta0 <= 1, 0 <= decay <= 1, version >= 0 "
                          f"(got {beta0}, {decay}, {beta_min}, {version})")
     return max(beta_min, beta0 * decay ** version)
+
+
+@dataclass
+class DaggerSchedule:
+    """``dagger_beta`` with its parameters, which the learner's weights may replace (``update``)."""
+
+    beta0: float = 1.0
+    decay: float = 0.9
+    beta_min: float = 0.0
+
+    def __call__(self, version: int) -> float:
+        return dagger_beta(version, self.beta0, self.decay, self.beta_min)
+
+    def update(self, values: dict[str, float]) -> None:
+        """From a weights message's ``actor_hparams`` (dagger_beta0, dagger_decay, dagger_beta_min)."""
+        new = DaggerSchedule(float(values.get("dagger_beta0", self.beta0)),
+                             float(values.get("dagger_decay", self.decay)),
+                             float(values.get("dagger_beta_min", self.beta_min)))
+        new(0)  # validates the schedule before it replaces this one
+        self.beta0, self.decay, self.beta_min = new.beta0, new.decay, new.beta_min

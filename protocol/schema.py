@@ -86,6 +86,9 @@ KINDS: dict[str, tuple[Field, ...]] = {
         Field("net", "map", "network config the params belong to"),
         Field("algo", "str", "learner algorithm (ppo, tadpo, ppo-bc, dagger, trivial)"),
         Field("time", "float", "publisher wall clock, seconds since the epoch"),
+        Field("actor_hparams", "floats", "hyper-parameters the actors apply, the learner's own values so that the two "
+              "cannot disagree: gamma (teacher returns R), dagger_beta0, dagger_decay, dagger_beta_min (DAgger's "
+              "mixing schedule); a name absent here keeps the actor's default", required=False),
     ),
     "stats": (
         Field("role", "str", "learner | student | teacher | supervisor"),

@@ -106,6 +106,10 @@ class DemoRollout:
     def set_policy(self, model: Any, version: int) -> None:
         """A replay acts without weights."""
 
+    def set_hparams(self, values: dict[str, float]) -> None:
+        if "gamma" in values:  # returns of the drives read from now on
+            self.stream.gamma = float(values["gamma"])
+
     @property
     def between_chunks(self) -> bool:
         return not self._pending  # at a drive's end

@@ -98,3 +98,18 @@ def test_flush_head_sends_n_step_returns_and_keeps_the_rest_exact():
     # the remaining steps end the episode exactly: R = [2 + 0.5*3, 3]
     np.testing.assert_allclose(np.concatenate([c["returns"][:, 0] for c in rest]), [3.5, 3.0])
     np.testing.assert_array_equal(rest[0]["obs"]["obs"][0, 0], [2.0, 2.0])
+
+
+def test_the_learner_s_beta_schedule_replaces_the_actor_s():
+    from policy.mixing import DaggerSchedule, dagger_beta
+
+    beta = DaggerSchedule()
+    assert beta(3) == dagger_beta(3)
+    beta.update({"dagger_beta0": 0.5, "dagger_decay": 0.8, "gamma": 0.9})  # other names are not the schedule's
+    assert beta(2) == 0.5 * 0.8 ** 2
+    import pytest
+
+    with pytest.raises(ValueError):
+        beta.update({"dagger_beta0": 2.0})
+    assert beta.beta0 == 0.5  # a bad schedule leaves the old one
+

@@ -55,3 +55,51 @@ def test_config_file_values_apply_and_flags_win(tmp_path):
 def test_scale_without_counts_is_refused():
     with pytest.raises(SystemExit, match="--students"):
         main(["scale"])
+
+
+def _run_args(*argv: str) -> argparse.Namespace:
+    from deploy.common import apply_config_file
+
+    args = build_parser().parse_args(["run", *argv])
+    apply_config_file(args, args._parser)
+    return args
+
+
+def test_the_dagger_recipe_s_beta0_reaches_the_learner_and_the_students_carry_no_schedule():
+    from pathlib import Path
+
+    from deploy.supervisor import actor_argv, learner_argv
+
+    recipe = Path(__file__).resolve().parents[2] / "teacher" / "recipes" / "teacher_dagger.json"
+    args = _run_args("--config", str(recipe))
+    learner = learner_argv(args, resume=False)
+    assert "beta0=0.0" in [learner[i + 1] for i, a in enumerate(learner) if a == "--set"]
+    student = actor_argv(args, "student", 0, 0)
+    assert "--labeller" in student and "--dagger-beta0" not in student and "--gamma" not in student
+    # a --set given wins over the deprecated flag
+    learner = learner_argv(_run_args("--algo", "dagger", "--teacher", "mppi", "--dagger-beta0", "0.5", "--set",
+                                     "beta0=0.2"), resume=False)
+    assert "beta0=0.5" not in learner and "beta0=0.2" in learner
+
+
+def test_teacher_actors_wait_for_the_learner_s_gamma_unless_the_old_flag_pins_it():
+    from deploy.supervisor import actor_argv
+
+    teacher = actor_argv(_run_args("--teachers", "1", "--teacher", "t.pt"), "teacher", 0, 0)
+    assert "--wait-for-weights" in teacher and "--gamma" not in teacher
+    pinned = actor_argv(_run_args("--teachers", "1", "--teacher", "t.pt", "--gamma", "0.9"), "teacher", 0, 0)
+    assert pinned[pinned.index("--gamma") + 1] == "0.9"
+    learner_wins = actor_argv(_run_args("--teacher", "t.pt", "--gamma", "0.9", "--set", "gamma=0.95"), "teacher", 0, 0)
+    assert "--gamma" not in learner_wins
+
+
+def test_old_actor_flags_still_parse_and_pin_their_values(caplog):
+    from deploy.cmd_fleet import actor_teacher, pinned_actor_hparams
+
+    args = build_parser().parse_args(["actor", "--role", "student", "--teacher", "mppi", "--dagger-beta0", "0.3",
+                                      "--gamma", "0.9"])
+    assert pinned_actor_hparams(args) == {"gamma": 0.9, "dagger_beta0": 0.3}
+    assert actor_teacher(args) == "mppi"
+    assert "deprecated" in caplog.text
+    new = build_parser().parse_args(["actor", "--role", "student", "--labeller", "mppi"])
+    assert actor_teacher(new) == "mppi" and pinned_actor_hparams(new) == {}

@@ -260,3 +260,15 @@ def test_critic_warmup_moves_only_the_critic_for_its_updates(critic_encoder):
     assert _changed(critic, model.critic)
     out = algo.update(chunks, TeacherBuffer(1))  # warm-up over: PPO moves everything again
     assert "losses/policy_loss" in out and _changed(frozen["actor"], model.actor)
+
+
+def test_dagger_sends_its_schedule_and_ppo_its_gamma_with_the_weights():
+    from learner.algorithm import make_algorithm
+    from policy.networks import ActorCritic, NetConfig
+    from policy.spec import ObsField, PolicySpec
+
+    spec = PolicySpec(obs={"obs": ObsField(shape=(3,), dtype="float32")}, action_low=(-1.0,), action_high=(1.0,))
+    model = ActorCritic(spec, NetConfig(hidden=8, vec_hidden=8, feature_dim=8))
+    assert make_algorithm("dagger", model, {"beta0": 0.25}).actor_hparams() == {
+        "dagger_beta0": 0.25, "dagger_decay": 0.9, "dagger_beta_min": 0.0}
+    assert make_algorithm("ppo", model, {"gamma": 0.95}).actor_hparams() == {"gamma": 0.95}
