@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from policy.spec import PolicySpec
 
@@ -90,8 +91,12 @@ class ImageEncoder(nn.Module):
         self.memory_format = torch.channels_last if cfg.channels_last else torch.contiguous_format
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = x.contiguous(memory_format=self.memory_format).to(torch.float32).mul_(1.0 / 255.0)
-        return self.net(x)
+        """uint8 [B, C, H, W] -> features [B, out_dim]. The 1/255 input scale is applied to the first conv's weight
+        (W/255 * x = W * x/255): a few hundred multiplies instead of one pass over the whole image batch."""
+        x = x.contiguous(memory_format=self.memory_format).to(torch.float32)
+        first = self.net[0]
+        h = F.conv2d(x, first.weight * (1.0 / 255.0), first.bias, first.stride, first.padding)
+        return self.net[1:](h)
 
 
 class Encoder(nn.Module):
