@@ -236,6 +236,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    _add_learner(sub)
+    _add_actor(sub)
+    _add_run(sub)
+    _add_scale_and_set(sub)
+    _add_monitor(sub)
+    _add_router_and_demo(sub)
+
+
+def _add_learner(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("learner", help="run the learner service", description=(
         "The learner: receives rollout and teacher chunks over Zenoh, trains, publishes a new weights version after "
         "each update (cached for late joiners), publishes stats about once a second, checkpoints atomically."))
@@ -245,6 +254,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_session_args(p, listens=True)
     p.set_defaults(func=cmd_learner)
 
+
+def _add_actor(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("actor", help="run one actor process (student or teacher)", description=(
         "An actor: steps E environments, runs the policy locally batched over them, sends chunks of T steps with "
         "the policy version and behaviour log-probs, picks up new weights between chunks, reports episodes."))
@@ -269,6 +280,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_session_args(p, listens=False)
     p.set_defaults(func=cmd_actor)
 
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="start a local fleet: learner + S students + M teachers, supervised",
                        description=(
         "The embedded fleet on one machine: starts the learner and S student and M teacher actors as supervised "
@@ -292,6 +305,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a process that dies this many times within 5 minutes is given up on (default 5)")
     p.set_defaults(func=cmd_run)
 
+
+def _add_scale_and_set(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scale", help="change the number of actors of a running `tadpo run`",
                        description="Sends a scale command on tadpo/RUN/control/supervisor; the learner keeps training.")
     p.add_argument("--run", default="default", help="run name (default default)")
@@ -307,6 +322,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_session_args(p, listens=False)
     p.set_defaults(func=cmd_set)
 
+
+def _add_monitor(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("monitor", help="watch a fleet live (terminal view or JSON lines)", description=(
         "A live view built only from Zenoh subscribers: processes alive per role, each actor's env steps/s and "
         "policy lag, learner iteration, samples/s, losses, drops and rejects, recent episodes (sr and cp per task "
@@ -320,6 +337,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_session_args(p, listens=False)
     p.set_defaults(func=cmd_monitor)
 
+
+def _add_router_and_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("router", help="run a Zenoh router for multi-machine topologies",
                        description="A Zenoh session in router mode; fleet processes --connect to it.")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ENDPOINT}")
