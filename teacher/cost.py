@@ -8,7 +8,13 @@ Route cost-to-go (the progress term): the geodesic distance to the goal over the
 metre costs more on steep or sandy cells, much more on cells an inflated obstacle covers, and more outside a corridor
 around the route (sparse waypoints for the baselines, dense ones for a teacher). It is the route's progress measure
 made aware of what the coarse A* map did not show, so the short horizon is not trapped behind an obstacle cluster;
-every cell stays finite, so the planner still gets a gradient when it starts near an obstacle.
+every cell stays finite, so the planner still gets a gradient when it starts near an obstacle. A step that climbs or
+descends faster than the cell's traction allows (sand) costs far more than one along the slope, and cells within 1 m
+of an obstacle's side cost more, so the route keeps a margin a learner can hold.
+
+Crash terms (obstacle hit, rollover tilt, breakover, map edge) are paid once per rollout, discounted by when they
+happen; tilt and breakover read heights blurred over the car's footprint, and a start already beyond a limit moves
+that limit to the start, so no state makes every rollout crash at once.
 """
 
 from __future__ import annotations
@@ -33,8 +39,8 @@ class CostConfig:
 
     v_target: float = 5.5  # desired speed (m/s)
     w_speed: float = 2.0  # per (m/s)^2 of speed above v_target per step
-    w_slow: float = 0.1  # per (m/s)^2 of |v| below it: at 2.0 the 60 per step of standing still outweighed 10 m of
-    # progress, so a car slowed by a sandy climb turned round to run downhill, away from its waypoint
+    w_slow: float = 2.0  # per (m/s)^2 of |v| below it: on |v|, so that backing out of a dead end (a sandy climb, a
+    # ditch) does not cost twice what standing still does
     w_progress: float = 10.0  # per metre of route cost-to-go at the horizon's end
     w_progress_run: float = 0.5  # per metre of cost-to-go per step (keeps progress early in the horizon)
     corridor_m: float = 25.0  # cells farther than this from the route cost corridor_factor per metre

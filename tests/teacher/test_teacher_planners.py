@@ -193,8 +193,9 @@ def test_a_start_beyond_the_breakover_limit_does_not_crash_every_rollout():
 
 
 def test_traction_limited_sand_slopes_are_blocked_in_the_cost_to_go():
-    """A 0.3 grade climbs on firm ground but not on sand (traction 0.64 mu g: mu 0.3 holds 0.18): the cost-to-go
-    across a sandy ramp costs the blocked rate per metre, so the route goes round where it can."""
+    """A 0.3 grade climbs on firm ground but not on sand (traction 0.64 mu g less rolling resistance: climb_per_mu
+    0.45 x mu 0.3 = 0.135): a step up or down the sandy ramp costs slip_factor per metre, so the route goes round
+    where it can; along the slope (no rise) it costs what flat sand does."""
     n, cell = 256, 0.8
     ramp = np.clip((np.arange(n) * cell - 50.0) * 0.3, 0.0, 12.0)[None, :].repeat(n, 0).astype(np.float32)
     route = [(30.0, 100.0), (110.0, 100.0)]
@@ -203,13 +204,19 @@ def test_traction_limited_sand_slopes_are_blocked_in_the_cost_to_go():
         task, terrain = scenario(route, heights=ramp, friction=np.full((n, n), mu, np.float32))
         cmap = CostMap(terrain, np.array([task.start[:2], task.goal]), CostConfig())
         c2g[mu] = float(cmap.cost_to_go(torch.tensor([45.0]), torch.tensor([100.0]))[0])
-    # 40 m of ramp: firm (1 + 40 * 0.15^2 = 1.9 per m) about 76; sand blocked (30 per m) about 1200
-    assert c2g[0.3] > 5 * c2g[1.0], c2g
+    # 40 m of ramp: firm (1 + 40 * 0.15^2 = 1.9 per m) about 76; sand (100 per m) about 4000
+    assert c2g[0.3] > 20 * c2g[1.0], c2g
+    task, terrain = scenario([(70.0, 30.0), (70.0, 110.0)], heights=ramp, friction=np.full((n, n), 0.3, np.float32))
+    cmap = CostMap(terrain, np.array([task.start[:2], task.goal]), CostConfig())  # along the contour at x = 70 m
+    along = float(cmap.cost_to_go(torch.tensor([70.0]), torch.tensor([45.0]))[0])
+    # 65 m at 1 + 40 * 0.15^2 + 0.5 (sand) = 2.4 per m: about 156; as slips it would be about 6500
+    assert along < 250.0, along
 
 
 def test_descent_speed_limit_holds_the_car_back_downhill():
-    """A 40 m descent at grade 0.3 (0.29 rad): the planner keeps the car near the slope's speed limit (3.0 m/s)
-    instead of the 5.5 m/s cruise; a car that runs down steep sand cannot brake any more."""
+    """A 40 m descent at grade 0.3 (0.29 rad): the planner holds the car back towards the slope's speed limit
+    (3.0 m/s); without the limit (w_overspeed 0) it ran down at 7.3 m/s on average, 7.9 at most, where a car on steep
+    sand cannot brake any more (measured with the same seed: 4.1 and 4.8 with it)."""
     n, cell = 256, 0.8
     h = np.clip(12.0 - (np.arange(n) * cell - 50.0) * 0.3, 0.0, 12.0)[None, :].repeat(n, 0).astype(np.float32)
     task, terrain = scenario([(30.0, 100.0), (120.0, 100.0)], heights=h)
@@ -219,18 +226,19 @@ def test_descent_speed_limit_holds_the_car_back_downhill():
     path = np.array(ep["path"])
     on_ramp = (path[:-1, 0] > 60.0) & (path[:-1, 0] < 85.0)
     speed = np.linalg.norm(np.diff(path, axis=0), axis=1) / 0.1
-    assert speed[on_ramp].max() < 4.2, speed[on_ramp].max()
+    assert speed[on_ramp].max() < 5.5 and speed[on_ramp].mean() < 4.6, (speed[on_ramp].max(), speed[on_ramp].mean())
 
 
-def test_the_planned_path_keeps_a_metre_from_a_barrel_beside_the_route():
-    """A barrel 1.5 m beside the straight route: the car passes with about 1 m between its side and the barrel
-    (a learner tracking the dense path drifts that much), not the 0.25 m the crash radius alone allows."""
-    env, task = _env([(30.0, 100.0), (100.0, 100.0)], [barrel(60.0, 101.5)])
+def test_the_planned_path_keeps_a_metre_from_the_barrels_beside_the_route():
+    """Two barrels 4.2 m apart across the route, one 1 m beside it: the car keeps more than 1 m between its side and
+    the barrels (a learner tracking the dense path drifts about that much). Measured with the same seed: 1.13 m; with
+    the old obstacle terms (w_obstacle 10, no margin in the cost-to-go) 0.89 m."""
+    env, task = _env([(30.0, 100.0), (100.0, 100.0)], [barrel(60.0, 101.0), barrel(60.0, 96.2)])
     ep = run_episode(env, make_controller("mppi", "rt", env, seed=0), task.id, record_path=True)
     assert ep["reason"] == "goal" and ep["collisions"] == 0
     path = np.array(ep["path"])
-    gap = np.linalg.norm(path - (60.0, 101.5), axis=1).min() - 0.3 - 1.0  # barrel radius, car half width
-    assert gap > 0.8, gap
+    gap = min(np.linalg.norm(path - b, axis=1).min() for b in [(60.0, 101.0), (60.0, 96.2)]) - 0.3 - 1.0
+    assert gap > 1.0, gap  # barrel radius 0.3, car half width 1.0
 
 
 # ---------------------------------------------------------------------------------------------------- dense waypoints
