@@ -224,6 +224,9 @@ def cmd_fit(args) -> int:
               f"{row['train/losses/dagger_mean_mse']:.4f}{val} ({time.perf_counter() - t0:.0f} s)", flush=True)
 
     history = fit_bc(model, data, cfg, progress=show)
+    if args.std:
+        with torch.no_grad():  # the behaviour std for what comes next (PPO, teacher actors), not the labels' spread
+            model.actor.log_std.fill_(float(np.log(args.std)))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     torch.save(policy_payload(model, "bc", 0, TEACHER_ENV), args.out)
     Path(args.out).with_suffix(".fit.json").write_text(json.dumps(
@@ -333,6 +336,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--loss", choices=("mse", "kl"), default="mse", help="mse: mean + log-std regression; kl: "
                    "KL(label || policy) (default mse)")
     f.add_argument("--only-goal", action="store_true", help="only drives that reached the goal")
+    f.add_argument("--std", type=float, default=0.0, help="set the policy's (state-independent) std to this after "
+                   "fitting (default: keep the fitted one, about the planner's sampling spread). A sampled teacher "
+                   "drives with it: PPO fine-tuning explores with it, teacher actors sample from it")
     f.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")
     f.add_argument("--seed", type=int, default=0, help="initialisation and minibatch seed (default 0)")
     f.set_defaults(func=cmd_fit)
