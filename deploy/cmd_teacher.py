@@ -212,7 +212,9 @@ def cmd_fit(args) -> int:
     else:
         torch.manual_seed(args.seed)
         spec = PolicySpec.from_spaces(observation_space("teacher", WorldConfig()), action_space())
-        model = ActorCritic(spec, NetConfig())
+        from deploy.common import parse_kv
+
+        model = ActorCritic(spec, NetConfig.from_dict(parse_kv(args.net, "--net")))
     cfg = BCConfig(lr=args.lr, epochs=args.epochs, batch_size=args.batch_size, loss=args.loss, seed=args.seed)
     print(f"behaviour cloning on {len(data)} states of {len(np.unique(data.group))} drives from {args.demos}",
           flush=True)
@@ -336,6 +338,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--loss", choices=("mse", "kl"), default="mse", help="mse: mean + log-std regression; kl: "
                    "KL(label || policy) (default mse)")
     f.add_argument("--only-goal", action="store_true", help="only drives that reached the goal")
+    f.add_argument("--net", action="append", metavar="KEY=VALUE", help="network option of a fresh network, as for "
+                   "the learner (e.g. cnn_channels=[16,32,32] alone: the network of 2026-12-15)")
     f.add_argument("--std", type=float, default=0.0, help="set the policy's (state-independent) std to this after "
                    "fitting (default: keep the fitted one, about the planner's sampling spread). A sampled teacher "
                    "drives with it: PPO fine-tuning explores with it, teacher actors sample from it")
