@@ -241,6 +241,23 @@ def test_the_planned_path_keeps_a_metre_from_the_barrels_beside_the_route():
     assert gap > 1.0, gap  # barrel radius 0.3, car half width 1.0
 
 
+def test_a_car_stalled_under_throttle_away_from_obstacles_backs_out():
+    """Wheels spinning on a sandy climb, or a hull corner on a rock the three axis points miss: no obstacle inside
+    the hit radius, yet the car does not move under throttle. After 2 s of that the recovery reverses it too; a car
+    that stands with the throttle off (waiting) is left alone."""
+    env, task = _env([(30.0, 100.0), (100.0, 100.0)])
+    ctrl = make_controller("mppi", "rt", env, seed=0)
+    env.reset(seed=0, options={"task": task.id})
+    ctrl.reset()
+    state = np.array([40.0, 100.0, 0.0, 0.1, 0.0], np.float32)  # open ground, 0.1 m/s
+    ctrl.u_prev = np.array([0.1, 0.0], np.float32)
+    assert all(ctrl._recover(state) is None for _ in range(40))  # throttle off: not stalled
+    ctrl.u_prev = np.array([0.6, 0.0], np.float32)
+    acts = [ctrl._recover(state) for _ in range(20)]
+    assert all(a is None for a in acts[:19]) and acts[19] is not None and acts[19][0] < 0
+    assert ctrl.recoveries == 1
+
+
 # ---------------------------------------------------------------------------------------------------- dense waypoints
 
 
