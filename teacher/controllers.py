@@ -66,14 +66,10 @@ class TaskMaps:
 class RecoveryConfig:
     """Backing out of a contact the planner's model cannot see: the bicycle model drives through rocks, so a car
     pressed against one plans to push on along it forever. Pinned for ``after_steps`` (inside the hit radius, slower
-    than ``speed_ms``) or stalled for ``stalled_steps`` (throttle on, not moving), it reverses for ``steps`` with the
-    steering turned away, then plans afresh."""
+    than ``speed_ms``), it reverses for ``steps`` with the steering turned away, then plans afresh."""
 
     after_steps: int = 10  # 1 s pinned
     speed_ms: float = 0.5
-    stalled_steps: int = 20  # or 2 s stalled: slower than stall_ms under at least stall_throttle (a corner of the
-    stall_ms: float = 0.3  # hull on a rock the axis test misses, or wheels spinning on a sandy slope)
-    stall_throttle: float = 0.4
     steps: int = 15  # 1.5 s of reverse
     throttle: float = -0.8
 
@@ -94,12 +90,12 @@ class PlannerController:
         self.last_plan = None
         self.u_prev = np.zeros(2, np.float32)
         self.recoveries = 0  # over this controller's life
-        self._pinned = self._stalled = self._backing = 0
+        self._pinned = self._backing = 0
         self._back_steer = 0.0
 
     def reset(self) -> None:
         self.u_prev = np.zeros(2, np.float32)
-        self._pinned = self._stalled = self._backing = 0
+        self._pinned = self._backing = 0
         e = self.env.unwrapped
         ep = e.cfg.episode
         start = np.array([e.car_state["x"], e.car_state["y"]], np.float64)  # the task's start or a perturbed one
@@ -125,16 +121,14 @@ class PlannerController:
         pinned = float(body_obstacle_distance(cmap, x, y, yaw)[0]) < self.planner.cost_cfg.hit_radius_m and \
             abs(float(state[3])) < r.speed_ms
         self._pinned = self._pinned + 1 if pinned else 0
-        stalled = abs(float(state[3])) < r.stall_ms and float(self.u_prev[0]) >= r.stall_throttle
-        self._stalled = self._stalled + 1 if stalled else 0
-        if self._pinned < r.after_steps and self._stalled < r.stalled_steps:
+        if self._pinned < r.after_steps:
             return None
         # reverse with the wheels turned away from the side the nearest obstacle is on: the nose swings clear
         c, s = math.cos(float(state[2])), math.sin(float(state[2]))
         left = cmap.obstacle_distance(x + 1.6 * c - 1.0 * s, y + 1.6 * s + 1.0 * c)
         right = cmap.obstacle_distance(x + 1.6 * c + 1.0 * s, y + 1.6 * s - 1.0 * c)
         self._back_steer = 1.0 if float(left[0]) < float(right[0]) else -1.0
-        self._pinned, self._stalled, self._backing = 0, 0, r.steps - 1
+        self._pinned, self._backing = 0, r.steps - 1
         self.recoveries += 1
         return np.array([r.throttle, self._back_steer], np.float32)
 
