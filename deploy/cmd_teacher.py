@@ -186,6 +186,16 @@ def cmd_record(args) -> int:
 TEACHER_ENV = "tadpo/OffRoad-mixed-teacher-v0"
 
 
+def _concat_stacks(parts: list[dict]) -> dict:
+    """Stacked drives of several demonstration directories as one set; drive groups stay distinct."""
+    import numpy as np
+
+    offsets = np.cumsum([0] + [int(p["group"].max()) + 1 for p in parts[:-1]])
+    return {"obs": {f: np.concatenate([p["obs"][f] for p in parts]) for f in parts[0]["obs"]},
+            **{k: np.concatenate([p[k] for p in parts]) for k in ("mean", "std", "action")},
+            "group": np.concatenate([p["group"] + o for p, o in zip(parts, offsets)])}
+
+
 def cmd_fit(args) -> int:
     import numpy as np
     import torch
@@ -201,10 +211,11 @@ def cmd_fit(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
-        arrays = DemoIndex.load(args.demos).stack("teacher", only_goal=args.only_goal)
+        parts = [DemoIndex.load(d).stack("teacher", only_goal=args.only_goal) for d in args.demos]
     except DemoFormatError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
+    arrays = _concat_stacks(parts)
     data = LabelledStates({k: torch.from_numpy(v) for k, v in arrays["obs"].items()},
                           torch.from_numpy(arrays["mean"]), torch.from_numpy(arrays["std"]), arrays["group"])
     if args.init:
@@ -329,7 +340,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                     "recorded step (DAgger's supervised loss, learner/bc.py); every 10th drive is "
                                     "held out for validation. Writes a policy-only checkpoint usable as --teacher, "
                                     "--init-from and by `tadpo eval`, and CKPT.fit.json with the loss history.")
-    f.add_argument("--demos", default="runs/demos", help="demonstration directory (default runs/demos)")
+    f.add_argument("--demos", nargs="+", default=["runs/demos"], help="demonstration directories (default "
+                   "runs/demos)")
     f.add_argument("--out", default="runs/teacher_bc.pt", help="checkpoint to write (default runs/teacher_bc.pt)")
     f.add_argument("--init", metavar="CKPT", help="start from this policy checkpoint (default: a fresh network)")
     f.add_argument("--epochs", type=int, default=8, help="passes over the data (default 8)")

@@ -146,3 +146,26 @@ def test_a_second_recorder_on_the_same_directory_is_refused(recorded):
             _record_first_task(recorded)
     finally:
         held.close()
+
+
+def test_tadpo_teacher_fit_writes_a_teacher_checkpoint(recorded, tmp_path):
+    import subprocess
+    import sys
+
+    import torch
+
+    from policy.checkpoint import load_policy, trained_env
+
+    out = tmp_path / "bc.pt"
+    r = subprocess.run([sys.executable, "-m", "deploy", "teacher", "fit", "--demos", str(recorded), str(recorded),
+                        "--out", str(out), "--epochs", "1", "--std", "0.1", "--threads", "1"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "48 states of 4 drives" in r.stdout  # two directories: their drives stay apart
+    model, ckpt = load_policy(out)
+    assert trained_env(ckpt) == "tadpo/OffRoad-mixed-teacher-v0"
+    assert torch.allclose(model.actor.log_std.exp(), torch.tensor(0.1))
+    assert json.loads(out.with_suffix(".fit.json").read_text())["history"][0]["epoch"] == 1
+    bad = subprocess.run([sys.executable, "-m", "deploy", "teacher", "fit", "--demos", str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert bad.returncode == 1 and "no index.json" in bad.stderr
