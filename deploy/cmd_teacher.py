@@ -56,6 +56,26 @@ def cmd_dense(args) -> int:
     return 0
 
 
+def _chosen_tasks(args, tasks: list) -> list:
+    """The tasks `dense` drives: the chosen categories and ids, not yet done if --skip-done, --max-tasks each."""
+    chosen, per_cat = [], {}
+    for t in tasks:
+        if t.category not in args.categories or (args.ids and t.id not in args.ids):
+            continue
+        if args.skip_done and t.dense_source == args.planner:
+            continue
+        per_cat[t.category] = per_cat.get(t.category, 0) + 1
+        if args.max_tasks is None or per_cat[t.category] <= args.max_tasks:
+            chosen.append(t)
+    return chosen
+
+
+def _show_dense_row(row: dict) -> None:
+    print(f"  {row['task']:22s} {'reached' if row['reached'] else 'FAILED ':8s} {row['reason']:13s} "
+          f"cp {row['cp']:.2f} ms {row['ms']:.2f} dense {row['dense']:3d} plan {row['plan_ms']:.0f} ms "
+          f"wall {row['wall_s']:.0f} s", flush=True)
+
+
 def _dense_split(args, split: str, cfg) -> int:
     from sim.tasks import TaskFileError, generate_split, load_tasks, save_tasks
     from teacher.dense import densify, report
@@ -68,15 +88,7 @@ def _dense_split(args, split: str, cfg) -> int:
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
-    chosen, per_cat = [], {}
-    for t in tasks:
-        if t.category not in args.categories or (args.ids and t.id not in args.ids):
-            continue
-        if args.skip_done and t.dense_source == args.planner:
-            continue
-        per_cat[t.category] = per_cat.get(t.category, 0) + 1
-        if args.max_tasks is None or per_cat[t.category] <= args.max_tasks:
-            chosen.append(t)
+    chosen = _chosen_tasks(args, tasks)
     print(f"{split}: {len(chosen)} of {len(tasks)} tasks to drive with {args.planner} ({args.budget})", flush=True)
 
     rpath = out / "dense_report.json"
@@ -91,11 +103,6 @@ def _dense_split(args, split: str, cfg) -> int:
         full["not_driven"] = [t.id for t in merged if t.id not in rows]
         rpath.write_text(json.dumps(full, indent=1) + "\n")
         return full
-
-    def show(row):
-        print(f"  {row['task']:22s} {'reached' if row['reached'] else 'FAILED ':8s} {row['reason']:13s} "
-              f"cp {row['cp']:.2f} ms {row['ms']:.2f} dense {row['dense']:3d} plan {row['plan_ms']:.0f} ms "
-              f"wall {row['wall_s']:.0f} s", flush=True)
 
     episodes: list[dict] = []
 
@@ -112,7 +119,7 @@ def _dense_split(args, split: str, cfg) -> int:
         current[task.id] = task
         rows[row["task"]] = row
         episodes.append(episode)
-        show(row)
+        _show_dense_row(row)
         write()
         if args.eval_json:
             write_eval()
@@ -259,11 +266,19 @@ def _task_options(p: argparse.ArgumentParser, max_tasks_help: str) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("teacher", help="planners (MPPI, CEM + PID): model calibration, dense waypoints, eval rows",
-                       description="The teacher's planners (teacher/): calibrate their vehicle model against MuJoCo, "
+                       description="The teacher side (teacher/): calibrate the planners' vehicle model against MuJoCo, "
                                    "drive tasks with non-real-time MPPI to make dense waypoints, evaluate "
-                                   "MPPI + PID and CEM + PID (Table 6.1 rows).")
+                                   "MPPI + PID and CEM + PID (Table 6.1 rows), record MPPI demonstrations and fit "
+                                   "a teacher policy to them.")
     tsub = p.add_subparsers(dest="teacher_cmd", metavar="ACTION")
+    _register_calibrate(tsub)
+    _register_dense(tsub)
+    _register_eval(tsub)
+    _register_record(tsub)
+    _register_fit(tsub)
 
+
+def _register_calibrate(tsub) -> None:
     c = tsub.add_parser("calibrate", help="log MuJoCo drives, fit the planners' vehicle model, report its error",
                         description="Drive the MuJoCo car with random smooth controls on flat ground and train "
                                     "terrains, fit the bicycle model (one-step least squares, then Adam on the 2 s "
@@ -274,6 +289,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "which the planners load)")
     c.set_defaults(func=cmd_calibrate)
 
+
+def _register_dense(tsub) -> None:
     d = tsub.add_parser("dense", help="dense waypoints: drive tasks with non-real-time MPPI + PID, resample the path",
                         description="For each chosen task, run the planner closed loop in MuJoCo, keep the driven "
                                     "path, resample it every --spacing metres and store it as the task's dense "
@@ -296,6 +313,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "result (the drive is the planner's eval episode: same controller, seed and tasks)")
     d.set_defaults(func=cmd_dense)
 
+
+def _register_eval(tsub) -> None:
     e = tsub.add_parser("eval", help="MPPI + PID / CEM + PID rows of Table 6.1 on a split",
                         description="Run a planner + PID tracker on every task of a split with the sim's episode "
                                     "loop and metrics (sr, cp, ms, ti per category; see `tadpo eval`). The planner "
@@ -315,6 +334,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--quiet", action="store_true", help="no per-episode lines")
     e.set_defaults(func=cmd_eval)
 
+
+def _register_record(tsub) -> None:
     r = tsub.add_parser("record", help="record planner demonstrations (both views, labels, rewards) for imitation",
                         description="Drive every train task with MPPI + PID along its dense waypoints, --drives "
                                     "times: drive 0 from the task start with the clean action, the others from a "
@@ -335,6 +356,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--seed", type=int, default=0, help="seed of start offsets, noise and planners (default 0)")
     r.set_defaults(func=cmd_record)
 
+
+def _register_fit(tsub) -> None:
     f = tsub.add_parser("fit", help="behaviour cloning: fit a teacher policy to recorded demonstrations",
                         description="Fit the teacher-view policy (encoder + actor) to the planner's labels of every "
                                     "recorded step (DAgger's supervised loss, learner/bc.py); every 10th drive is "
