@@ -33,7 +33,8 @@ def test_bc_lowers_its_loss_and_leaves_the_critic():
     assert hist[-1]["train/losses/dagger_mean_mse"] < 0.3 * hist[0]["train/losses/dagger_mean_mse"]
     assert hist[-1]["val/losses/dagger_mean_mse"] < hist[0]["val/losses/dagger_mean_mse"]
     assert all(torch.equal(critic[k], v) for k, v in model.critic.state_dict().items())
-    _, std = model.policy({k: v[:4] for k, v in data.obs.items()})
+    with torch.no_grad():
+        _, std = model.policy({k: v[:4] for k, v in data.obs.items()})
     assert float(std.mean()) < float(np.exp(model.cfg.log_std_init))  # the log-std moved towards the labels' 0.1
 
 
