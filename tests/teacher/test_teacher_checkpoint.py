@@ -43,3 +43,21 @@ def test_the_committed_teacher_drives_a_teacher_actor(tmp_path):
         np.testing.assert_allclose(std.numpy(), np.broadcast_to(mu_std, std.shape), rtol=1e-6)  # state-free std
         np.testing.assert_allclose(c["logp_mu"][:, 0], gaussian_log_prob(a, mean, std).numpy(), atol=1e-4)
         assert c["obs"]["waypoints"].shape[-1] == 6  # the student's 3 sparse waypoints, not the teacher's 5 dense
+
+
+def test_the_committed_bc_teacher_fits_the_teacher_view_and_drives_by_its_mode():
+    """teacher/checkpoints/teacher_bc.pt (behaviour cloning of MPPI demonstrations): the teacher view, std 0.1, and
+    a mode action that drives forward from a task start."""
+    path = ROOT / "teacher" / "checkpoints" / "teacher_bc.pt"
+    teacher = CheckpointTeacher(str(path))
+    env = OffRoadEnv(category="slopes", view="teacher", split="train", tasks_dir=str(ROOT / "teacher/tasks/train"))
+    teacher.check_space(env.observation_space, env.action_space, ENV)
+    assert trained_view(torch.load(path, weights_only=True)) == "teacher"
+    assert np.allclose(teacher.model.actor.log_std.exp().detach().numpy(), 0.1)
+    obs, _ = env.reset(seed=0, options={"task": 0})
+    x0 = env.car_state["x"], env.car_state["y"]
+    for _ in range(30):
+        mean, _ = teacher.distribution({k: v[None] for k, v in obs.items()}, None)
+        obs, *_ = env.step(mean[0])
+    assert np.hypot(env.car_state["x"] - x0[0], env.car_state["y"] - x0[1]) > 5.0  # it drives off
+    env.close()
