@@ -67,6 +67,7 @@ class TADPO(PPO):
     def __init__(self, model: ActorCritic, options: dict[str, Any] | None = None, seed: int = 0):
         super().__init__(model, options, seed)
         self._old = copy.deepcopy(model).requires_grad_(False)  # theta_old for V_old; refreshed each update
+        self._v_old_cache: np.ndarray | None = None  # V_old per teacher-buffer slot, this update only
         groups = model.groups()
         self._distill_params = groups["encoder"] + groups["actor"]
         self._critic_params = groups["critic"]
@@ -81,7 +82,7 @@ class TADPO(PPO):
     def _begin_update(self) -> None:
         if self.cfg.v_old == "snapshot":
             self._old.load_state_dict(self.model.state_dict())
-        self._v_old_cache: np.ndarray | None = None  # V_old per teacher-buffer slot, this update only
+        self._v_old_cache = None
 
     def _v_old(self, tb: dict[str, Any], n_slots: int) -> torch.Tensor:
         """V_old(s_pi) of a teacher minibatch [B]. The snapshot is fixed for the whole update and the buffer is not

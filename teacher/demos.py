@@ -24,7 +24,6 @@ import hashlib
 import json
 import os
 import zipfile
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -169,13 +168,6 @@ class DemoIndex:
         if any(v.shape[0] != entry["steps"] for v in out.values()):
             raise DemoFormatError(f"{p}: step count differs from index.json's {entry['steps']}")
         return out
-
-    def iter_drives(self, keys: tuple[str, ...] = DRIVE_KEYS, only_goal: bool = False
-                    ) -> Iterator[tuple[dict[str, Any], dict[str, np.ndarray]]]:
-        for d in self.drives:
-            if only_goal and not d["outcome"]["sr"]:
-                continue
-            yield d, self.read(d, keys)
 
     def stack(self, view: str = "teacher", only_goal: bool = False) -> dict[str, np.ndarray]:
         """Every step of every (or every goal-reaching) drive in one set of arrays: ``obs`` {field: [N, ...]} of

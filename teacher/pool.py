@@ -18,30 +18,25 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import torch
 
 from actors.chunks import discounted_returns
 from actors.config import ActorConfig
 from actors.envs import EpisodeEnd
 from actors.rollout import Chunk, StepOutput
 from actors.worker import run_rollout
+from policy.networks import gaussian_log_prob
 from protocol.member import ProcessHooks
 from teacher.demos import VIEW_FIELDS, DemoIndex
 
-PREFIX = "demos:"
 DEFAULT_RATE = 1500.0  # steps/s: about one core's off-road simulation (docs/BENCHMARKS.md, bench sim)
-
-
-def gaussian_logp(x: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
-    """Diagonal Gaussian log-density summed over the last axis, [T, A] -> [T] (float64 inside)."""
-    z = (x.astype(np.float64) - mean) / std
-    return (-0.5 * z ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1).astype(np.float32)
 
 
 def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float) -> list[dict[str, Any]]:
     """One recorded drive as teacher-chunk fields, [T, 1, ...] each, T <= chunk_steps."""
     n = int(arrays["action"].shape[0])
     returns = discounted_returns(arrays["reward_student"], gamma, 0.0)
-    logp = gaussian_logp(arrays["action"], arrays["mean"], arrays["std"])
+    logp = gaussian_log_prob(*(torch.from_numpy(arrays[k]) for k in ("action", "mean", "std"))).numpy()
     ended_by_task = bool(arrays["terminated"][-1])
     out = []
     for a in range(0, n, chunk_steps):
@@ -128,7 +123,6 @@ class DemoRollout:
     def step(self) -> StepOutput:
         if not self._pending:
             self._entry, self._pending = next(self._drives)
-            self._pending = list(self._pending)
         fields = self._pending.pop(0)
         self.envs.total_steps += int(fields["rewards"].shape[0])
         out = StepOutput(chunks=[Chunk(self.kind, self.version, fields)])

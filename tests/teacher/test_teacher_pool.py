@@ -8,14 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "deploy"))
 from fleet_utils import collect_teacher_chunks, free_port  # noqa: E402
 
 from actors.chunks import discounted_returns  # noqa: E402
+from policy.networks import gaussian_log_prob  # noqa: E402
 from sim.env import OffRoadEnv  # noqa: E402
 from teacher.demos import DemoIndex  # noqa: E402
-from teacher.pool import drive_chunks, gaussian_logp  # noqa: E402
+from teacher.pool import drive_chunks  # noqa: E402
 from teacher.record import RecordConfig, record, replay  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,7 +55,8 @@ def test_a_drive_becomes_chunks_with_log_mu_and_student_returns(demos):
     R = np.concatenate([c["returns"][:, 0] for c in chunks])
     assert np.allclose(R, discounted_returns(arrays["reward_student"], 0.9))
     logp = np.concatenate([c["logp_mu"][:, 0] for c in chunks])
-    assert np.allclose(logp, gaussian_logp(arrays["action"], arrays["mean"], arrays["std"]))
+    expected = gaussian_log_prob(*(torch.from_numpy(arrays[k]) for k in ("action", "mean", "std"))).numpy()
+    assert np.allclose(logp, expected)
     assert chunks[-1]["truncated"][-1, 0] and not chunks[0]["truncated"].any()  # a capped drive is truncated
     assert np.array_equal(chunks[1]["obs"]["map"][:, 0], arrays["student.map"][8:16])
 
