@@ -161,27 +161,26 @@ def cmd_record(args) -> int:
     from tqdm import tqdm
 
     from teacher.demos import DemoFormatError
-    from teacher.record import RecordConfig, jobs, record
+    from teacher.record import RecordConfig, record
 
     cfg = RecordConfig(tasks_dir=args.tasks_dir, categories=tuple(args.categories), drives=args.drives,
                        budget=args.budget, noise_std=tuple(args.noise_std), seed=args.seed)
+    bar = tqdm(unit="drive", desc=f"record -> {args.out}")
+
+    def progress(entry, _total):
+        o = entry["outcome"]
+        bar.set_postfix_str(f"{entry['task']} d{entry['drive']} {o['reason']} {entry['wall_s']:.0f} s "
+                            f"{entry['bytes'] / 2 ** 20:.1f} MiB")
+        bar.update()
+
     try:
-        from teacher.demos import DemoIndex
-
-        todo = len(jobs(cfg, DemoIndex.create(args.out, cfg.to_dict())))
-        bar = tqdm(total=todo, unit="drive", desc=f"record -> {args.out}")
-
-        def progress(entry, _total):
-            o = entry["outcome"]
-            bar.set_postfix_str(f"{entry['task']} d{entry['drive']} {o['reason']} {entry['wall_s']:.0f} s "
-                                f"{entry['bytes'] / 2 ** 20:.1f} MiB")
-            bar.update()
-
-        index = record(cfg, args.out, workers=args.workers, progress=progress)
-        bar.close()
+        index = record(cfg, args.out, workers=args.workers, progress=progress,
+                       on_start=lambda todo: bar.reset(total=todo))
     except DemoFormatError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
+    finally:
+        bar.close()
     t = index.totals()
     walls = [d["wall_s"] for d in index.drives]
     print(f"{t['drives']} drives, {t['steps']} steps, {t['goal']} reached the goal, {t['bytes'] / 2 ** 20:.0f} MiB "

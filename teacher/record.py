@@ -173,13 +173,16 @@ def jobs(cfg: RecordConfig, index: DemoIndex) -> list[tuple[str, int]]:
     return [(t.id, k) for t in tasks for k in range(cfg.drives) if (t.id, k) not in done]
 
 
-def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None) -> DemoIndex:
-    """Record every missing drive into ``root`` with ``workers`` processes; index.json is rewritten after each."""
+def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None, on_start=None) -> DemoIndex:
+    """Record every missing drive into ``root`` with ``workers`` processes; index.json is rewritten after each.
+    ``on_start(n)`` hears how many drives are to be recorded, ``progress(entry, n)`` each one as it finishes."""
     import multiprocessing as mp
 
     index = DemoIndex.create(root, cfg.to_dict())
     lock = _lock(Path(root))
     todo = jobs(cfg, index)
+    if on_start:
+        on_start(len(todo))
     args = [(cfg.to_dict(), str(root), t, k) for t, k in todo]
     if workers <= 1:
         results = map(_worker_drive, args)
