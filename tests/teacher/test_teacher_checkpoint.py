@@ -46,9 +46,9 @@ def test_the_committed_teacher_drives_a_teacher_actor(tmp_path):
 
 
 def test_the_committed_bc_teacher_fits_the_teacher_view_and_drives_by_its_mode():
-    """teacher/checkpoints/teacher_bc.pt (behaviour cloning of MPPI demonstrations): the teacher view, std 0.1, and
+    """teacher/checkpoints/teacher.pt (behaviour cloning of MPPI demonstrations): the teacher view, std 0.1, and
     a mode action that drives forward from a task start."""
-    path = ROOT / "teacher" / "checkpoints" / "teacher_bc.pt"
+    path = ROOT / "teacher" / "checkpoints" / "teacher.pt"
     teacher = CheckpointTeacher(str(path))
     env = OffRoadEnv(category="slopes", view="teacher", split="train", tasks_dir=str(ROOT / "teacher/tasks/train"))
     teacher.check_space(env.observation_space, env.action_space, ENV)
