@@ -31,6 +31,7 @@ from typing import Any
 RECIPES = Path("benchmarks/recipes/table61")
 RECORDS = Path("benchmarks/records/table61")
 RUNS = Path("runs/table61")
+TADPO = [sys.executable, "-m", "deploy.cli"]  # the CLI of this interpreter, whatever is on PATH
 CATEGORIES = ("slopes", "obstacles", "hybrid")
 PORT0 = 17600  # learner port of an arm: PORT0 + hash of its name (two arms may share the machine)
 
@@ -69,7 +70,7 @@ def fleet_command(arm: str, seed: int, duration_s: int, start: list[str]) -> lis
         known = sorted(p.stem for p in RECIPES.glob("*.json"))
         raise SystemExit(f"no recipe {recipe}; arms: {', '.join(known)}")
     name = arm_name(arm, seed)
-    return ["tadpo", "run", "--config", str(recipe), "--run", f"t61{re.sub(r'[^a-z0-9]', '', name)}",
+    return [*TADPO, "run", "--config", str(recipe), "--run", f"t61{re.sub(r'[^a-z0-9]', '', name)}",
             "--seed", str(seed), "--checkpoint-dir", str(RUNS / name), "--duration", str(duration_s),
             "--endpoint", f"tcp/127.0.0.1:{port_of(name)}", *start]
 
@@ -121,13 +122,13 @@ def run_segment(arm: str, seed: int, duration_s: int) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     k = len(load_record(name)["segments"])
     log_path, mon_path = out / f"segment{k}.log", out / f"segment{k}.mon.jsonl"
-    seg = {"segment": k, "mode": mode, "command": " ".join(cmd), "start_utc": utc(),
+    seg = {"segment": k, "mode": mode, "command": " ".join(["tadpo", *cmd[len(TADPO):]]), "start_utc": utc(),
            "load_avg_start": os.getloadavg()[0]}
     t0 = time.time()
     with open(log_path, "w") as log, open(mon_path, "w") as mon:
         fleet = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True)
         time.sleep(3.0)
-        monitor = subprocess.Popen(["tadpo", "monitor", "--run", cmd[cmd.index("--run") + 1], "--json", "--connect",
+        monitor = subprocess.Popen([*TADPO, "monitor", "--run", cmd[cmd.index("--run") + 1], "--json", "--connect",
                                     cmd[cmd.index("--endpoint") + 1]], stdout=mon, stderr=subprocess.DEVNULL)
         try:
             fleet.wait()
@@ -152,7 +153,7 @@ def finish_segment(rec: dict[str, Any], seg: dict[str, Any]) -> None:
     rec["timeline"].extend(rows)
     ckpt = out / "latest.pt"
     if ckpt.is_file():
-        subprocess.run(["tadpo", "export", "--policy-only", str(ckpt), str(RECORDS / f"{name}.pt")], check=True,
+        subprocess.run([*TADPO, "export", "--policy-only", str(ckpt), str(RECORDS / f"{name}.pt")], check=True,
                        stdout=subprocess.DEVNULL)
         rec["policy"] = str(RECORDS / f"{name}.pt")
     save_record(rec)
@@ -181,9 +182,9 @@ def train(args: argparse.Namespace) -> int:
 
 
 def evaluate(ckpt: Path | None, out: Path, controller: str = "policy", extra: tuple[str, ...] = ()) -> dict:
-    cmd = ["tadpo", "eval", "--controller", controller, "--split", "test", "--json", str(out), "--quiet", *extra]
+    cmd = [*TADPO, "eval", "--controller", controller, "--split", "test", "--json", str(out), "--quiet", *extra]
     if ckpt is not None:
-        cmd[4:4] = ["--checkpoint", str(ckpt)]
+        cmd += ["--checkpoint", str(ckpt)]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return json.loads(out.read_text())
 

@@ -1,0 +1,88 @@
+"""The Table 6.1 driver: its record keeping (pure parts) and, slow-marked, two real segments of a tiny arm."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import benchmarks.table61 as t61
+
+
+@pytest.fixture
+def dirs(tmp_path, monkeypatch):
+    for name in ("RECIPES", "RECORDS", "RUNS"):
+        (tmp_path / name).mkdir()
+        monkeypatch.setattr(t61, name, tmp_path / name)
+    return tmp_path
+
+
+def _monitor_lines(path: Path, times: list[float], garbage: bool = True) -> None:
+    lines = [json.dumps({"time": t, "learner": {"version": i, "trained_steps": 1000 * i},
+                         "episodes": {"student": {"sr": 0.1 * i, "by_category": {"slopes": {"sr": 0.2 * i}}}}})
+             for i, t in enumerate(times)]
+    if garbage:
+        lines.insert(1, "{not json")
+        lines.insert(2, json.dumps({"time": 1.0, "learner": None}))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_timeline_keeps_a_row_a_minute_and_the_last_and_skips_bad_lines(tmp_path):
+    mon = tmp_path / "m.jsonl"
+    _monitor_lines(mon, [100.0, 130.0, 161.0, 200.0, 230.0])
+    rows = t61.timeline_rows(mon, t_offset=600.0)
+    assert [r["t_s"] for r in rows] == [600.0, 661.0, 730.0]  # 0 s, the first >= 60 s later, the last line
+    assert rows[-1] == {"t_s": 730.0, "version": 4, "student_samples": 4000, "student_sr": 0.4,
+                        "student_sr_slopes": 0.8}
+
+
+def test_equal_samples_is_the_smallest_arms_budget():
+    rows = [{"budget": {"student_samples": 3000}, "timeline": [
+                {"t_s": 0, "student_samples": 1000, "student_sr_slopes": 0.1},
+                {"t_s": 60, "student_samples": 3000, "student_sr_slopes": 0.3}]},
+            {"budget": {"student_samples": 9000}, "timeline": [
+                {"t_s": 0, "student_samples": 2000, "student_sr_slopes": 0.0},
+                {"t_s": 60, "student_samples": 5000, "student_sr_slopes": 0.5},
+                {"t_s": 120, "student_samples": 9000, "student_sr_slopes": 0.7}]}]
+    assert t61.at_equal_samples(rows) == 3000
+    assert rows[0]["at_equal_samples"]["slopes"] == 0.3
+    assert rows[1]["at_equal_samples"] == {"student_samples": 5000, "t_s": 60, "slopes": 0.5, "obstacles": None,
+                                           "hybrid": None}
+
+
+def test_a_segment_resumes_the_run_else_starts_from_the_committed_policy(dirs):
+    assert t61.start_mode("ppo_s0") == ("fresh", [])
+    (t61.RECORDS / "ppo_s0.pt").write_bytes(b"x")
+    assert t61.start_mode("ppo_s0") == ("init-from", ["--init-from", str(t61.RECORDS / "ppo_s0.pt")])
+    (t61.RUNS / "ppo_s0").mkdir()
+    (t61.RUNS / "ppo_s0" / "latest.pt").write_bytes(b"x")
+    assert t61.start_mode("ppo_s0") == ("resume", ["--resume"])
+
+
+def test_an_unknown_arm_names_the_known_ones(dirs):
+    (t61.RECIPES / "ppo.json").write_text("{}")
+    with pytest.raises(SystemExit, match="arms: ppo"):
+        t61.fleet_command("tadpo", 0, 60, [])
+
+
+def test_two_arms_get_different_ports():
+    assert t61.port_of("ppo_s0") != t61.port_of("tadpo_s0")
+
+
+@pytest.mark.slow
+def test_two_real_segments_make_one_record_and_a_policy(dirs, capsys):
+    """A Pendulum arm of 2 x 70 s: the second call resumes the first's run, the record adds up."""
+    recipe = {"env": "Pendulum-v1", "algo": "ppo", "students": 1, "num_envs": 2, "chunk_steps": 64,
+              "batch_steps": 256, "torch_threads": 1, "checkpoint_every_min": 0.5}
+    (t61.RECIPES / "pend.json").write_text(json.dumps(recipe))
+    assert t61.main(["train", "--arm", "pend", "--budget-min", "2.4", "--segment-min", "1.2"]) == 0
+    rec = json.loads((t61.RECORDS / "pend_s0.json").read_text())
+    assert [s["mode"] for s in rec["segments"]] == ["fresh"] and not rec["done"]
+    assert t61.main(["train", "--arm", "pend", "--budget-min", "2.4"]) == 0
+    rec = json.loads((t61.RECORDS / "pend_s0.json").read_text())
+    assert [s["mode"] for s in rec["segments"]] == ["fresh", "resume"] and rec["done"]
+    v0, v1 = (s["version_end"] for s in rec["segments"])
+    assert 0 < v0 < v1  # the second segment continued the first's versions
+    assert rec["timeline"][-1]["t_s"] > rec["segments"][0]["wall_s"] - 5  # the timeline is over both segments
+    assert (t61.RECORDS / "pend_s0.pt").is_file()
