@@ -8,6 +8,8 @@ Episodes are binned by policy version (``--bin`` versions per bin); a bin's sr /
 that ENDED under those versions, as the actors drove them (sampled actions, not the mode), so they lag and undercount
 what a mode-action evaluation (`tadpo eval`) of the same weights shows; ``--mode-evals DIR`` marks such evaluations
 (files v<VERSION>.json) on the figure. Needs matplotlib for ``--png`` (the bench extra).
+
+``plot_run`` draws a run directory's record (learner/record.py) the same way, for `tadpo plot RUN`.
 """
 
 from __future__ import annotations
@@ -100,6 +102,69 @@ def plot(rows: list[dict[str, Any]], path: Path, title: str, mode: list[dict[str
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
+
+
+def read_run(directory: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
+    """A run directory's record (learner/record.py): config.json, the stats lines and the STUDENT episodes."""
+    directory = Path(directory)
+    if not (directory / "config.json").is_file():
+        raise ValueError(f"{directory}: no config.json (not a run directory, or written before run records)")
+    config = json.loads((directory / "config.json").read_text())
+    stats_path, episodes_path = directory / "stats.jsonl", directory / "episodes.jsonl"
+    stats = [json.loads(x) for x in stats_path.read_text().splitlines() if x.strip()] if stats_path.is_file() else []
+    episodes = read_episodes(episodes_path) if episodes_path.is_file() else []
+    return config, stats, [e for e in episodes if e.get("role", "student") == "student"]
+
+
+def plot_run(directory: str | Path, path: Path, bins: int = 40) -> None:
+    """`tadpo plot RUN`: the students' episodic return, sr and cp per task category where the env reports them
+    (binned by policy version, as ``curve``), and every ``losses/...`` of the stats, against samples trained."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    config, stats, episodes = read_run(directory)
+    batch_steps = int(config["learner"]["batch_steps"])
+    top = max((int(e["version"]) for e in episodes), default=0)
+    rows = curve(episodes, batch_steps, max(1, top // bins + (top % bins > 0)))
+    panels = ["return"] + (["sr", "cp"] if any("sr" in e["metrics"] for e in episodes) else [])
+    losses = sorted({k for s in stats for k in s if k.startswith("losses/")})[:6]
+    cols = 3
+    fig, axes = plt.subplots((len(panels) + len(losses) + cols - 1) // cols, cols, squeeze=False,
+                             figsize=(12, 3.4 * ((len(panels) + len(losses) + cols - 1) // cols)))
+    flat = list(axes.flat)
+    _episode_panels(flat[:len(panels)], panels, rows)
+    for ax, key in zip(flat[len(panels):], losses):
+        pts = [(s["trained_steps"] / 1e6, s[key]) for s in stats if key in s and "trained_steps" in s]
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1)
+        ax.set_title(key, fontsize=9)
+    for ax in flat[len(panels) + len(losses):]:
+        ax.axis("off")
+    for ax in flat[:len(panels) + len(losses)]:
+        ax.set_xlabel("samples trained (millions)", fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{Path(directory).name}: {config.get('algo', '?')} on {config.get('env', '?')} "
+                 f"({len(episodes)} student episodes, {len(stats)} updates)", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _episode_panels(axes: list, panels: list[str], rows: list[dict[str, Any]]) -> None:
+    cats = sorted({k for r in rows for k in r if isinstance(r[k], dict)})
+    for ax, key in zip(axes, panels):
+        for i, cat in enumerate(cats):
+            pts = [(r["trained_samples"] / 1e6, r[cat][key]) for r in rows if cat in r]
+            style = {"color": "k", "lw": 2} if cat == "all" else {"color": f"C{i}"}
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], label=cat, **style)
+        ax.set_title({"return": "episodic return", "sr": "success rate (sr)", "cp": "completion (cp)"}[key],
+                     fontsize=9)
+        if key != "return":
+            ax.set_ylim(-0.02, 1.02)
+    if len(cats) > 1:
+        axes[-1].legend(fontsize=7)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,6 +22,7 @@ from learner.batch import FUTURE, STALE, admit, assemble, chunk_steps
 from learner.buffers import TeacherBuffer
 from learner.checkpoint import load_resume, save_checkpoint
 from learner.config import LearnerConfig
+from learner.record import RunRecord, run_config
 from policy.checkpoint import load_policy
 from policy.networks import ActorCritic, NetConfig
 from policy.spec import PolicySpec
@@ -112,6 +113,12 @@ class LearnerService:
                                extra={"counters": dict(self.counters), "env": self.env_id})
         self.counters["checkpoints"] += 1
         log.info("checkpoint %s (version %d)", path, self.version)
+
+    def _open_record(self) -> RunRecord:
+        """config.json, stats.jsonl, episodes.jsonl and TensorBoard events in the checkpoint directory."""
+        config = run_config(self.cfg, self.algo, self.model.cfg.to_dict(), self.spec.to_dict(), self.env_id,
+                            self.version)
+        return RunRecord(self.cfg.checkpoint_dir, config, env_steps=lambda: self.counters["student_steps"])
 
     # --- ingest -----------------------------------------------------------------------------------------------
     def _ingest(self, member: FleetMember) -> None:
@@ -267,10 +274,11 @@ class LearnerService:
     # --- main loop --------------------------------------------------------------------------------------------
     def run(self, hooks: ProcessHooks | None = None) -> int:
         cfg = self.cfg
-        with FleetMember(cfg.session, cfg.run, "learner", "0", control_targets=("learner", "all"),
-                         hooks=hooks) as member:
+        with self._open_record() as record, FleetMember(cfg.session, cfg.run, "learner", "0",
+                                                         control_targets=("learner", "all"), hooks=hooks) as member:
             sub = member.session.declare_subscriber(keys.rollout_all(cfg.run), self._inbox.callback)
             member.on_close(sub.undeclare)
+            member.on_close(record.subscribe(member.session, cfg.run))
             broadcaster = WeightsBroadcaster(member.session, cfg.run)
             member.on_close(broadcaster.close)
             self.algo.should_stop = lambda: member.stopping  # Ctrl-C / SIGTERM cut a running update short
@@ -300,6 +308,7 @@ class LearnerService:
                     if self.version != version:
                         broadcaster.publish(self.weights_payload())
                         updates_this_run += 1
+                        record.update(self.stats_values(member, max(time.monotonic() - last_stats_t, 1e-3), prev))
                 now = time.monotonic()
                 if now >= next_stats:
                     self._publish(member, self.stats_values(member, now - last_stats_t, prev))

@@ -1,0 +1,218 @@
+"""The run record: what a learner leaves in its run directory beside its checkpoints, with no monitor running.
+
+    RUN_DIR/config.json               every effective option, the spec, the versions of tadpo, torch, zenoh, mujoco
+                                      and gymnasium, the git commit (rewritten at every start, resumes included)
+    RUN_DIR/stats.jsonl               one line per update: the values the learner's next stats message carries
+    RUN_DIR/episodes.jsonl            one line per episode report that reached the learner: the `episode` message
+                                      body (the format of `tadpo monitor --episodes`) plus ``env_steps``
+    RUN_DIR/events.out.tfevents.*     TensorBoard scalars (CleanRL's tags) against env steps
+
+Env steps are the student env steps whose chunks reached the learner (``student_steps``; restored on resume), the
+x axis of every scalar. Episode reports arrive on Zenoh's threads and updates on the training thread: both only
+join a bounded queue, and one writer thread owns the files, so a slow or full disk never stalls Zenoh or training
+(a failed write is counted and logged, and training goes on).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import queue
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from tensorboardX import SummaryWriter
+
+from protocol import keys
+from protocol.codec import DecodeError, decode
+
+log = logging.getLogger("tadpo.record")
+
+CONFIG, STATS, EPISODES = "config.json", "stats.jsonl", "episodes.jsonl"
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("tadpo", "torch", "eclipse-zenoh", "mujoco", "gymnasium", "numpy", "tensorboardX")
+
+
+def package_versions() -> dict[str, str | None]:
+    """Installed versions, read from package metadata: the learner never imports mujoco to learn its version."""
+    out: dict[str, str | None] = {}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def git_commit(repo: Path = REPO) -> dict[str, Any] | None:
+    """The checkout's commit and whether it had uncommitted changes; None outside a git checkout."""
+    try:
+        head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": head, "dirty": bool(dirty)}
+
+
+def run_config(cfg: Any, algo: Any, net: dict[str, Any], spec: dict[str, Any], env_id: str,
+               version: int) -> dict[str, Any]:
+    """config.json: the learner's config with the algorithm's full Config (defaults included), not just the
+    options given, so a run can be repeated from its record alone."""
+    return {"env": env_id, "algo": algo.name, "algo_config": dataclasses.asdict(algo.cfg), "net": net,
+            "learner": dataclasses.asdict(cfg), "spec": spec, "start_version": version, "argv": sys.argv,
+            "started": time.time(), "versions": package_versions(), "git": git_commit()}
+
+
+def scalar_tag(name: str) -> str:
+    """Stats names with a prefix (``losses/``, ``charts/``, ``tadpo/``, ``hparams/``) are already the field's tags;
+    the learner's bare counters go under ``learner/``."""
+    return name if "/" in name else f"learner/{name}"
+
+
+def episode_scalars(ep: dict[str, Any]) -> dict[str, float]:
+    """CleanRL's episode tags for students (``charts/``), the same under ``teacher/`` for teacher actors, and sr /
+    cp per task category where the env reports them."""
+    prefix = "charts" if ep["role"] == "student" else "teacher"
+    out = {f"{prefix}/episodic_return": float(ep["ret"]), f"{prefix}/episodic_length": float(ep["length"])}
+    suffix = f"/{ep['category']}" if ep.get("category") else ""
+    for metric in ("sr", "cp"):
+        if metric in ep["metrics"]:
+            out[f"{prefix}/{metric}{suffix}"] = float(ep["metrics"][metric])
+    return out
+
+
+class RunRecord:
+    """Owns a run directory's record files; ``with RunRecord(...) as record:`` closes them (and flushes)::
+
+        with RunRecord(run_dir, config, env_steps=lambda: counters["student_steps"]) as record:
+            undeclare = record.subscribe(session, run)  # episode reports of every actor of the run
+            ...
+            record.update(values)  # after each update
+    """
+
+    def __init__(self, directory: str | Path, config: dict[str, Any], env_steps: Callable[[], int],
+                 capacity: int = 10_000):
+        self.dir = Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self._env_steps = env_steps
+        self._queue: queue.Queue[tuple | None] = queue.Queue(maxsize=capacity)
+        self.dropped = self.bad_episodes = self.write_errors = 0
+        self._write_config(config)
+        # appended: a resumed run continues its record; closed by close(), which every way out of a run reaches
+        self._stats = open(self.dir / STATS, "a")  # noqa: SIM115
+        self._episodes = open(self.dir / EPISODES, "a")  # noqa: SIM115
+        # TensorBoardX names the file by the second and the host: a learner restarted within the same second would
+        # overwrite its predecessor's events without a suffix of its own
+        suffix = f".{os.getpid()}.{time.time_ns()}"
+        self._tb = SummaryWriter(logdir=str(self.dir), flush_secs=10, filename_suffix=suffix)
+        self._t0, self._steps0 = time.time(), env_steps()
+        self._writer = threading.Thread(target=self._write_loop, name="run-record", daemon=True)
+        self._writer.start()
+
+    def _write_config(self, config: dict[str, Any]) -> None:
+        tmp = self.dir / f".{CONFIG}.tmp"
+        tmp.write_text(json.dumps(config, indent=1, default=str) + "\n")
+        os.replace(tmp, self.dir / CONFIG)
+
+    # --- producers (any thread) -------------------------------------------------------------------------------
+    def _put(self, item: tuple) -> None:
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1  # the writer is behind (a stalled disk): losing a record line beats stalling
+
+    def on_episode(self, sample: Any) -> None:
+        """Zenoh callback: copy the payload and the env steps of the moment; decoding happens on the writer."""
+        self._put(("episode", sample.payload.to_bytes(), self._env_steps(), time.time()))
+
+    def subscribe(self, session: Any, run: str) -> Callable[[], None]:
+        """Subscribe to the run's episode reports; returns the undeclare to call before the session closes."""
+        return session.declare_subscriber(keys.episodes_all(run), self.on_episode).undeclare
+
+    def update(self, values: dict[str, float]) -> None:
+        """One update's stats (training thread)."""
+        self._put(("stats", dict(values), self._env_steps(), time.time()))
+
+    # --- the writer thread ------------------------------------------------------------------------------------
+    def _write_loop(self) -> None:
+        while (item := self._queue.get()) is not None:
+            kind, body, steps, t = item
+            try:
+                if kind == "stats":
+                    self._write_stats(body, steps, t)
+                else:
+                    self._write_episode(body, steps, t)
+            except OSError as err:
+                self.write_errors += 1
+                if self.write_errors <= 3:
+                    log.error("run record %s: write failed (%s); training goes on", self.dir, err)
+
+    def _write_stats(self, values: dict[str, float], steps: int, t: float) -> None:
+        sps = (steps - self._steps0) / max(t - self._t0, 1e-9)  # CleanRL's SPS: env steps/s since this start
+        self._stats.write(json.dumps({"time": t, "env_steps": steps, **values, "charts/SPS": sps}) + "\n")
+        self._stats.flush()
+        for name, value in values.items():
+            self._tb.add_scalar(scalar_tag(name), float(value), steps, walltime=t)
+        self._tb.add_scalar("charts/SPS", sps, steps, walltime=t)
+
+    def _write_episode(self, payload: bytes, steps: int, t: float) -> None:
+        try:
+            ep = decode(payload, kinds=("episode",)).body
+        except DecodeError:
+            self.bad_episodes += 1  # the learner counts rejects on its rollout keys; here a bad report is skipped
+            return
+        self._episodes.write(json.dumps({**ep, "env_steps": steps}) + "\n")
+        self._episodes.flush()
+        for tag, value in episode_scalars(ep).items():
+            self._tb.add_scalar(tag, value, steps, walltime=t)
+
+    # --- lifecycle --------------------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Write what is queued, then close the files."""
+        self._queue.put(None)
+        self._writer.join(timeout=30.0)
+        for closer in (self._tb.close, self._stats.close, self._episodes.close):
+            try:
+                closer()
+            except OSError as err:
+                log.error("run record %s: close failed (%s)", self.dir, err)
+
+    def __enter__(self) -> RunRecord:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def read_scalars(directory: str | Path) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar of a directory's TensorBoard event files, tag -> [(step, value)], read with no TensorBoard
+    installed (TFRecord framing: length, masked CRC, event proto, masked CRC; the CRCs are checked)."""
+    from tensorboardX.proto.event_pb2 import Event
+    from tensorboardX.record_writer import masked_crc32c as masked
+
+    out: dict[str, list[tuple[int, float]]] = {}
+    for path in sorted(Path(directory).glob("events.out.tfevents.*")):
+        data, pos = path.read_bytes(), 0
+        while pos + 12 <= len(data):
+            header = data[pos:pos + 8]
+            n = int.from_bytes(header, "little")
+            if masked(header) != int.from_bytes(data[pos + 8:pos + 12], "little"):
+                raise ValueError(f"{path}: bad length CRC at byte {pos}")
+            body = data[pos + 12:pos + 12 + n]
+            if masked(body) != int.from_bytes(data[pos + 12 + n:pos + 16 + n], "little"):
+                raise ValueError(f"{path}: bad record CRC at byte {pos}")
+            pos += 16 + n
+            event = Event.FromString(body)
+            for v in event.summary.value:
+                out.setdefault(v.tag, []).append((int(event.step), float(v.simple_value)))
+    return out
