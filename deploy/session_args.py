@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from protocol.session import DEFAULT_ENDPOINT, SessionConfig
+from protocol.session import DEFAULT_ENDPOINT, SessionConfig, member_listen
 
 
 def add_session_args(parser: argparse.ArgumentParser, *, listens: bool) -> None:
@@ -20,7 +20,8 @@ def add_session_args(parser: argparse.ArgumentParser, *, listens: bool) -> None:
         g.add_argument("--connect", action="append", metavar="ENDPOINT",
                        help=f"learner or router endpoint (repeatable; default {DEFAULT_ENDPOINT})")
         g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
-                       help="endpoint to listen on (default tcp/127.0.0.1:0, an ephemeral loopback port)")
+                       help="endpoint to listen on (default an ephemeral port: on loopback when --connect is on "
+                            "this machine, on every interface otherwise, so that peers on other hosts reach this one)")
     g.add_argument("--mode", choices=("peer", "client", "router"), default="peer", help="Zenoh mode (default peer)")
     g.add_argument("--zenoh-config", metavar="FILE", help="JSON5 Zenoh config applied before the flags above")
 
@@ -30,6 +31,6 @@ def session_config_from_args(args: argparse.Namespace, *, listens: bool) -> Sess
         listen = args.listen or [DEFAULT_ENDPOINT]
         connect = args.connect or []
     else:
-        listen = args.listen or ["tcp/127.0.0.1:0"]
         connect = args.connect or [DEFAULT_ENDPOINT]
+        listen = args.listen or member_listen(connect)
     return SessionConfig(mode=args.mode, listen=listen, connect=connect, config_file=args.zenoh_config)

@@ -50,9 +50,24 @@ def listener_config(endpoint: str = DEFAULT_ENDPOINT) -> SessionConfig:
     return SessionConfig(listen=[endpoint])
 
 
+def is_loopback(endpoint: str) -> bool:
+    """``tcp/127.0.0.1:7447`` and the like: an endpoint on this machine only."""
+    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
+def member_listen(connect: list[str]) -> list[str]:
+    """Where a member listens when not told: an ephemeral loopback port when all it connects to is on this machine,
+    an ephemeral port on every interface otherwise. Zenoh peers do not forward for one another (nor does a router
+    between peers that gossip told about each other): a monitor on a third host hears an actor's stats only over a
+    direct link, which gossip opens to the locators the actor advertises, and a loopback locator is unreachable from
+    elsewhere (found with tests/deploy/test_fleet_multihost.py: with loopback listens its monitor saw no actor)."""
+    return ["tcp/127.0.0.1:0"] if all(is_loopback(e) for e in connect) else ["tcp/0.0.0.0:0"]
+
+
 def member_config(endpoint: str = DEFAULT_ENDPOINT) -> SessionConfig:
-    """Actors, monitors, the supervisor: listen on an ephemeral loopback port, connect to the learner."""
-    return SessionConfig(listen=["tcp/127.0.0.1:0"], connect=[endpoint])
+    """Actors, monitors, the supervisor: connect to the learner, listen where the fleet can reach them back."""
+    return SessionConfig(listen=member_listen([endpoint]), connect=[endpoint])
 
 
 def open_session(cfg: SessionConfig, retry_s: float = 10.0) -> zenoh.Session:
