@@ -29,6 +29,7 @@ from protocol import keys
 from protocol.codec import Message, MessageEncoder, encode
 from protocol.member import FleetMember, ProcessHooks
 from protocol.transport import WeightsReceiver, declare_event_publisher, declare_rollout_publisher
+from sim import EPISODE_INFO
 
 log = logging.getLogger("tadpo.actor")
 NO_WEIGHTS = 3  # exit code: the learner's first weights never came
@@ -43,7 +44,8 @@ def check_spec(env_spec: PolicySpec, model_spec: PolicySpec, env_id: str) -> Non
 
 
 def episode_message(cfg: ActorConfig, ep: EpisodeEnd, version: int) -> bytes:
-    info = ep.info.get("episode", {}) if isinstance(ep.info.get("episode"), dict) else {}
+    # an env's own metrics travel under their own key: "episode" is the field's {"r", "l", "t"} (docs/WORLD.md)
+    info = ep.info.get(EPISODE_INFO) if isinstance(ep.info.get(EPISODE_INFO), dict) else {}
     metrics = {k: float(v) for k, v in info.items() if isinstance(v, int | float) and not isinstance(v, bool)}
     return encode("episode", role=cfg.role, id=cfg.actor_id, time=time.time(), version=int(version),
                   env=cfg.env_id, task=str(info.get("task", "")), category=str(info.get("category", "")),

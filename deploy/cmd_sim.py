@@ -141,6 +141,7 @@ def cmd_render_task(args) -> int:
 
 
 def cmd_render_episode(args) -> int:
+    from sim import EPISODE_INFO
     from sim.render import write_mp4
 
     env, task_id = _env_and_task(args)
@@ -154,7 +155,7 @@ def cmd_render_episode(args) -> int:
         obs, _, term, trunc, info = env.step(controller.act(obs if view == env.view else env.observe(view)))
         frames.append(episode_frame(env))
         if term or trunc:
-            print(f"episode ended: {info['episode']['reason']}")
+            print(f"episode ended: {info[EPISODE_INFO]['reason']}")
             break
     out = write_mp4(frames, args.out, fps=args.fps)
     print(f"wrote {out} ({len(frames)} frames)")

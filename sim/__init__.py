@@ -12,6 +12,11 @@ import gymnasium as gym
 
 from sim.config import CATEGORIES, VIEWS
 
+#: info key of an episode's metrics on its last step (sr, cp, ms, ... : docs/WORLD.md). Not "episode": gymnasium's
+#: RecordEpisodeStatistics and SB3's Monitor write {"r", "l", "t"} there (the former asserts the key is absent), and
+#: every trainer of the field reads it
+EPISODE_INFO = "tadpo_episode"
+
 ENV_IDS = tuple(f"tadpo/OffRoad-{c}-{v}-v0" for c in (*CATEGORIES, "mixed") for v in VIEWS)
 
 

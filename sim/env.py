@@ -6,11 +6,12 @@
         obs, reward, terminated, truncated, info = env.step(controller(obs))
         teacher_obs = env.unwrapped.observe("teacher")  # the other view of the same state, frames stacked
         if terminated or truncated:
-            print(info["episode"])                     # sr, cp, ms, return, length, per-term sums, task, category
+            print(info["tadpo_episode"])               # sr, cp, ms, return, length, per-term sums, task, category
             break
 
 The suffix of the id (``student`` | ``teacher``) only picks which view ``step`` returns and which waypoints the reward
 follows (sparse for the student, dense for the teacher); ``info["reward_by_view"]`` gives both rewards every step.
+``info["episode"]`` is left to gymnasium's RecordEpisodeStatistics and SB3's Monitor (``sim.EPISODE_INFO``).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from sim import EPISODE_INFO
 from sim.config import CATEGORIES, VIEWS, WorldConfig
 from sim.rewards import TERMS, WaypointTracker, reward_terms
 from sim.sensors import DepthSensor, MapSensor, map_gains, sensor_rasters
@@ -341,7 +343,7 @@ class OffRoadEnv(gym.Env):
         obs = self.observe(self.view)
         info = {"reward_terms": terms, "reward_by_view": rewards, "collided": collided}
         if terminated or truncated:
-            info["episode"] = self._episode_summary(goal_d, reason)
+            info[EPISODE_INFO] = self._episode_summary(goal_d, reason)
         return obs, reward, terminated, truncated, info
 
     def _end_reason(self, goal_d: float) -> str | None:
@@ -361,7 +363,7 @@ class OffRoadEnv(gym.Env):
         return None
 
     def episode_summary(self, reason: str) -> dict:
-        """info["episode"] of the episode so far, as if it ended now for ``reason`` (drives cut short by a caller)."""
+        """info[EPISODE_INFO] of the episode so far, as if it ended now for ``reason`` (drives a caller cuts short)."""
         return self._episode_summary(float(np.linalg.norm(self._xy - self._goal)), reason)
 
     def _episode_summary(self, goal_d: float, reason: str) -> dict:

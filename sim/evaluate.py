@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from sim import EPISODE_INFO
 from sim.config import CATEGORIES, WorldConfig
 from sim.env import OffRoadEnv
 
@@ -45,7 +46,7 @@ def as_controller(controller: Any):
 
 def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0,
                 record_path: bool = False) -> dict[str, Any]:
-    """One episode of ``controller`` on ``task_id``; returns info["episode"] plus ti (and the path if asked)."""
+    """One episode of ``controller`` on ``task_id``; returns info["tadpo_episode"] plus ti (and the path if asked)."""
     view = getattr(controller, "view", "student")
     obs, _ = env.reset(seed=seed, options={"task": task_id})
     if hasattr(controller, "attach"):
@@ -64,7 +65,7 @@ def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0,
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         if terminated or truncated:
-            ep = dict(info["episode"])
+            ep = dict(info[EPISODE_INFO])
             ep["ti"] = act_s / steps
             ep["terminated"] = bool(terminated)
             if record_path:

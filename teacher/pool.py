@@ -27,6 +27,7 @@ from actors.rollout import Chunk, StepOutput
 from actors.worker import run_rollout
 from policy.networks import gaussian_log_prob
 from protocol.member import ProcessHooks
+from sim import EPISODE_INFO
 from teacher.demos import VIEW_FIELDS, DemoIndex
 
 DEFAULT_RATE = 1500.0  # steps/s: about one core's off-road simulation (docs/BENCHMARKS.md, bench sim)
@@ -132,10 +133,10 @@ class DemoRollout:
 
 
 def _episode_end(entry: dict[str, Any]) -> EpisodeEnd:
-    """A drive's report, in the form every actor sends (actors.worker.episode_message reads ``info["episode"]``)."""
+    """A drive's report, in the form every actor sends (actors.worker.episode_message reads ``info[EPISODE_INFO]``)."""
     o = entry["outcome"]
     metrics = {k: v for k, v in o.items() if isinstance(v, int | float) and not isinstance(v, bool)}
-    info = {"episode": {**metrics, "task": entry["task"], "category": entry["category"]}}
+    info = {EPISODE_INFO: {**metrics, "task": entry["task"], "category": entry["category"]}}
     return EpisodeEnd(index=0, ret=float(o["return_student"]), length=int(entry["steps"]),
                       terminated=o["reason"] not in ("time_limit", "cap"), info=info)
 

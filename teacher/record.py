@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from sim import EPISODE_INFO
 from teacher.demos import VIEW_FIELDS, DemoFormatError, DemoIndex, drive_name, write_drive
 
 
@@ -100,14 +101,14 @@ def drive(env, controller, cfg: RecordConfig, task, drive_no: int) -> tuple[dict
         controller.u_prev = action  # the planner's smoothness cost sees what was executed
         _, _, terminated, truncated, info = env.step(action)
         if cfg.max_steps and len(steps) + 1 >= cfg.max_steps and not (terminated or truncated):
-            truncated, info["episode"] = True, env.unwrapped.episode_summary("cap")
+            truncated, info[EPISODE_INFO] = True, env.unwrapped.episode_summary("cap")
         steps.add_views(views)
         steps.add(action=action, mean=clean, std=np.asarray(std, np.float32),
                   reward_teacher=np.float32(info["reward_by_view"]["teacher"]),
                   reward_student=np.float32(info["reward_by_view"]["student"]),
                   terminated=bool(terminated), truncated=bool(truncated))
         if terminated or truncated:
-            ep = info["episode"]
+            ep = info[EPISODE_INFO]
             outcome = {k: ep[k] for k in ("sr", "cp", "ms", "reason", "length", "collisions", "return_teacher",
                                           "return_student")}
             return steps.arrays(), {"task": task.id, "category": task.category, "drive": drive_no, "seed": cfg.seed,

@@ -108,13 +108,30 @@ def test_info_terms_every_step_and_episode_on_truncation():
         assert set(info["reward_terms"]) == set(TERMS)
         assert r == pytest.approx(sum(info["reward_terms"].values()))
         if i < 9:
-            assert not (term or trunc) and "episode" not in info
+            assert not (term or trunc) and sim.EPISODE_INFO not in info
     assert trunc and not term
-    ep = info["episode"]
+    assert "episode" not in info  # the field's key, left to RecordEpisodeStatistics and SB3's Monitor
+    ep = info[sim.EPISODE_INFO]
     for key in ("sr", "cp", "ms", "return", "length", *TERMS):
         assert isinstance(ep[key], float)
     assert ep["length"] == 10.0 and ep["reason"] == "time_limit" and ep["task"] == "scenario-000"
     assert 0.0 < ep["cp"] < 0.2 and ep["sr"] == 0.0 and ep["ms"] > 0.5
+
+
+def test_gymnasium_s_record_episode_statistics_wraps_the_env_beside_our_own_episode_metrics():
+    short = {"episode": {"min_time_s": 1.0, "min_avg_speed_ms": 1000.0}}  # a 10-step time limit
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make(sim.env_id("obstacles", "student"), config=short))
+    env.reset(seed=0)
+    rewards = []
+    for _ in range(10):
+        _, r, term, trunc, info = env.step(np.array([0.5, 0.0], np.float32))
+        rewards.append(r)
+    assert trunc and not term
+    assert info["episode"]["l"] == 10 and info["episode"]["r"] == pytest.approx(sum(rewards))
+    ours = info[sim.EPISODE_INFO]
+    assert ours["reason"] == "time_limit" and ours["length"] == 10.0 and ours["return"] == pytest.approx(sum(rewards))
+    env.reset(seed=1)  # the wrapper's assertion on a key left over from an episode would fire here
+    env.close()
 
 
 def test_leaving_the_map_and_being_stuck_terminate():
@@ -124,7 +141,7 @@ def test_leaving_the_map_and_being_stuck_terminate():
         *_, term, trunc, info = env.step(np.array([-1.0, 0.0], np.float32))
         if term or trunc:
             break
-    assert term and info["episode"]["reason"] == "out_of_bounds"
+    assert term and info[sim.EPISODE_INFO]["reason"] == "out_of_bounds"
     env = scenario_env([(40.0, 100.0), (160.0, 100.0)], config={"episode": {"stuck_s": 3.0}})
     env.reset(seed=0)
     for i in range(40):
@@ -132,7 +149,7 @@ def test_leaving_the_map_and_being_stuck_terminate():
         if term or trunc:
             ended_at = i + 1
             break
-    assert term and info["episode"]["reason"] == "stuck" and ended_at == 30  # 3 s at 10 Hz
+    assert term and info[sim.EPISODE_INFO]["reason"] == "stuck" and ended_at == 30  # 3 s at 10 Hz
 
 
 def test_actions_are_clipped():

@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from sim import EPISODE_INFO
 from sim.config import RewardConfig
 from sim.pursuit import PurePursuit
 from sim.rewards import TERMS, WaypointTracker, reward_terms
@@ -65,7 +66,7 @@ def test_driving_the_route_earns_its_length_in_progress():
         obs, _, term, trunc, info = env.step(ctrl.act(obs))
         if term or trunc:
             break
-    ep = info["episode"]
+    ep = info[EPISODE_INFO]
     assert ep["reason"] == "goal" and ep["sr"] == 1.0 and ep["collisions"] == 0
     length = sum(math.dist(a, b) for a, b in zip(route, route[1:]))
     final = math.dist((env.car_state["x"], env.car_state["y"]), route[-1])

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from sim import EPISODE_INFO
 from sim.env import OffRoadEnv
 from sim.evaluate import run_episode
 from sim.scenarios import barrel, scenario, wall
@@ -120,7 +121,7 @@ def test_a_car_pinned_against_a_fence_backs_out_and_still_reaches_the_goal():
     for _ in range(600):
         obs, _, term, trunc, info = env.step(ctrl.act(obs))
         if term or trunc:
-            reason = info["episode"]["reason"]
+            reason = info[EPISODE_INFO]["reason"]
             break
     assert ctrl.recoveries >= 1
     assert reason == "goal", (reason, env.car_state)
