@@ -11,6 +11,8 @@ import argparse
 import importlib
 import sys
 
+from deploy.common import FlagParser
+
 COMMAND_MODULES = (
     "deploy.cmd_fleet",  # learner, actor, run, scale, monitor, router, demo
     "deploy.cmd_sim",  # tasks, eval, render
@@ -22,7 +24,7 @@ COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = FlagParser(
         prog="tadpo",
         description=(
             "tadpo: a distributed actor-learner service for teacher-guided RL (TADPO) in off-road driving. "

@@ -108,7 +108,6 @@ def actor_teacher(args: argparse.Namespace) -> str | None:
 
 def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE.json", help="option values from a JSON file (flags given here win)")
-    p.set_defaults(_parser=p)
     p.add_argument("--run", default="default", help="run name: the key namespace tadpo/RUN/... (default default)")
     p.add_argument("--env", default=DEFAULT_ENV, help=f"gymnasium env id (default {DEFAULT_ENV})")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -119,7 +118,7 @@ def add_common(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_learner(args: argparse.Namespace) -> int:
-    apply_config_file(args, args._parser)
+    apply_config_file(args)
     setup_logging(args.log_level)
     from deploy.process import process_hooks
     from learner.service import run_learner
@@ -130,7 +129,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
 
 
 def cmd_actor(args: argparse.Namespace) -> int:
-    apply_config_file(args, args._parser)
+    apply_config_file(args)
     setup_logging(args.log_level)
     from actors.config import ActorConfig
     from actors.worker import run_actor
@@ -159,7 +158,7 @@ def cmd_actor(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    apply_config_file(args, args._parser)
+    apply_config_file(args)
     setup_logging(args.log_level)
     from deploy.supervisor import run_fleet
 

@@ -1,11 +1,39 @@
-"""Helpers shared by the command-line handlers: logging, key=value options, resolving an env's policy spec."""
+"""Helpers shared by the command-line handlers: the parser, logging, key=value options, config files, resolving an
+env's policy spec."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import sys
 from typing import Any
+
+GIVEN = "_given"  # namespace attribute: the dests of the options the command line gave
+VALUE_ACTIONS = ("store", "store_const", "store_true", "store_false", "append", "append_const", "count", "extend")
+
+
+def _noting(action: type[argparse.Action]) -> type[argparse.Action]:
+    """``action`` that also notes its dest in the namespace's ``_given`` when the command line uses it."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, GIVEN, getattr(namespace, GIVEN, frozenset()) | {self.dest})
+        action.__call__(self, parser, namespace, values, option_string)
+
+    return type(f"Noting{action.__name__}", (action,), {"__call__": __call__})
+
+
+class FlagParser(argparse.ArgumentParser):
+    """An ArgumentParser that notes which options were given (``args._given``), so a ``--config`` file can lose to
+    every flag given, a flag given its default value included: comparing with the default cannot tell those apart.
+    Subparsers are of the same class (``add_subparsers`` makes them of the parent's type)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        for name in VALUE_ACTIONS:
+            self.register("action", name, _noting(self._registry_get("action", name)))
+        self.register("action", None, self._registry_get("action", "store"))  # add_argument's default action
+        self.set_defaults(**{GIVEN: frozenset()})
 
 
 def setup_logging(level: str = "INFO") -> None:
@@ -43,12 +71,14 @@ def env_policy_spec(env_id: str, env_kwargs: dict[str, Any] | None = None):
         env.close()
 
 
-def apply_config_file(args: Any, parser: Any) -> None:
+def apply_config_file(args: Any) -> None:
     """``--config FILE.json``: option values by their long name (``batch_steps`` or ``batch-steps``); flags given
-    on the command line win over the file. Unknown keys are refused, naming the file."""
+    on the command line win over the file, whatever their value. Unknown keys are refused, naming the file."""
     path = getattr(args, "config", None)
     if not path:
         return
+    if not hasattr(args, GIVEN):
+        raise TypeError("apply_config_file needs a namespace parsed by deploy.common.FlagParser (deploy.cli's)")
     try:
         with open(path) as f:
             values = json.load(f)
@@ -61,7 +91,7 @@ def apply_config_file(args: Any, parser: Any) -> None:
         dest = key.replace("-", "_")
         if dest not in known:
             raise SystemExit(f"tadpo: config {path}: unknown option {key!r} (known: {', '.join(sorted(known))})")
-        if getattr(args, dest) == parser.get_default(dest):
+        if dest not in getattr(args, GIVEN):
             setattr(args, dest, value)
 
 

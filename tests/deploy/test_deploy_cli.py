@@ -48,8 +48,28 @@ def test_config_file_values_apply_and_flags_win(tmp_path):
     cfg.write_text(json.dumps({"batch-steps": 128, "students": 5}))
     parser = build_parser()
     args = parser.parse_args(["run", "--config", str(cfg), "--students", "3"])
-    apply_config_file(args, args._parser)
+    apply_config_file(args)
     assert args.batch_steps == 128 and args.students == 3
+
+
+def test_a_flag_given_its_default_value_still_wins_over_the_config_file(tmp_path):
+    from deploy.cmd_fleet import learner_config_from_args
+    from deploy.common import apply_config_file
+
+    cfg = tmp_path / "learner.json"
+    cfg.write_text(json.dumps({"seed": 3, "batch_steps": 128, "resume": True, "set": ["lr=0.1"]}))
+    args = build_parser().parse_args(["learner", "--config", str(cfg), "--seed", "0", "--set", "lr=0.01"])
+    apply_config_file(args)
+    assert args.seed == 0 and args.set == ["lr=0.01"]  # given (0 is --seed's default): the flags win
+    assert args.batch_steps == 128 and args.resume is True  # not given: the file's
+    learner = learner_config_from_args(args, session=None)
+    assert learner.seed == 0 and learner.algo_options == {"lr": 0.01} and learner.batch_steps == 128
+
+    fleet = tmp_path / "fleet.json"
+    fleet.write_text(json.dumps({"students": 5, "teacher_fill_once": True}))
+    args = build_parser().parse_args(["run", "--config", str(fleet), "--students", "2", "--teacher-fill-once"])
+    apply_config_file(args)
+    assert args.students == 2 and args.teacher_fill_once is True
 
 
 def test_scale_without_counts_is_refused():
@@ -61,7 +81,7 @@ def _run_args(*argv: str) -> argparse.Namespace:
     from deploy.common import apply_config_file
 
     args = build_parser().parse_args(["run", *argv])
-    apply_config_file(args, args._parser)
+    apply_config_file(args)
     return args
 
 
