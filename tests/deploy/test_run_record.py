@@ -3,6 +3,7 @@ episodes.jsonl and TensorBoard events with the field's tags; `tadpo plot` draws 
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -42,6 +43,13 @@ def test_a_short_run_leaves_config_stats_episodes_and_tensorboard_events(tmp_pat
     assert len(tags["charts/episodic_return"]) == len(episodes)
     steps = [s for s, _ in tags["learner/iteration"]]
     assert steps == sorted(steps) and steps[-1] >= 128 * (len(stats) - 1), "scalars are not against env steps"
+    if importlib.util.find_spec("tensorboard"):  # not a dependency; where installed, TensorBoard's reader agrees
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        acc = EventAccumulator(str(run_dir))
+        acc.Reload()
+        assert set(acc.Tags()["scalars"]) == set(tags)
+        assert [(e.step, e.value) for e in acc.Scalars("charts/episodic_return")] == tags["charts/episodic_return"]
 
     out = tmp_path / "curves.png"
     done = subprocess.run([sys.executable, "-m", "deploy.cli", "plot", str(run_dir), "--out", str(out)], cwd=ROOT,
