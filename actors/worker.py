@@ -33,6 +33,7 @@ from sim import EPISODE_INFO
 
 log = logging.getLogger("tadpo.actor")
 NO_WEIGHTS = 3  # exit code: the learner's first weights never came
+LINK_REPORT_S = 5.0  # while waiting for the first weights, say every this many seconds why nothing came
 
 
 def check_spec(env_spec: PolicySpec, model_spec: PolicySpec, env_id: str) -> None:
@@ -136,7 +137,13 @@ class ActorShell:
     def _first_weights(self, rollout: Rollout) -> bool:
         cfg, member = self.cfg, self.member
         log.info("%s: waiting for weights on %s", cfg.actor_id, self.receiver.key)
-        msg = self.receiver.wait(cfg.weights_timeout_s, stop=lambda: member.stopping)
+        waited, msg = 0.0, None
+        while msg is None and waited < cfg.weights_timeout_s and not member.stopping:
+            slice_s = min(LINK_REPORT_S, cfg.weights_timeout_s - waited)
+            msg = self.receiver.wait(slice_s, stop=lambda: member.stopping)
+            waited += slice_s
+            if msg is None and not member.stopping:  # a typo in an address must not look like a slow learner
+                log.warning("%s: no weights after %.0f s: %s", cfg.actor_id, waited, member.link_report())
         if msg is None:
             if not member.stopping:
                 log.error("%s: no weights from the learner after %.0f s (is `tadpo learner` running and reachable "

@@ -96,6 +96,19 @@ class FleetMember:
         """Sleep unless asked to stop; True when stopping."""
         return self._stop.wait(seconds)
 
+    def link_report(self) -> str:
+        """Why nothing has come, in words a user can act on: nothing reachable at the endpoints, or reachable but
+        no learner alive on this run (a wrong --run, or the learner has not started)."""
+        nodes = list(self.session.info.peers_zid()) + list(self.session.info.routers_zid())
+        where = ", ".join(self._session_cfg.connect) or "(no --connect)"
+        if not nodes:
+            return f"nothing reachable at {where}: is the learner (or router) running there, and the address right?"
+        learners = list(self.session.liveliness().get(keys.alive(self.run, "learner", "*"), timeout=1.0))
+        if not any(r.ok is not None for r in learners):
+            return (f"connected to {len(nodes)} Zenoh node(s) via {where}, but no learner is alive on run "
+                    f"{self.run!r}: is it the learner's --run, and has the learner started?")
+        return f"a learner is alive on run {self.run!r} at {where}, but nothing has come from it yet"
+
     # control
     def _on_control(self, sample: zenoh.Sample) -> None:
         try:
