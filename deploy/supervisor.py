@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import collections
+import json
 import logging
 import os
 import signal
@@ -333,6 +334,18 @@ class Supervisor:
         return self.exit_code
 
 
+def write_fleet_options(args: argparse.Namespace) -> Path:
+    """RUN_DIR/fleet.json: `tadpo run`'s options after --config (students, teachers, envs per actor, chunk steps...),
+    beside the learner's config.json: what the fleet around the learner was, which the learner never sees."""
+    directory = Path(args.checkpoint_dir or f"runs/{args.run}")
+    directory.mkdir(parents=True, exist_ok=True)
+    options = {k: v for k, v in sorted(vars(args).items()) if not k.startswith("_") and k != "func"}
+    path = directory / "fleet.json"
+    path.write_text(json.dumps({"options": options, "argv": sys.argv, "started": time.time()}, indent=1,
+                               default=str) + "\n")
+    return path
+
+
 def run_fleet(args: argparse.Namespace) -> int:
     for flag, value, instead in (("--gamma", args.gamma, "--set gamma=G"), ("--dagger-beta0", args.dagger_beta0,
                                  "--set beta0=B"), ("--dagger-decay", args.dagger_decay, "--set beta_decay=D")):
@@ -343,6 +356,7 @@ def run_fleet(args: argparse.Namespace) -> int:
         raise SystemExit("tadpo run --algo dagger: needs --teacher CKPT|mppi (the students' labeller)")
     if args.teachers > 0 and not args.teacher:
         raise SystemExit("tadpo run: --teachers > 0 needs --teacher CKPT (a teacher policy checkpoint)")
+    write_fleet_options(args)
     try:
         import uvloop
 

@@ -1,5 +1,6 @@
 """A real short `tadpo run` leaves its run directory by itself, no monitor running: config.json, stats.jsonl,
-episodes.jsonl and TensorBoard events with the field's tags; `tadpo plot` draws it."""
+episodes.jsonl and TensorBoard events with the field's tags (and the supervisor's fleet.json); `tadpo plot` draws
+it."""
 
 from __future__ import annotations
 
@@ -30,6 +31,8 @@ def test_a_short_run_leaves_config_stats_episodes_and_tensorboard_events(tmp_pat
     assert config["learner"]["batch_steps"] == 128 and "lr" in config["algo_config"]  # defaults included
     assert all(config["versions"][p] for p in ("tadpo", "torch", "eclipse-zenoh", "mujoco"))
     assert len(config["git"]["commit"]) == 40
+    fleet_options = json.loads((run_dir / "fleet.json").read_text())["options"]  # what only `tadpo run` knew
+    assert fleet_options["students"] == 1 and fleet_options["num_envs"] == 2 and fleet_options["chunk_steps"] == 32
 
     stats = [json.loads(x) for x in (run_dir / "stats.jsonl").read_text().splitlines()]
     assert len(stats) >= 2 and [s["iteration"] for s in stats] == sorted(s["iteration"] for s in stats)
