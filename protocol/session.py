@@ -27,10 +27,22 @@ class SessionConfig:
     connect: list[str] = field(default_factory=list)  # endpoints to connect to
     config_file: str | None = None  # JSON5 Zenoh config applied before the fields above
     multicast: bool = False  # multicast scouting (off: explicit endpoints only)
+    tls_ca: str | None = None  # CA certificate (PEM) that every TLS peer's certificate must be signed by
+    tls_cert: str | None = None  # this process's certificate (PEM, signed by that CA): with tls_key, mutual TLS,
+    tls_key: str | None = None  # so that only holders of a CA-signed certificate join the fleet
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
             raise ValueError(f"session mode must be peer, client or router, not {self.mode!r}")
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ValueError("a TLS certificate needs its private key and a key its certificate (--tls-cert and "
+                             "--tls-key together)")
+        uses_tls = any(e.startswith("tls/") for e in self.listen + self.connect)
+        if uses_tls and self.tls_ca is None:
+            raise ValueError("tls/ endpoints need the fleet's CA certificate (--tls-ca FILE)")
+        if any(e.startswith("tls/") for e in self.listen) and self.tls_cert is None:
+            raise ValueError("listening on a tls/ endpoint needs this process's certificate and key "
+                             "(--tls-cert FILE --tls-key FILE)")
 
     def to_zenoh(self) -> zenoh.Config:
         cfg = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
@@ -40,9 +52,21 @@ class SessionConfig:
         if self.connect:
             cfg.insert_json5("connect/endpoints", json.dumps(self.connect))
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
+        self._insert_tls(cfg)
         # the weights publisher's late-joiner cache needs timestamps
         cfg.insert_json5("timestamping/enabled", "true")
         return cfg
+
+
+    def _insert_tls(self, cfg: zenoh.Config) -> None:
+        tls = {}
+        if self.tls_ca:
+            tls["root_ca_certificate"] = self.tls_ca
+        if self.tls_cert:
+            tls.update(listen_certificate=self.tls_cert, listen_private_key=self.tls_key, enable_mtls=True,
+                       connect_certificate=self.tls_cert, connect_private_key=self.tls_key)
+        for k, v in tls.items():
+            cfg.insert_json5(f"transport/link/tls/{k}", json.dumps(v))
 
 
 def listener_config(endpoint: str = DEFAULT_ENDPOINT) -> SessionConfig:
@@ -62,7 +86,8 @@ def member_listen(connect: list[str]) -> list[str]:
     between peers that gossip told about each other): a monitor on a third host hears an actor's stats only over a
     direct link, which gossip opens to the locators the actor advertises, and a loopback locator is unreachable from
     elsewhere (found with tests/deploy/test_fleet_multihost.py: with loopback listens its monitor saw no actor)."""
-    return ["tcp/127.0.0.1:0"] if all(is_loopback(e) for e in connect) else ["tcp/0.0.0.0:0"]
+    scheme = "tls" if any(e.startswith("tls/") for e in connect) else "tcp"  # no plain listener in a TLS fleet
+    return [f"{scheme}/127.0.0.1:0"] if all(is_loopback(e) for e in connect) else [f"{scheme}/0.0.0.0:0"]
 
 
 def member_config(endpoint: str = DEFAULT_ENDPOINT) -> SessionConfig:
