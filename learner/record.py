@@ -114,7 +114,8 @@ class RunRecord:
         # TensorBoardX names the file by the second and the host: a learner restarted within the same second would
         # overwrite its predecessor's events without a suffix of its own
         suffix = f".{os.getpid()}.{time.time_ns()}"
-        self._tb = SummaryWriter(logdir=str(self.dir), flush_secs=10, filename_suffix=suffix)
+        # max_queue: room for the rest of a burst of scalars when tensorboardX's thread dies mid-burst (_tb_alive)
+        self._tb = SummaryWriter(logdir=str(self.dir), flush_secs=10, filename_suffix=suffix, max_queue=1000)
         self._t0, self._steps0 = time.time(), env_steps()
         self._writer = threading.Thread(target=self._write_loop, name="run-record", daemon=True)
         self._writer.start()
@@ -162,8 +163,8 @@ class RunRecord:
         self._stats.write(json.dumps({"time": t, "env_steps": steps, **values, "charts/SPS": sps}) + "\n")
         self._stats.flush()
         for name, value in values.items():
-            self._tb.add_scalar(scalar_tag(name), float(value), steps, walltime=t)
-        self._tb.add_scalar("charts/SPS", sps, steps, walltime=t)
+            self._scalar(scalar_tag(name), float(value), steps, t)
+        self._scalar("charts/SPS", sps, steps, t)
 
     def _write_episode(self, payload: bytes, steps: int, t: float) -> None:
         try:
@@ -174,14 +175,30 @@ class RunRecord:
         self._episodes.write(json.dumps({**ep, "env_steps": steps}) + "\n")
         self._episodes.flush()
         for tag, value in episode_scalars(ep).items():
-            self._tb.add_scalar(tag, value, steps, walltime=t)
+            self._scalar(tag, value, steps, t)
+
+    def _scalar(self, tag: str, value: float, steps: int, t: float) -> None:
+        if not self._tb_alive():
+            raise OSError("TensorBoard's writer thread stopped after a failed write (a full disk?)")
+        self._tb.add_scalar(tag, value, steps, walltime=t)
+
+    def _tb_alive(self) -> bool:
+        """tensorboardX's own writer thread dies on its first failed write (a full disk), and from then on
+        ``add_scalar`` and ``close`` block for good once its 10-event queue is full: look before each use. Its
+        attributes are private, hence the guarded lookup (unknown: taken as alive)."""
+        worker = getattr(getattr(getattr(self._tb, "file_writer", None), "event_writer", None), "_worker", None)
+        return worker is None or worker.is_alive()
 
     # --- lifecycle --------------------------------------------------------------------------------------------
     def close(self) -> None:
-        """Write what is queued, then close the files."""
-        self._queue.put(None)
+        """Write what is queued, then close the files; never waits for good on a stuck disk."""
+        try:
+            self._queue.put(None, timeout=5.0)
+        except queue.Full:
+            log.error("run record %s: the writer is stuck; %d record lines not written", self.dir, self._queue.qsize())
         self._writer.join(timeout=30.0)
-        for closer in (self._tb.close, self._stats.close, self._episodes.close):
+        closers = (self._stats.close, self._episodes.close)
+        for closer in ((self._tb.close, *closers) if self._tb_alive() else closers):
             try:
                 closer()
             except OSError as err:
