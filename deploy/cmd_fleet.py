@@ -33,6 +33,8 @@ def add_learner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-updates", type=int, default=0, help="stop after this many updates (0: never)")
     g.add_argument("--checkpoint-dir", help="where latest.pt goes (default runs/RUN)")
     g.add_argument("--checkpoint-every-min", type=float, default=5.0, help="periodic checkpoint (default 5 min)")
+    g.add_argument("--keep-checkpoints", type=int, default=3, help="keep the last N checkpoints as ckpt-vNNNNNN.pt "
+                   "beside latest.pt; --resume falls back to them when latest.pt is corrupt (default 3, 0: none)")
     g.add_argument("--resume", action="store_true", help="continue from CHECKPOINT_DIR/latest.pt")
     g.add_argument("--init-from", metavar="CKPT", default="", help="start from the weights and version of a policy "
                    "checkpoint (e.g. `tadpo export --policy-only`) with a fresh optimizer; not with --resume")
@@ -54,7 +56,8 @@ def learner_config_from_args(args: argparse.Namespace, session):
         batch_steps=args.batch_steps, max_policy_lag=args.max_policy_lag, teacher_buffer=args.teacher_buffer,
         teacher_fill_once=args.teacher_fill_once, max_updates=args.max_updates,
         checkpoint_dir=args.checkpoint_dir or f"runs/{args.run}", checkpoint_every_min=args.checkpoint_every_min,
-        resume=args.resume, init_from=args.init_from, seed=args.seed, torch_threads=args.torch_threads, session=session,
+        keep_checkpoints=args.keep_checkpoints, resume=args.resume, init_from=args.init_from, seed=args.seed,
+        torch_threads=args.torch_threads, session=session,
         limits=Limits(max_message_bytes=int(args.max_message_mb * 2**20)),
     )
 
@@ -121,11 +124,16 @@ def cmd_learner(args: argparse.Namespace) -> int:
     apply_config_file(args)
     setup_logging(args.log_level)
     from deploy.process import process_hooks
+    from learner.checkpoint import CheckpointError
     from learner.service import run_learner
 
     session = session_config_from_args(args, listens=True)
     spec = env_policy_spec(args.env, parse_kv(getattr(args, "env_kwarg", None), "--env-kwarg"))
-    return run_learner(learner_config_from_args(args, session), spec, args.env, process_hooks("learner/0"))
+    try:
+        return run_learner(learner_config_from_args(args, session), spec, args.env, process_hooks("learner/0"))
+    except (CheckpointError, FileNotFoundError) as err:  # nothing to resume from: say so, never start afresh
+        log.error("tadpo learner: %s", err)
+        return 2
 
 
 def cmd_actor(args: argparse.Namespace) -> int:

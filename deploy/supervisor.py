@@ -57,6 +57,7 @@ def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
             "--seed", str(args.seed), "--algo", args.algo, "--batch-steps", str(args.batch_steps),
             "--max-policy-lag", str(args.max_policy_lag), "--teacher-buffer", str(args.teacher_buffer),
             "--max-updates", str(args.max_updates), "--checkpoint-every-min", str(args.checkpoint_every_min),
+            "--keep-checkpoints", str(args.keep_checkpoints),
             "--checkpoint-dir", args.checkpoint_dir or f"runs/{args.run}", "--listen", args.endpoint,
             "--torch-threads", str(args.torch_threads), "--max-message-mb", str(args.max_message_mb),
             "--log-level", args.log_level]

@@ -24,6 +24,7 @@ class LearnerConfig:
     max_updates: int = 0  # stop after this many updates (0: run until stopped)
     checkpoint_dir: str = "runs/default"  # where latest.pt goes
     checkpoint_every_min: float = 5.0  # periodic checkpoint interval (also on stop and SIGINT/SIGTERM)
+    keep_checkpoints: int = 3  # ckpt-vNNNNNN.pt kept beside latest.pt, --resume's fallbacks (0: latest.pt only)
     resume: bool = False  # continue from checkpoint_dir/latest.pt
     init_from: str = ""  # start from this policy checkpoint's weights and version, with a fresh optimizer
     stats_every_s: float = 1.0  # stats period
@@ -38,3 +39,5 @@ class LearnerConfig:
             raise ValueError("resume and init_from exclude each other (resume restores the weights too)")
         if self.batch_steps < 1 or self.max_policy_lag < 0 or self.teacher_buffer < 1:
             raise ValueError("batch_steps and teacher_buffer must be >= 1, max_policy_lag >= 0")
+        if self.keep_checkpoints < 0:
+            raise ValueError(f"keep_checkpoints must be >= 0, not {self.keep_checkpoints}")

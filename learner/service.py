@@ -20,7 +20,7 @@ import torch
 from learner.algorithm import UpdateInterrupted, make_algorithm
 from learner.batch import FUTURE, STALE, admit, assemble, chunk_steps
 from learner.buffers import TeacherBuffer
-from learner.checkpoint import load_resume, save_checkpoint
+from learner.checkpoint import find_resumable, free_space, save_checkpoint
 from learner.config import LearnerConfig
 from learner.record import RunRecord, run_config
 from policy.checkpoint import load_policy
@@ -82,7 +82,7 @@ class LearnerService:
 
     # --- state ------------------------------------------------------------------------------------------------
     def _resume(self) -> None:
-        ckpt = load_resume(self.cfg.checkpoint_dir)
+        path, ckpt = find_resumable(self.cfg.checkpoint_dir)  # latest.pt, or the newest good one before it
         if PolicySpec.from_dict(ckpt["spec"]) != self.spec:
             raise ValueError(f"{self.cfg.checkpoint_dir}: checkpoint spec differs from the environment's spec")
         if ckpt.get("algo") != self.algo.name:
@@ -94,7 +94,7 @@ class LearnerService:
         torch.set_rng_state(ckpt["torch_rng"])
         self.version = int(ckpt["version"])
         self.counters.update(ckpt["extra"].get("counters", {}))
-        log.info("resumed from %s/latest.pt at version %d", self.cfg.checkpoint_dir, self.version)
+        log.info("resumed from %s at version %d", path, self.version)
 
     def _init_from(self, path: str) -> None:
         """Weights and version of a (policy-only) checkpoint; optimizer, RNG and counters start fresh."""
@@ -108,11 +108,22 @@ class LearnerService:
         self.version = int(ckpt["version"])
         log.info("initialised from %s at version %d (fresh optimizer)", path, self.version)
 
-    def checkpoint(self) -> None:
-        path = save_checkpoint(self.cfg.checkpoint_dir, model=self.model, algo=self.algo, version=self.version,
-                               extra={"counters": dict(self.counters), "env": self.env_id})
+    def checkpoint(self) -> bool:
+        """Write latest.pt; False when that failed (a full disk): the previous checkpoint is untouched, training goes
+        on, the failure is counted in the stats, and the next period tries again."""
+        try:
+            path = save_checkpoint(self.cfg.checkpoint_dir, model=self.model, algo=self.algo, version=self.version,
+                                   extra={"counters": dict(self.counters), "env": self.env_id},
+                                   keep=self.cfg.keep_checkpoints)
+        except (OSError, RuntimeError) as err:  # torch.save reports a full disk as a RuntimeError of its zip writer
+            self.counters["checkpoint_errors"] += 1
+            log.error("checkpoint of version %d not written to %s (%s: %s; %s free there): the previous latest.pt is "
+                      "untouched, the next period tries again", self.version, self.cfg.checkpoint_dir,
+                      type(err).__name__, str(err).strip() or "?", free_space(self.cfg.checkpoint_dir))
+            return False
         self.counters["checkpoints"] += 1
         log.info("checkpoint %s (version %d)", path, self.version)
+        return True
 
     def _open_record(self) -> RunRecord:
         """config.json, stats.jsonl, episodes.jsonl and TensorBoard events in the checkpoint directory."""
@@ -246,7 +257,7 @@ class LearnerService:
         }
         for k in ("student_chunks", "teacher_chunks", "trained_steps", "dropped_stale", "dropped_stale_steps",
                   "dropped_excess_steps", "dropped_future", "update_errors", "nonfinite_updates", "interrupted_updates",
-                  "checkpoints"):
+                  "checkpoints", "checkpoint_errors"):
             values[k] = c[k]
         for reason, n in member.rejects.by_reason.items():
             values[f"rejects/{reason}"] = n
@@ -321,10 +332,10 @@ class LearnerService:
                     break
             member.request_stop()
             ingest.join(timeout=2.0)
-            self.checkpoint()
+            saved = self.checkpoint()
             member.publish_stats(self.version, self.stats_values(member, max(time.monotonic() - last_stats_t, 1e-3),
                                                                  prev))
-        return 0
+        return 0 if saved else 1  # a lost final checkpoint is not a clean exit: scripts that resume must know
 
 
 def run_learner(cfg: LearnerConfig, spec: PolicySpec, env_id: str = "", hooks: ProcessHooks | None = None) -> int:

@@ -9,6 +9,7 @@ A checkpoint is a ``torch.save`` of a dict of tensors and plain values only, loa
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path}: no such file")
+    check_archive(path)
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:
@@ -38,6 +40,20 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         if key not in ckpt:
             raise ValueError(f"checkpoint {path}: missing {key!r}")
     return ckpt
+
+
+def check_archive(path: Path) -> None:
+    """A ValueError naming ``path`` when it is truncated or has a changed byte. ``torch.save`` writes a zip archive
+    with a CRC per entry, but ``torch.load`` checks none of them: a flipped bit in a tensor would load as a different
+    number."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError) as err:
+        raise ValueError(f"checkpoint {path}: truncated or not a torch zip archive ({type(err).__name__}: {err}, "
+                         f"{path.stat().st_size} bytes)") from None
+    if bad is not None:
+        raise ValueError(f"checkpoint {path}: corrupt (CRC mismatch in {bad})")
 
 
 def load_policy(path: str | Path) -> tuple[ActorCritic, dict[str, Any]]:
