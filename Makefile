@@ -10,7 +10,8 @@ $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	@# torch first: 2.13.0 is a CPU build on this machine's disk; the project's torch range then installs nothing more
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[dev]'
+	@# the optional extras too, so that their tests run rather than skip (none of them replaces torch)
+	$(BIN)/pip install -q -e '.[dev,sb3]'
 	@touch $(STAMP)
 
 demo: $(STAMP)
