@@ -1,5 +1,6 @@
-"""`tadpo export CKPT OUT`: a self-contained deployable model of a checkpoint's policy, or (``--policy-only``) the
-checkpoint without the learner's optimizer and RNG state: what a teacher actor needs, a third of the size."""
+"""`tadpo export CKPT OUT`: a self-contained deployable model of a checkpoint's policy (TorchScript, or ONNX with
+``--onnx``), or (``--policy-only``) the checkpoint without the learner's optimizer and RNG state: what a teacher actor
+needs, a third of the size."""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ import argparse
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "export", help="write a self-contained TorchScript model of a checkpoint's mode action",
+        "export", help="write a self-contained TorchScript (or ONNX) model of a checkpoint's mode action",
         description=(
             "Trace the policy of CKPT (a learner checkpoint) to a frozen TorchScript file OUT that maps a batch of "
             "observations {field: [B, ...]} to the clipped mean action [B, A]. OUT needs torch only: "
             "`torch.jit.load(OUT)(obs)`; `tadpo eval --controller policy --checkpoint OUT` also accepts it. "
+            "With --onnx, OUT is an ONNX model instead (any ONNX runtime). "
             "The export is checked against the eager policy on random observations before it is reported written."),
     )
     p.add_argument("checkpoint", metavar="CKPT", help="learner checkpoint (.pt, e.g. runs/RUN/latest.pt)")
@@ -20,6 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--check-samples", type=int, default=16, metavar="N",
                    help="random observations the export is compared on (default 16)")
     p.add_argument("--atol", type=float, default=1e-5, help="largest allowed |export - eager| (default 1e-5)")
+    p.add_argument("--onnx", action="store_true",
+                   help="write ONNX instead (OUT e.g. policy.onnx): one input per observation field, named by it, "
+                        "output 'action'; checked with onnxruntime like the TorchScript file (the onnx extra)")
     p.add_argument("--policy-only", action="store_true",
                    help="write a tadpo checkpoint of the policy alone (weights, spec, net, algo, version, env; no "
                         "optimizer or RNG state) instead of TorchScript: usable as --teacher CKPT and by tadpo eval, "
@@ -41,9 +46,18 @@ def cmd_export(args: argparse.Namespace) -> int:
         return 1
     if args.policy_only:
         return _write_policy_only(model, ckpt, args.out)
-    path = export_policy(model, args.out, {"algo": ckpt.get("algo", "?"), "version": int(ckpt["version"]),
-                                           "view": trained_view(ckpt)})
-    module, _ = load_exported(path)
+    meta = {"algo": ckpt.get("algo", "?"), "version": int(ckpt["version"]), "view": trained_view(ckpt)}
+    if args.onnx:
+        try:
+            from policy.export_onnx import OnnxPolicy, export_onnx
+        except ImportError as err:
+            print(f"tadpo export: --onnx needs the onnx extra (pip install -e '.[onnx]'): {err}", file=sys.stderr)
+            return 1
+        path = export_onnx(model, args.out, meta)
+        module = OnnxPolicy(path)
+    else:
+        path = export_policy(model, args.out, meta)
+        module, _ = load_exported(path)
     err = check_export(model, module, n=args.check_samples)
     if err > args.atol:
         print(f"tadpo export: {path} differs from the eager policy by {err:.3g} > {args.atol:g}", file=sys.stderr)

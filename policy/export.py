@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import warnings
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -58,10 +59,15 @@ def export_policy(model: ActorCritic, path: str | Path, meta: dict[str, Any] | N
     """Write the deployable model to ``path``; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    info = {"format": "tadpo-export", "format_version": 1, "spec": model.spec.to_dict(), "net": model.cfg.to_dict(),
-            **(meta or {})}
+    info = export_meta(model, meta)
     torch.jit.save(trace_mode_policy(model), str(path), _extra_files={META_FILE: json.dumps(info)})
     return path
+
+
+def export_meta(model: ActorCritic, meta: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What an exported file says about itself (TorchScript and ONNX alike): format, spec, net, then ``meta``."""
+    return {"format": "tadpo-export", "format_version": 1, "spec": model.spec.to_dict(), "net": model.cfg.to_dict(),
+            **(meta or {})}
 
 
 def is_exported(path: str | Path) -> bool:
@@ -93,8 +99,10 @@ def random_obs(spec: PolicySpec, batch: int, generator: torch.Generator) -> dict
     return out
 
 
-def check_export(model: ActorCritic, module: torch.nn.Module, n: int = 16, seed: int = 0) -> float:
-    """Largest |exported - eager mode action| over ``n`` random observations, one at a time and as one batch."""
+def check_export(model: ActorCritic, module: Callable[[dict[str, torch.Tensor]], torch.Tensor], n: int = 16,
+                 seed: int = 0) -> float:
+    """Largest |exported - eager mode action| over ``n`` random observations, one at a time and as one batch.
+    ``module``: the TorchScript module, or anything else that maps {field: tensor} to actions (``OnnxPolicy``)."""
     obs = random_obs(model.spec, n, torch.Generator().manual_seed(seed))
     with torch.inference_mode():
         mean, _, _ = model(obs)
