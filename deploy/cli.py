@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "deploy.cmd_fleet",  # learner, actor, run, scale, monitor, router, demo
     "deploy.cmd_sim",  # tasks, eval, render
     "deploy.cmd_policy",  # export
+    "deploy.cmd_serve",  # serve a policy
     "deploy.cmd_plot",  # plot a run directory
     "deploy.cmd_teacher",  # teacher planners and dense waypoints
     "deploy.cmd_bench",  # bench <name>

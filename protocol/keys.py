@@ -55,6 +55,11 @@ def control_all(run: str) -> str:
     return f"{ROOT}/{run}/control/**"
 
 
+def policy_act(run: str) -> str:
+    """`tadpo serve`'s queryable: an `act` message in, an `action` message back."""
+    return f"{ROOT}/{run}/policy/act"
+
+
 def alive(run: str, role: str, pid: str) -> str:
     """Liveliness token of one process."""
     return f"{ROOT}/{run}/alive/{role}/{pid}"

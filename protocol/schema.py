@@ -118,6 +118,16 @@ KINDS: dict[str, tuple[Field, ...]] = {
         Field("sender", "str", "who sent it"),
         Field("time", "float", "wall clock"),
     ),
+    "act": (
+        Field("obs", "arrays", "ONE observation (no batch axis), each field as the env gives it, for `tadpo serve`",
+              dtypes=_OBS_DTYPES, shape=("...",), finite=True),
+    ),
+    "action": (
+        Field("action", "array", "the policy's mode action for that observation, clipped to the action box",
+              dtypes=F32, shape=("A",), finite=True),
+        Field("version", "int", "policy version that answered"),
+        Field("infer_ms", "float", "server-side inference time"),
+    ),
 }
 
 

@@ -120,8 +120,32 @@ def test_fixed_sample_of_every_kind_round_trips(kind: str) -> None:
     _round_trip(kind, BODIES[kind]())
 
 
+@st.composite
+def act_bodies(draw: st.DrawFn) -> dict[str, Any]:
+    names = draw(st.lists(_names, min_size=1, max_size=3, unique=True))
+    return {"obs": {n: draw(_array(draw(st.sampled_from(schema._OBS_DTYPES)), draw(_trailing))) for n in names}}
+
+
+@st.composite
+def action_bodies(draw: st.DrawFn) -> dict[str, Any]:
+    return {"action": draw(_array("float32", (draw(st.integers(1, 3)),))), "version": draw(_small_int),
+            "infer_ms": draw(_finite)}
+
+
 def test_every_kind_has_a_round_trip_strategy() -> None:
-    assert set(schema.KINDS) == {"rollout", "teacher", "weights", "stats", "episode", "control"}
+    assert set(schema.KINDS) == {"rollout", "teacher", "weights", "stats", "episode", "control", "act", "action"}
+
+
+@FAST
+@given(body=act_bodies())
+def test_act_round_trip(body: dict[str, Any]) -> None:
+    _round_trip("act", body)
+
+
+@FAST
+@given(body=action_bodies())
+def test_action_round_trip(body: dict[str, Any]) -> None:
+    _round_trip("action", body)
 
 
 @FAST
@@ -234,7 +258,8 @@ REJECTS: dict[str, list[tuple[bytes, Limits, str]]] = {
     ],
     "unknown_kind": [
         (_pack(_raw("stats", kind="gossip")), Limits(),
-         "unknown_kind: kind='gossip', expected one of rollout, teacher, weights, stats, episode, control"),
+         "unknown_kind: kind='gossip', expected one of rollout, teacher, weights, stats, episode, control, act, "
+         "action"),
     ],
     "missing_field": [(_pack(_raw("rollout", logp=None)), Limits(), "missing_field: rollout.logp")],
     "bad_type": [

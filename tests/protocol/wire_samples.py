@@ -57,7 +57,17 @@ def control_body() -> dict[str, Any]:
             "sender": "cli", "time": 1.5e9}
 
 
+def act_body() -> dict[str, Any]:
+    return {"obs": {"depth": np.arange(2 * 3 * 4, dtype=np.uint8).reshape(2, 3, 4),
+                    "state": np.array([0.5, -1.0], np.float32)}}
+
+
+def action_body() -> dict[str, Any]:
+    return {"action": np.array([0.25, -0.75], np.float32), "version": 12, "infer_ms": 0.5}
+
+
 BODIES = {
     "rollout": rollout_body, "teacher": teacher_body, "weights": weights_body,
     "stats": stats_body, "episode": episode_body, "control": control_body,
+    "act": act_body, "action": action_body,
 }

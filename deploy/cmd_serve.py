@@ -1,0 +1,35 @@
+"""`tadpo serve`: a trained policy as a Zenoh service (deploy/serve.py)."""
+
+from __future__ import annotations
+
+import argparse
+
+from deploy.session_args import add_session_args, session_config_from_args
+
+SERVE_ENDPOINT = "tcp/127.0.0.1:7448"  # beside a learner's 7447 on the same machine
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
+    from deploy.process import process_hooks
+    from deploy.serve import serve
+
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+                        datefmt="%H:%M:%S")
+    args.listen = args.listen or [SERVE_ENDPOINT]
+    hooks = process_hooks("serve")
+    return serve(session_config_from_args(args, listens=True), args.run, args.checkpoint, hooks.stop)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("serve", help="serve a trained policy: observation in, action out, over Zenoh",
+                       description=__doc__ + " Requests go to tadpo/RUN/policy/act as `act` messages; replies are "
+                       "`action` messages (docs/PROTOCOL.md). A client needs zenoh and msgpack only "
+                       "(deploy/policy_client_example.py). Listens on " + SERVE_ENDPOINT + " unless --listen.")
+    p.add_argument("--checkpoint", required=True, metavar="CKPT",
+                   help="a policy or learner checkpoint, or a TorchScript export (`tadpo export`)")
+    p.add_argument("--run", default="default", help="run name: the key tadpo/RUN/policy/act (default default)")
+    p.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING (default INFO)")
+    add_session_args(p, listens=True)
+    p.set_defaults(func=cmd_serve)
