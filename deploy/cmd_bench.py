@@ -12,6 +12,7 @@ BENCHMARKS = {
     "inference": "policy inference latency for one observation on CPU",
     "learner": "samples/s through full PPO and TADPO updates on CPU",
     "mppi": "ms per MPPI plan at the real-time and non-real-time budgets",
+    "serve": "round trip of `tadpo serve` from another network namespace: paced at 10 Hz and back to back",
 }
 
 

@@ -10,8 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
-from netns import Hosts, skip_reason
 from test_fleet_teacher_and_scale import make_teacher_checkpoint
+
+from benchmarks.netns import Hosts, skip_reason
 
 ENV = "Pendulum-v1"
 PORT = 7447

@@ -1,4 +1,4 @@
-"""Hosts for multi-host tests: Linux network namespaces joined by a bridge, each with an address of its own.
+"""Hosts for multi-host tests and benchmarks: Linux network namespaces joined by a bridge, each with its own address.
 
     with Hosts(["learner", "student-1"]) as net:
         learner = net.tadpo("learner", "learner", "--listen", net.endpoint("learner", 7447), log=...)
@@ -19,7 +19,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -74,9 +74,13 @@ class Hosts:
 
     def tadpo(self, host: str, *args: str, log: Path) -> subprocess.Popen:
         """`python -m deploy.cli ARGS` inside ``host``'s namespace, its own process group, output to ``log``."""
+        return self.python(host, "-m", "deploy.cli", *args, log=log)
+
+    def python(self, host: str, *args: str, log: Path) -> subprocess.Popen:
+        """This interpreter with ARGS inside ``host``'s namespace, its own process group, output to ``log``."""
         env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
         with open(log, "ab") as f:
-            proc = subprocess.Popen(["ip", "netns", "exec", self.ns[host], sys.executable, "-m", "deploy.cli", *args],
+            proc = subprocess.Popen(["ip", "netns", "exec", self.ns[host], sys.executable, *args],
                                     stdout=f, stderr=subprocess.STDOUT, cwd=ROOT, env=env, start_new_session=True)
         self.procs.append(proc)
         return proc
