@@ -105,11 +105,13 @@ def cmd_eval(args) -> int:
     try:
         result = evaluate(controller, name, split=args.split, categories=tuple(args.categories),
                           tasks_dir=args.tasks_dir, config=_config(args), episodes_per_task=args.episodes_per_task,
-                          max_tasks=args.max_tasks, progress=report)
+                          max_tasks=args.max_tasks, progress=report, video_dir=args.video)
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
     write_eval_result(result, markdown_table([result]), args.json, args.markdown)
+    if args.video:
+        print(f"{len(result['episodes'])} episode videos (H.264 MP4) in {args.video}")
     return 0
 
 
@@ -142,23 +144,21 @@ def cmd_render_task(args) -> int:
 
 def cmd_render_episode(args) -> int:
     from sim import EPISODE_INFO
-    from sim.render import write_mp4
+    from sim.render import Mp4Writer, episode_frame
 
     env, task_id = _env_and_task(args)
     controller, _ = make_controller(args)
     view = getattr(controller, "view", "student")
     obs, _ = env.reset(seed=0, options={"task": task_id})
-    from sim.render import episode_frame
-
-    frames = [episode_frame(env)]
-    for _ in range(args.max_steps):
-        obs, _, term, trunc, info = env.step(controller.act(obs if view == env.view else env.observe(view)))
-        frames.append(episode_frame(env))
-        if term or trunc:
-            print(f"episode ended: {info[EPISODE_INFO]['reason']}")
-            break
-    out = write_mp4(frames, args.out, fps=args.fps)
-    print(f"wrote {out} ({len(frames)} frames)")
+    with Mp4Writer(args.out, fps=args.fps) as writer:  # streamed: frames are 1 MB each, episodes 600+ steps
+        writer.add(episode_frame(env))
+        for _ in range(args.max_steps):
+            obs, _, term, trunc, info = env.step(controller.act(obs if view == env.view else env.observe(view)))
+            writer.add(episode_frame(env))
+            if term or trunc:
+                print(f"episode ended: {info[EPISODE_INFO]['reason']}")
+                break
+    print(f"wrote {writer.path} ({writer.frames} frames, H.264)")
     return 0
 
 
@@ -199,10 +199,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--max-tasks", type=int, help="at most this many tasks per category (smoke runs)")
     e.add_argument("--json", metavar="FILE", help="write per-category metrics and every episode as JSON")
     e.add_argument("--markdown", metavar="FILE", help="write the Markdown table")
+    e.add_argument("--video", metavar="DIR", help="also write an H.264 MP4 of every episode to DIR/TASK-K.mp4 "
+                   "(as `tadpo render episode` draws it: top-down window, forward depth, student map; 10 fps)")
     e.add_argument("--quiet", action="store_true", help="no per-episode lines")
     e.set_defaults(func=cmd_eval)
 
-    r = sub.add_parser("render", help="pictures of the world: a task PNG or an episode MP4",
+    r = sub.add_parser("render", help="pictures of the world: a task PNG or an episode MP4 (H.264)",
                        description="Top-down PNG of a task (terrain, obstacles, sand, waypoints, driven path) or an "
                                    "MP4 of an episode (top-down window and forward depth view).")
     rsub = r.add_subparsers(dest="render_cmd", metavar="WHAT")
@@ -215,7 +217,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_world_args(rt)
     _add_controller_args(rt)
     rt.set_defaults(func=cmd_render_task)
-    re_ = rsub.add_parser("episode", help="MP4 of one episode", description="MP4 (10 fps) of one episode of "
+    re_ = rsub.add_parser("episode", help="MP4 of one episode", description="H.264 MP4 (10 fps) of one episode of "
                           "--controller on a task: north-up window around the car, forward depth, student map.")
     re_.add_argument("--task", help="task id (default: first task of --category)")
     re_.add_argument("--category", choices=CATS, default="hybrid", help="category when --task is not given")

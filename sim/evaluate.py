@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -44,9 +45,10 @@ def as_controller(controller: Any):
     raise TypeError(f"a controller needs act(obs) -> action, got {type(controller).__name__}")
 
 
-def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0,
-                record_path: bool = False) -> dict[str, Any]:
-    """One episode of ``controller`` on ``task_id``; returns info["tadpo_episode"] plus ti (and the path if asked)."""
+def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0, record_path: bool = False,
+                on_step: Callable[[OffRoadEnv], None] | None = None) -> dict[str, Any]:
+    """One episode of ``controller`` on ``task_id``; returns info["tadpo_episode"] plus ti (and the path if asked).
+    ``on_step(env)`` sees the state after the reset and after every step (video frames); it is not in ti."""
     view = getattr(controller, "view", "student")
     obs, _ = env.reset(seed=seed, options={"task": task_id})
     if hasattr(controller, "attach"):
@@ -54,6 +56,8 @@ def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0,
     if hasattr(controller, "reset"):
         controller.reset()
     act_s, steps, path = 0.0, 0, []
+    if on_step:
+        on_step(env)
     while True:
         o = obs if view == env.view else env.observe(view)
         t0 = time.perf_counter()
@@ -64,6 +68,8 @@ def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0,
             path.append((s["x"], s["y"]))
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
+        if on_step:
+            on_step(env)
         if terminated or truncated:
             ep = dict(info[EPISODE_INFO])
             ep["ti"] = act_s / steps
@@ -78,10 +84,12 @@ def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0,
 def evaluate(controller, name: str, split: str = "test", categories=CATEGORIES, tasks_dir: str | None = None,
              config: dict | WorldConfig | None = None, episodes_per_task: int = 1, max_tasks: int | None = None,
              progress: Callable[[dict], None] | None = None, task_ids: list[str] | None = None,
-             controller_for: Callable[[OffRoadEnv], Any] | None = None) -> dict[str, Any]:
+             controller_for: Callable[[OffRoadEnv], Any] | None = None,
+             video_dir: str | Path | None = None) -> dict[str, Any]:
     """Run ``controller`` on each task of ``split`` (per category, in order); return per-category metrics.
     ``controller_for(env)`` instead builds one controller per category env (planners bound to their env);
-    ``task_ids`` keeps only those tasks."""
+    ``task_ids`` keeps only those tasks; ``video_dir``: an H.264 MP4 of every episode there, ``TASK-K.mp4`` (K: the
+    episode's seed), its path in the episode's ``video``."""
     if (controller is None) == (controller_for is None):
         raise ValueError("give exactly one of controller and controller_for")
     episodes: list[dict] = []
@@ -90,12 +98,26 @@ def evaluate(controller, name: str, split: str = "test", categories=CATEGORIES, 
         ctrl = as_controller(controller if controller_for is None else controller_for(env))
         for task in [t for t in env.tasks if task_ids is None or t.id in task_ids][:max_tasks]:
             for k in range(episodes_per_task):
-                ep = run_episode(env, ctrl, task.id, seed=k)
+                if video_dir is None:
+                    ep = run_episode(env, ctrl, task.id, seed=k)
+                else:
+                    ep = filmed_episode(env, ctrl, task.id, k, Path(video_dir) / f"{task.id}-{k}.mp4")
                 episodes.append(ep)
                 if progress:
                     progress(ep)
         env.close()
     return {"controller": name, "split": split, "categories": summarize(episodes), "episodes": episodes}
+
+
+def filmed_episode(env: OffRoadEnv, controller, task_id: str, seed: int, out: Path) -> dict[str, Any]:
+    """``run_episode`` with every state drawn by ``sim.render.episode_frame`` into the MP4 ``out`` (streamed, so a
+    long episode costs no memory); the episode's ``video`` is its path."""
+    from sim.render import Mp4Writer, episode_frame
+
+    with Mp4Writer(out, fps=round(1.0 / env.cfg.control_dt)) as writer:
+        ep = run_episode(env, controller, task_id, seed=seed, on_step=lambda e: writer.add(episode_frame(e)))
+    ep["video"] = str(out)
+    return ep
 
 
 def summarize(episodes: list[dict]) -> dict[str, dict[str, float]]:

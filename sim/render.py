@@ -1,4 +1,5 @@
-"""Pictures for people (opencv only): a top-down PNG of a task and an MP4 of an episode.
+"""Pictures for people: a top-down PNG of a task and an H.264 MP4 of an episode (drawn with opencv, encoded by
+imageio-ffmpeg's ffmpeg).
 
 Top-down images are north-up (world +y up, +x right): terrain shaded by elevation with a hillshade, sand tinted
 yellow, obstacles dark, the A* route thin white, dense waypoints small cyan dots, sparse waypoints large red rings
@@ -136,16 +137,62 @@ def episode_frame(env, window_m: float = 70.0, px: int = 360) -> np.ndarray:
     return frame
 
 
+class Mp4Writer:
+    """An H.264 MP4 written frame by frame (BGR uint8, as opencv draws them), so a long episode is never held in
+    memory: ``with Mp4Writer(path) as w: w.add(frame)``.
+
+    H.264 in yuv420p with the index at the front (``+faststart``) is what browsers, GitHub and TensorBoard play;
+    opencv's own MP4 writer only has MPEG-4 Part 2 (``mp4v``), which they do not. The encoder is the ffmpeg binary
+    inside the imageio-ffmpeg wheel. yuv420p needs even sizes: odd frames get one black row or column.
+    """
+
+    def __init__(self, out_path: str | Path, fps: int = 10, crf: int = 23):
+        self.path = Path(out_path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.fps, self.crf = fps, crf
+        self.frames = 0
+        self._gen = None
+        self._size: tuple[int, int] | None = None
+
+    def _open(self, w: int, h: int) -> None:
+        import imageio_ffmpeg
+
+        self._size = (w + w % 2, h + h % 2)
+        self._gen = imageio_ffmpeg.write_frames(
+            str(self.path), self._size, fps=self.fps, codec="libx264", quality=None, macro_block_size=1,
+            ffmpeg_log_level="error", output_params=["-crf", str(self.crf), "-movflags", "+faststart"])
+        self._gen.send(None)  # the generator starts ffmpeg at its first send
+
+    def add(self, frame_bgr: np.ndarray) -> None:
+        h, w = frame_bgr.shape[:2]
+        if self._gen is None:
+            self._open(w, h)
+        pw, ph = self._size
+        if (w, h) != (pw, ph):
+            if w > pw or h > ph:
+                raise ValueError(f"frame {w}x{h} is larger than the video's {pw}x{ph}")
+            frame_bgr = cv2.copyMakeBorder(frame_bgr, 0, ph - h, 0, pw - w, cv2.BORDER_CONSTANT, value=(0, 0, 0))
+        self._gen.send(np.ascontiguousarray(frame_bgr[..., ::-1]).tobytes())
+        self.frames += 1
+
+    def close(self) -> Path:
+        if self._gen is not None:
+            self._gen.close()  # ffmpeg finishes the file (and moves its index to the front) before this returns
+            self._gen = None
+        return self.path
+
+    def __enter__(self) -> Mp4Writer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def write_mp4(frames: list[np.ndarray], out_path: str | Path, fps: int = 10) -> Path:
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    h, w = frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(out_path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    if not writer.isOpened():
-        raise OSError(f"opencv could not open an MP4 writer for {out_path}")
-    try:
+    """An H.264 MP4 of BGR frames (``Mp4Writer``)."""
+    if not frames:
+        raise ValueError(f"no frames to write to {out_path}")
+    with Mp4Writer(out_path, fps) as writer:
         for f in frames:
-            writer.write(f)
-    finally:
-        writer.release()
-    return out_path
+            writer.add(f)
+    return writer.path

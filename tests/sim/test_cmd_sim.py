@@ -1,6 +1,7 @@
 """Smoke tests of `tadpo tasks`, `tadpo eval`, `tadpo render` and `tadpo bench sim` with tiny budgets."""
 
 import json
+from pathlib import Path
 
 import cv2
 
@@ -25,14 +26,47 @@ def test_tasks_build_show_and_eval_from_dir(tmp_path, capsys):
     assert "obstacles-test-000.json: not valid JSON" in capsys.readouterr().err
 
 
+def video_meta(path) -> tuple[dict, int]:
+    """(ffmpeg's metadata of the video stream, frames decoded) of an MP4, read with imageio-ffmpeg's own ffmpeg."""
+    import imageio_ffmpeg
+
+    frames = imageio_ffmpeg.read_frames(str(path))
+    meta = next(frames)
+    return meta, sum(1 for _ in frames)
+
+
+def assert_web_playable(path) -> None:
+    # H.264 in yuv420p, index (moov) before the data (mdat): what browsers, GitHub and TensorBoard play, progressively
+    meta, _ = video_meta(path)
+    assert meta["codec"] == "h264" and meta["pix_fmt"].startswith("yuv420p"), meta
+    data = path.read_bytes()
+    assert 0 < data.find(b"moov") < data.find(b"mdat")
+
+
 def test_render_task_png_and_episode_mp4(tmp_path):
     png, mp4 = tmp_path / "t.png", tmp_path / "e.mp4"
     assert main(["render", "task", "--task", "hybrid-test-000", "--out", str(png)]) == 0
     img = cv2.imread(str(png))
     assert img is not None and img.shape == (800, 800, 3)
     assert main(["render", "episode", "--task", "slopes-test-000", "--max-steps", "5", "--out", str(mp4)]) == 0
-    cap = cv2.VideoCapture(str(mp4))
-    assert cap.isOpened() and int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 6
+    assert_web_playable(mp4)
+    meta, frames = video_meta(mp4)
+    assert frames == 6 and meta["fps"] == 10.0 and meta["size"] == (1080, 360)
+
+
+def test_eval_writes_a_video_of_every_episode(tmp_path, capsys):
+    # a 10-step time limit (1 s, and no route is long enough at 1 km/s to extend it): short episodes, short videos
+    cfg = tmp_path / "world.json"
+    cfg.write_text(json.dumps({"episode": {"min_time_s": 1.0, "min_avg_speed_ms": 1000.0}}))
+    js, videos = tmp_path / "eval.json", tmp_path / "videos"
+    assert main(["eval", "--categories", "obstacles", "slopes", "--max-tasks", "1", "--config", str(cfg),
+                 "--video", str(videos), "--json", str(js), "--quiet"]) == 0
+    assert "2 episode videos (H.264 MP4) in" in capsys.readouterr().out
+    episodes = json.loads(js.read_text())["episodes"]
+    assert sorted(p.name for p in videos.iterdir()) == ["obstacles-test-000-0.mp4", "slopes-test-000-0.mp4"]
+    for ep in episodes:
+        assert_web_playable(Path(ep["video"]))
+        assert video_meta(ep["video"])[1] == ep["length"] + 1  # the state after the reset, then one per step
 
 
 def test_bench_sim_writes_its_figures(tmp_path):
