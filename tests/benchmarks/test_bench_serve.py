@@ -1,0 +1,21 @@
+"""`tadpo bench serve` runs a real server and client (in two network namespaces where permitted) and reports its
+figures under the documented keys."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from benchmarks.netns import ROOT
+
+
+def test_bench_serve_reports_paced_and_back_to_back_round_trips(tmp_path):
+    out = tmp_path / "serve.json"
+    subprocess.run([sys.executable, "-m", "deploy.cli", "bench", "serve", "--seconds", "1", "--hz", "20", "--json",
+                    str(out)], cwd=ROOT, check=True, capture_output=True, timeout=240)
+    r = json.loads(out.read_text())
+    assert r["paced"]["n"] == 20 and r["paced"]["hz"] == 20.0
+    assert r["max_rate"]["n"] > 20 and r["max_rate"]["requests_s"] > 0
+    assert 0 < r["max_rate"]["p50_ms"] <= r["max_rate"]["p99_ms"] <= r["max_rate"]["max_ms"]
+    assert isinstance(r["target_met"], bool) and r["topology"]
