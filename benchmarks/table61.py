@@ -212,7 +212,9 @@ def eval_all(args: argparse.Namespace) -> int:
 
 
 def category_cells(res: dict[str, Any]) -> tuple[dict[str, dict[str, float]], float]:
-    cats = {c: {k: res["categories"][c][k] for k in ("sr", "cp", "ms")} for c in CATEGORIES if c in res["categories"]}
+    """Per category sr / cp / ms and its episode count; ti over all episodes."""
+    cats = {c: {k: res["categories"][c][k] for k in ("sr", "cp", "ms", "episodes")} for c in CATEGORIES
+            if c in res["categories"]}
     n = sum(res["categories"][c]["episodes"] for c in cats)
     ti = sum(res["categories"][c]["ti"] * res["categories"][c]["episodes"] for c in cats) / max(n, 1)
     return cats, ti
@@ -268,8 +270,8 @@ def reference_rows(figures: Path) -> list[dict[str, Any]]:
 
 def markdown(rows: list[dict[str, Any]]) -> str:
     head = "| method | seed | " + " | ".join(f"{c} sr | cp | ms" for c in CATEGORIES) + \
-        " | ti | wall min | student samples | sr at equal samples (s/o/h, training episodes) |"
-    out = [head, "|" + "---|" * (6 + 3 * len(CATEGORIES))]
+        " | ti | episodes | wall min | student samples | sr at equal samples (s/o/h, training episodes) |"
+    out = [head, "|" + "---|" * (7 + 3 * len(CATEGORIES))]
     for r in rows:
         cells = []
         for c in CATEGORIES:
@@ -277,8 +279,9 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             cells += [f"{m.get(k, float('nan')):.2f}" for k in ("sr", "cp", "ms")]
         b, eq = r.get("budget"), r.get("at_equal_samples")
         eq_s = "/".join("-" if eq.get(c) is None else f"{eq[c]:.2f}" for c in CATEGORIES) if eq else ""
-        out.append(f"| {r['method']} | {r['seed']} | " + " | ".join(cells) + f" | {r['ti']:.3f} | "
-                   + (f"{b['wall_s'] / 60:.0f} | {b['student_samples']} | {eq_s} |" if b else " | | |"))
+        n = sum(int(m.get("episodes", 0)) for m in r["categories"].values())
+        out.append(f"| {r['method']} | {r['seed']} | " + " | ".join(cells) + f" | {r['ti']:.3f} | {n} | "
+                   + (f"{b['wall_s'] / 60:.0f} | {b['student_samples']:.0f} | {eq_s} |" if b else " | | |"))
     return "\n".join(out)
 
 
