@@ -55,14 +55,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
 
 
-def _time(fn, iters: int, warmup: int) -> np.ndarray:
+def _time(fn, iters: int, warmup: int, tick=lambda: None) -> np.ndarray:
+    """Milliseconds of each of ``iters`` calls after ``warmup``; ``tick()`` after each call, outside its timing."""
     for _ in range(warmup):
         fn()
+        tick()
     out = np.empty(iters)
     for i in range(iters):
         t0 = time.perf_counter()
         fn()
         out[i] = time.perf_counter() - t0
+        tick()
     return out * 1e3
 
 
@@ -74,7 +77,7 @@ def _stats(ms: np.ndarray) -> dict[str, float]:
 def main(args: argparse.Namespace) -> int:
     import torch
 
-    from deploy.common import parse_kv
+    from deploy.common import parse_kv, progress_bar
     from policy import load_controller
     from policy.checkpoint import policy_payload
     from policy.export import random_obs
@@ -92,10 +95,12 @@ def main(args: argparse.Namespace) -> int:
         ckpt = Path(tmp) / "bench.pt"
         torch.save(policy_payload(model, "bench", 0), ckpt)
         controller = load_controller(ckpt)
-    with torch.inference_mode():
-        ctrl = _stats(_time(lambda: controller.act(one_np), args.iters, args.warmup))
-        eager = _stats(_time(lambda: model.act(one, deterministic=True), args.iters, args.warmup))
-        eager_b = _stats(_time(lambda: model.act(batch, deterministic=True), args.iters // 4, args.warmup // 4))
+    total = 2 * (args.iters + args.warmup) + args.iters // 4 + args.warmup // 4
+    with torch.inference_mode(), progress_bar(total, "bench inference", unit="call") as bar:
+        ctrl = _stats(_time(lambda: controller.act(one_np), args.iters, args.warmup, bar.update))
+        eager = _stats(_time(lambda: model.act(one, deterministic=True), args.iters, args.warmup, bar.update))
+        eager_b = _stats(_time(lambda: model.act(batch, deterministic=True), args.iters // 4, args.warmup // 4,
+                               bar.update))
     out = {
         "p50_ms": ctrl["p50_ms"], "p99_ms": ctrl["p99_ms"], "controller": ctrl, "eager": eager,
         f"eager_batch{args.batch}": eager_b, "threads": args.threads, "spec_source": source,

@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from benchmarks.inference import STUDENT_ENV, bench_spec
+from deploy.common import say
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -78,17 +79,21 @@ def _teacher(spec, n: int, rng: np.random.Generator):
 BASELINE_RECIPE = {"n_epochs": 10, "batch_size": 256}
 
 
-def _time_update(name: str, model, batch, teacher, options: dict) -> tuple[float, dict, object]:
+def _time_update(name: str, model, batch, teacher, options: dict, tick=lambda: None) -> tuple[float, dict, object]:
+    """(seconds, metrics, config) of one timed update after a warm-up one; ``tick()`` after each (progress)."""
     from learner.algorithm import make_algorithm
 
     algo = make_algorithm(name, model, options, seed=0)
     algo.update(batch, teacher)  # warm-up (allocations, Adam state)
+    tick()
     t0 = time.perf_counter()
     metrics = algo.update(batch, teacher)
-    return time.perf_counter() - t0, metrics, algo.cfg
+    dt = time.perf_counter() - t0
+    tick()
+    return dt, metrics, algo.cfg
 
 
-def _measure(label: str, net: dict, options: dict, args, spec, out: dict) -> dict[str, float]:
+def _measure(label: str, net: dict, options: dict, args, spec, out: dict, bar) -> dict[str, float]:
     """samples/s of each algorithm under one configuration; fills out[label] with the details."""
     import torch
 
@@ -102,15 +107,14 @@ def _measure(label: str, net: dict, options: dict, args, spec, out: dict) -> dic
     teacher = _teacher(spec, args.teacher, rng)
     rates, detail = {}, {"net": model.cfg.to_dict(), "options": options}
     for name in args.algos.split(","):
-        dt, metrics, cfg = _time_update(name, model, batch, teacher, options)
+        dt, metrics, cfg = _time_update(name, model, batch, teacher, options, bar.update)
         steps = sum(metrics.get(k, 0.0) for k in ("charts/ppo_minibatches", "charts/tadpo_minibatches"))
         key = name.replace("-", "_")
         rates[key] = out["batch_samples"] / dt
         detail.update({f"{key}_samples_s": rates[key], f"{key}_update_s": dt, f"{key}_minibatches": steps,
                        f"{key}_minibatch_ms": 1e3 * dt / max(1.0, steps),
                        f"{key}_epochs": cfg.n_epochs, f"{key}_batch_size": cfg.batch_size})
-        print(f"{label:14s} {name}: {rates[key]:.0f} samples/s ({dt:.2f} s per update, {steps:.0f} minibatches)",
-              flush=True)
+        say(f"{label:14s} {name}: {rates[key]:.0f} samples/s ({dt:.2f} s per update, {steps:.0f} minibatches)")
     out[label] = detail
     return rates
 
@@ -118,7 +122,7 @@ def _measure(label: str, net: dict, options: dict, args, spec, out: dict) -> dic
 def main(args: argparse.Namespace) -> int:
     import torch
 
-    from deploy.common import parse_kv
+    from deploy.common import parse_kv, progress_bar
     from policy.networks import LEGACY_NET
 
     if args.threads:
@@ -129,9 +133,10 @@ def main(args: argparse.Namespace) -> int:
     out: dict = {"spec_source": source, "batch_samples": max(1, args.batch_steps // (T * E)) * T * E,
                  "threads": torch.get_num_threads(), "options": options, "torch": torch.__version__,
                  "load_avg_1min": os.getloadavg()[0]}
-    cur = _measure("current", {}, options, args, spec, out)
-    base = _measure("baseline", LEGACY_NET, BASELINE_RECIPE, args, spec, out)
-    equal = _measure("current_equal", {}, {**options, **BASELINE_RECIPE}, args, spec, out)
+    with progress_bar(3 * 2 * len(args.algos.split(",")), "bench learner", unit="update") as bar:
+        cur = _measure("current", {}, options, args, spec, out, bar)
+        base = _measure("baseline", LEGACY_NET, BASELINE_RECIPE, args, spec, out, bar)
+        equal = _measure("current_equal", {}, {**options, **BASELINE_RECIPE}, args, spec, out, bar)
     for key in cur:
         out[f"{key}_samples_s"] = cur[key]
         out[f"baseline_{key}_samples_s"] = base[key]

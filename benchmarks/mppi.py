@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-cem", action="store_true", help="time MPPI only")
 
 
-def _time(kind: str, budget: str, env, plans: int) -> dict:
+def _time(kind: str, budget: str, env, plans: int, tick=lambda: None) -> dict:
+    """Figures of ``plans`` timed plans after 3 warm-up ones; ``tick()`` after each plan, outside its timing."""
     import numpy as np
 
     from sim.evaluate import as_controller
@@ -40,6 +41,7 @@ def _time(kind: str, budget: str, env, plans: int) -> dict:
         dt = time.perf_counter() - t0
         if i >= 3:
             times.append(dt * 1e3)
+        tick()
         obs, _, term, trunc, _ = env.step(a)
         if term or trunc:
             obs, _ = env.reset(seed=0, options={"task": 0})
@@ -54,6 +56,7 @@ def main(args) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
+    from deploy.common import progress_bar, say
     from sim.env import OffRoadEnv
 
     torch.set_num_threads(1)
@@ -61,15 +64,17 @@ def main(args) -> int:
     out: dict = {"category": args.category, "task": env.tasks[0].id, "torch_threads": torch.get_num_threads(),
                  "machine": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
                  "control_period_ms": 100.0}
-    for kind in ("mppi",) if args.no_cem else ("mppi", "cem"):
-        for budget in ("rt", "nrt"):
-            r = _time(kind, budget, env, args.plans if budget == "rt" else max(5, args.plans // 3))
-            prefix = f"{budget}" if kind == "mppi" else f"cem_{budget}"
-            for k, v in r.items():
-                out[f"{prefix}_{k}"] = v
-            print(f"{kind:4s} {budget:3s}: N={r['n']:5d} H={r['h']:3d} iters={r['iterations']}  "
-                  f"median {r['ms']:7.1f} ms  p95 {r['p95_ms']:7.1f} ms  (cost map {r['map_build_ms']:.0f} ms)",
-                  flush=True)
+    kinds = ("mppi",) if args.no_cem else ("mppi", "cem")
+    plans = {"rt": args.plans, "nrt": max(5, args.plans // 3)}
+    with progress_bar(len(kinds) * sum(n + 3 for n in plans.values()), "bench mppi", unit="plan") as bar:
+        for kind in kinds:
+            for budget in ("rt", "nrt"):
+                r = _time(kind, budget, env, plans[budget], bar.update)
+                prefix = f"{budget}" if kind == "mppi" else f"cem_{budget}"
+                for k, v in r.items():
+                    out[f"{prefix}_{k}"] = v
+                say(f"{kind:4s} {budget:3s}: N={r['n']:5d} H={r['h']:3d} iters={r['iterations']}  median "
+                    f"{r['ms']:7.1f} ms  p95 {r['p95_ms']:7.1f} ms  (cost map {r['map_build_ms']:.0f} ms)")
     out["rt_fits_100ms"] = bool(out["rt_p95_ms"] < 100.0)
     if "cem_rt_p95_ms" in out:
         out["cem_rt_fits_100ms"] = bool(out["cem_rt_p95_ms"] < 100.0)

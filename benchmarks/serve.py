@@ -128,10 +128,16 @@ def main(args: argparse.Namespace) -> int:
     if args.as_client:
         print(json.dumps(client(args.as_client, args.obs, args.hz, args.seconds)), flush=True)
         return 0
-    with tempfile.TemporaryDirectory() as d:
+    from deploy.common import progress_bar
+
+    with tempfile.TemporaryDirectory() as d, progress_bar(2, "bench serve", unit="phase") as bar:
         tmp = Path(d)
+        bar.set_postfix_str("observation")
         env_id = observation(args.checkpoint, tmp / "obs.npz")
+        bar.update()
+        bar.set_postfix_str(f"server and client ({2 * args.seconds:g} s of requests)")
         figures, where = run_pair(args, tmp, str(tmp / "obs.npz"))
+        bar.update()
     mr = figures["max_rate"]
     result = {"checkpoint": args.checkpoint, "env": env_id, "topology": where, "load_avg": os.getloadavg()[0],
               **figures, "target_met": mr["requests_s"] >= 200 and mr["p99_ms"] <= 10.0}

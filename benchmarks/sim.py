@@ -23,6 +23,8 @@ import platform
 import time
 from pathlib import Path
 
+from deploy.common import progress_bar, say
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=3000, help="control steps per category (default 3000)")
@@ -38,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         choices=["obstacles", "slopes", "hybrid"], help="categories to measure")
 
 
-def _measure(category: str, steps: int, rounds: int, config: dict | None = None) -> dict:
+def _measure(category: str, steps: int, rounds: int, config: dict | None = None, tick=lambda: None) -> dict:
+    """The figures of one category; ``tick()`` after every timed step, outside its timing (the progress bar)."""
     import numpy as np
 
     from sim.env import OffRoadEnv
@@ -68,6 +71,7 @@ def _measure(category: str, steps: int, rounds: int, config: dict | None = None)
         full_t.append(time.perf_counter() - t0)
         full_c.append(time.process_time() - c0)
         actions.append((task, a))
+        tick()
         if term or trunc:
             task = (task + 1) % 3
             obs, _ = env.reset(seed=0, options={"task": task})
@@ -82,6 +86,7 @@ def _measure(category: str, steps: int, rounds: int, config: dict | None = None)
         env.step_physics_only(a)
         phys_t.append(time.perf_counter() - t0)
         phys_c.append(time.process_time() - c0)
+        tick()
     # extra cost of the teacher view per step
     env.reset(seed=0, options={"task": 0})
     tv, m = 0.0, 0
@@ -91,6 +96,7 @@ def _measure(category: str, steps: int, rounds: int, config: dict | None = None)
         env.observe("teacher")
         tv += time.perf_counter() - t0
         m += 1
+        tick()
         if term or trunc:
             env.reset(seed=0, options={"task": 0})
 
@@ -118,10 +124,12 @@ def main(args: argparse.Namespace) -> int:
         os.sched_setaffinity(0, {core})  # one core, as the targets are stated
     config = json.loads(Path(args.config).read_text()) if args.config else None
     per = {}
+    total = len(args.categories) * (2 * args.steps + min(500, args.steps))  # full obs, physics, teacher view
     try:
-        for cat in args.categories:
-            per[cat] = _measure(cat, args.steps, args.rounds, config)
-            print(f"{cat:10s} " + "  ".join(f"{k} {v:.2f}" for k, v in per[cat].items()), flush=True)
+        with progress_bar(total, "bench sim", unit="step") as bar:
+            for cat in args.categories:
+                per[cat] = _measure(cat, args.steps, args.rounds, config, tick=bar.update)
+                say(f"{cat:10s} " + "  ".join(f"{k} {v:.2f}" for k, v in per[cat].items()))
     finally:
         if before is not None:
             os.sched_setaffinity(0, before)

@@ -458,17 +458,35 @@ def fleet_rss(seconds: float, endpoint: str) -> dict[str, Any] | None:
 # --- main -------------------------------------------------------------------------------------------------------
 
 
+def _phases(args: argparse.Namespace) -> tuple[dict, dict, dict, dict | None]:
+    """(codec, throughput, weights, fleet RSS) figures, each printed as it comes, under a bar of the four phases
+    (phases, not messages: nothing is added to a timed loop)."""
+    from deploy.common import progress_bar, say
+
+    ports = iter([args.port + i for i in range(3)] if args.port else [0, 0, 0])
+    with progress_bar(4, "bench transport", unit="phase") as bar:
+        bar.set_postfix_str("codec")
+        codec = bench_codec(args.sizes)
+        say(f"codec: {json.dumps(codec)}")
+        bar.update()
+        bar.set_postfix_str("throughput")
+        throughput = bench_throughput(args.sizes, args.phase_mib, args.reps, _endpoint(next(ports)))
+        say(f"throughput: {json.dumps(throughput)}")
+        bar.update()
+        bar.set_postfix_str("weights")
+        weights = bench_weights(args.receivers, args.weights_versions, args.weights_period, args.late_joins,
+                                _endpoint(next(ports)))
+        say(f"weights: {json.dumps(weights)}")
+        bar.update()
+        bar.set_postfix_str("fleet memory")
+        fleet = fleet_rss(args.fleet_rss, _endpoint(next(ports)))
+        bar.update()
+    return codec, throughput, weights, fleet
+
+
 def main(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
-    ports = iter([args.port + i for i in range(3)] if args.port else [0, 0, 0])
-    codec = bench_codec(args.sizes)
-    print(f"codec: {json.dumps(codec)}", flush=True)
-    throughput = bench_throughput(args.sizes, args.phase_mib, args.reps, _endpoint(next(ports)))
-    print(f"throughput: {json.dumps(throughput)}", flush=True)
-    weights = bench_weights(args.receivers, args.weights_versions, args.weights_period, args.late_joins,
-                            _endpoint(next(ports)))
-    print(f"weights: {json.dumps(weights)}", flush=True)
-    fleet = fleet_rss(args.fleet_rss, _endpoint(next(ports)))
+    codec, throughput, weights, fleet = _phases(args)
     worst = min(throughput.values(), key=lambda r: r["ratio"])
     result: dict[str, Any] = {
         "protocol_mb_s": worst["protocol_mb_s"],

@@ -10,7 +10,7 @@ import json
 import sys
 from pathlib import Path
 
-from deploy.common import write_eval_result
+from deploy.common import eval_episodes, progress_bar, say, write_eval_result
 
 CATS = ("obstacles", "slopes", "hybrid")
 
@@ -65,15 +65,18 @@ def make_controller(args):
 
 def cmd_tasks_build(args) -> int:
     from sim.config import WorldConfig
-    from sim.tasks import generate_split, save_tasks
+    from sim.tasks import generate_split, save_tasks, split_seeds
 
     cfg = WorldConfig.from_dict(_config(args))
     splits = ("train", "test") if args.split == "all" else (args.split,)
-    for split in splits:
-        tasks = generate_split(split, tuple(args.categories), cfg)
-        out = Path(args.out) / split if args.split == "all" else Path(args.out)
-        save_tasks(tasks, out, split)
-        print(f"{len(tasks)} {split} tasks -> {out}")
+    total = sum(len(split_seeds(s, c)) for s in splits for c in args.categories)
+    with progress_bar(total, "tasks build", unit="task") as bar:
+        for split in splits:
+            tasks = generate_split(split, tuple(args.categories), cfg,
+                                   progress=lambda t: (bar.set_postfix_str(t.id, refresh=False), bar.update()))
+            out = Path(args.out) / split if args.split == "all" else Path(args.out)
+            save_tasks(tasks, out, split)
+            say(f"{len(tasks)} {split} tasks -> {out}")
     return 0
 
 
@@ -96,16 +99,21 @@ def cmd_eval(args) -> int:
     from sim.tasks import TaskFileError
 
     controller, name = make_controller(args)
+    total = eval_episodes(args.split, args.categories, args.tasks_dir, args.max_tasks, args.episodes_per_task)
 
     def report(ep):
+        bar.set_postfix_str(f"{ep['task']} sr {ep['sr']:.0f}", refresh=False)
+        bar.update()
         if not args.quiet:
-            print(f"  {ep['task']:24s} {ep['reason']:13s} sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} "
-                  f"steps {ep['length']:.0f} collisions {ep['collisions']:.0f}", flush=True)
+            say(f"  {ep['task']:24s} {ep['reason']:13s} sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} "
+                f"steps {ep['length']:.0f} collisions {ep['collisions']:.0f}")
 
     try:
-        result = evaluate(controller, name, split=args.split, categories=tuple(args.categories),
-                          tasks_dir=args.tasks_dir, config=_config(args), episodes_per_task=args.episodes_per_task,
-                          max_tasks=args.max_tasks, progress=report, video_dir=args.video)
+        with progress_bar(total, f"eval {name}", unit="episode") as bar:
+            result = evaluate(controller, name, split=args.split, categories=tuple(args.categories),
+                              tasks_dir=args.tasks_dir, config=_config(args),
+                              episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks, progress=report,
+                              video_dir=args.video)
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1

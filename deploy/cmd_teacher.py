@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from deploy.common import write_eval_result
+from deploy.common import eval_episodes, progress_bar, say, write_eval_result
 
 CATS = ("obstacles", "slopes", "hybrid")
 
@@ -71,9 +71,9 @@ def _chosen_tasks(args, tasks: list) -> list:
 
 
 def _show_dense_row(row: dict) -> None:
-    print(f"  {row['task']:22s} {'reached' if row['reached'] else 'FAILED ':8s} {row['reason']:13s} "
-          f"cp {row['cp']:.2f} ms {row['ms']:.2f} dense {row['dense']:3d} plan {row['plan_ms']:.0f} ms "
-          f"wall {row['wall_s']:.0f} s", flush=True)
+    say(f"  {row['task']:22s} {'reached' if row['reached'] else 'FAILED ':8s} {row['reason']:13s} "
+        f"cp {row['cp']:.2f} ms {row['ms']:.2f} dense {row['dense']:3d} plan {row['plan_ms']:.0f} ms "
+        f"wall {row['wall_s']:.0f} s")
 
 
 def _dense_split(args, split: str, cfg) -> int:
@@ -123,9 +123,12 @@ def _dense_split(args, split: str, cfg) -> int:
         write()
         if args.eval_json:
             write_eval()
+        bar.set_postfix_str(f"{task.id} {'reached' if row['reached'] else 'failed'}", refresh=False)
+        bar.update()
 
-    densify(chosen, spacing_m=args.spacing, planner=args.planner, budget=args.budget, seed=args.seed, config=cfg,
-            on_task=task_done)
+    with progress_bar(len(chosen), f"dense {split}", unit="task") as bar:  # minutes a task: time left matters
+        densify(chosen, spacing_m=args.spacing, planner=args.planner, budget=args.budget, seed=args.seed,
+                config=cfg, on_task=task_done)
     full = write()
     for c, m in full["categories"].items():
         print(f"{split} {c:9s}: reached {m['reached']}/{m['tasks']} ({m['reach_rate']:.2f}); failed: "
@@ -141,15 +144,21 @@ def cmd_eval(args) -> int:
     from teacher.evaluate import evaluate_planner
 
     def report(ep):
+        bar.set_postfix_str(f"{ep['task']} sr {ep['sr']:.0f}", refresh=False)
+        bar.update()
         if not args.quiet:
-            print(f"  {ep['task']:24s} {ep['reason']:13s} sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} "
-                  f"steps {ep['length']:.0f} collisions {ep['collisions']:.0f} ti {ep['ti'] * 1e3:.0f} ms", flush=True)
+            say(f"  {ep['task']:24s} {ep['reason']:13s} sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} "
+                f"steps {ep['length']:.0f} collisions {ep['collisions']:.0f} ti {ep['ti'] * 1e3:.0f} ms")
 
+    total = args.episodes_per_task * len(set(args.ids)) if args.ids else \
+        eval_episodes(args.split, args.categories, args.tasks_dir, args.max_tasks, args.episodes_per_task)
     try:
-        result = evaluate_planner(args.planner, args.budget, split=args.split, categories=tuple(args.categories),
-                                  tasks_dir=args.tasks_dir, config=_config(args),
-                                  episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks,
-                                  track=not args.first_action, task_ids=args.ids, seed=args.seed, progress=report)
+        with progress_bar(total, f"teacher eval {args.planner} {args.budget}", unit="episode") as bar:
+            result = evaluate_planner(args.planner, args.budget, split=args.split, categories=tuple(args.categories),
+                                      tasks_dir=args.tasks_dir, config=_config(args),
+                                      episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks,
+                                      track=not args.first_action, task_ids=args.ids, seed=args.seed,
+                                      progress=report)
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
@@ -158,14 +167,12 @@ def cmd_eval(args) -> int:
 
 
 def cmd_record(args) -> int:
-    from tqdm import tqdm
-
     from teacher.demos import DemoFormatError
     from teacher.record import RecordConfig, record
 
     cfg = RecordConfig(tasks_dir=args.tasks_dir, categories=tuple(args.categories), drives=args.drives,
                        budget=args.budget, noise_std=tuple(args.noise_std), seed=args.seed)
-    bar = tqdm(unit="drive", desc=f"record -> {args.out}")
+    bar = progress_bar(None, f"record -> {args.out}", unit="drive")  # its total comes with on_start
 
     def progress(entry, _total):
         o = entry["outcome"]
@@ -239,10 +246,12 @@ def cmd_fit(args) -> int:
 
     def show(row):
         val = f" val mean mse {row['val/losses/dagger_mean_mse']:.4f}" if "val/losses/dagger_mean_mse" in row else ""
-        print(f"  epoch {row['epoch']:.0f}: train loss {row['train/losses/dagger_loss']:.4f} mean mse "
-              f"{row['train/losses/dagger_mean_mse']:.4f}{val} ({time.perf_counter() - t0:.0f} s)", flush=True)
+        say(f"  epoch {row['epoch']:.0f}: train loss {row['train/losses/dagger_loss']:.4f} mean mse "
+            f"{row['train/losses/dagger_mean_mse']:.4f}{val} ({time.perf_counter() - t0:.0f} s)")
+        bar.update()
 
-    history = fit_bc(model, data, cfg, progress=show)
+    with progress_bar(cfg.epochs, "fit", unit="epoch") as bar:
+        history = fit_bc(model, data, cfg, progress=show)
     if args.std:
         with torch.no_grad():  # the behaviour std for what comes next (PPO, teacher actors), not the labels' spread
             model.actor.log_std.fill_(float(np.log(args.std)))

@@ -1,5 +1,5 @@
 """Helpers shared by the command-line handlers: the parser, logging, key=value options, config files, resolving an
-env's policy spec."""
+env's policy spec, progress bars."""
 
 from __future__ import annotations
 
@@ -106,3 +106,37 @@ def write_eval_result(result: dict, table: str, json_path: str | None, markdown_
     if markdown_path:
         Path(markdown_path).parent.mkdir(parents=True, exist_ok=True)
         Path(markdown_path).write_text(table + "\n")
+
+
+def progress_bar(total: int | None, desc: str, unit: str = "it"):
+    """A tqdm bar on stderr for a long command: count, rate and time left. It is shown only when stderr is a
+    terminal (tqdm's ``disable=None``; ``TQDM_DISABLE=1`` turns it off there too): logs, pipes and CI get the
+    command's plain lines and no carriage-return clutter. Print lines through ``say`` while it is open."""
+    import os
+
+    from tqdm import tqdm
+
+    # tqdm reads TQDM_DISABLE only for arguments left out, and disable=None (off when not a tty) must be given
+    off = os.environ.get("TQDM_DISABLE", "").lower() not in ("", "0", "false")
+    return tqdm(total=total, desc=desc, unit=unit, disable=True if off else None, dynamic_ncols=True, mininterval=0.5)
+
+
+def say(line: str) -> None:
+    """Print a line on stdout above any open bar (which is redrawn below it), flushed: logs read line by line."""
+    from tqdm import tqdm
+
+    tqdm.write(line, file=sys.stdout)
+    sys.stdout.flush()
+
+
+def eval_episodes(split: str, categories, tasks_dir: str | None, max_tasks: int | None, per_task: int) -> int | None:
+    """How many episodes an evaluation will run (the progress bar's total); None where the task directory cannot
+    say (the evaluation itself then reports why)."""
+    from sim.tasks import TaskFileError, load_tasks, split_seeds
+
+    try:
+        found = [t.category for t in load_tasks(tasks_dir, tuple(categories), verify=False)] if tasks_dir else None
+        counts = {c: found.count(c) if found is not None else len(split_seeds(split, c)) for c in categories}
+    except (TaskFileError, OSError, ValueError):
+        return None
+    return per_task * sum(n if max_tasks is None else min(n, max_tasks) for n in counts.values())

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,12 +129,15 @@ def split_seeds(split: str, category: str) -> list[int]:
     return [base + i for i in range(SPLIT_SIZES[split][category])]
 
 
-def generate_split(split: str, categories=CATEGORIES, cfg: WorldConfig | None = None) -> list[Task]:
-    """All tasks of a split, generated in memory (about 50 ms per task)."""
+def generate_split(split: str, categories=CATEGORIES, cfg: WorldConfig | None = None,
+                   progress: Callable[[Task], None] | None = None) -> list[Task]:
+    """All tasks of a split, generated in memory (about 50 ms per task); ``progress(task)`` after each one."""
     tasks = []
     for cat in categories:
         for i, seed in enumerate(split_seeds(split, cat)):
             tasks.append(generate_task(seed, cat, split, i, cfg)[0])
+            if progress:
+                progress(tasks[-1])
     return tasks
 
 
