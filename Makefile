@@ -3,6 +3,8 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LINT_STAMP := $(VENV)/.lint-installed
+SHELL_SCRIPTS := deploy/cluster/fleet.sbatch .ci/run
 
 .PHONY: demo test test-slow lint bench clean
 
@@ -24,8 +26,17 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
-lint: $(STAMP)
+# the lint tools are an extra of their own, so that `make test` (and CI) installs none of them
+$(LINT_STAMP): $(STAMP)
+	$(BIN)/pip install -q -e '.[dev,lint]'
+	@touch $(LINT_STAMP)
+
+lint: $(LINT_STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/kubernetes-validate --strict --quiet deploy/cluster/k8s.yaml
+	$(BIN)/shellcheck $(SHELL_SCRIPTS)
+	$(BIN)/hadolint deploy/cluster/Dockerfile
+	$(BIN)/python -m pytest -q tests/deploy/test_cluster_files.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

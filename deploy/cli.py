@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "deploy.cmd_plot",  # plot a run directory
     "deploy.cmd_teacher",  # teacher planners and dense waypoints
     "deploy.cmd_bench",  # bench <name>
+    "deploy.health",  # health: cluster probes and readiness waits
 )
 
 

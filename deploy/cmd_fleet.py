@@ -6,8 +6,8 @@ import argparse
 import logging
 
 from deploy.common import apply_config_file, env_policy_spec, parse_kv, setup_logging
-from deploy.session_args import add_session_args, session_config_from_args
-from protocol.session import DEFAULT_ENDPOINT
+from deploy.health import add_heartbeat_arg
+from deploy.session_args import add_run_arg, add_session_args, default_endpoint, endpoint_help, session_config_from_args
 
 DEFAULT_ENV = "Pendulum-v1"
 ALGOS = ("trivial", "ppo", "tadpo", "ppo-bc", "dagger")
@@ -111,7 +111,7 @@ def actor_teacher(args: argparse.Namespace) -> str | None:
 
 def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE.json", help="option values from a JSON file (flags given here win)")
-    p.add_argument("--run", default="default", help="run name: the key namespace tadpo/RUN/... (default default)")
+    add_run_arg(p)
     p.add_argument("--env", default=DEFAULT_ENV, help=f"gymnasium env id (default {DEFAULT_ENV})")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING (default INFO)")
@@ -129,8 +129,9 @@ def cmd_learner(args: argparse.Namespace) -> int:
 
     session = session_config_from_args(args, listens=True)
     spec = env_policy_spec(args.env, parse_kv(getattr(args, "env_kwarg", None), "--env-kwarg"))
+    hooks = process_hooks("learner/0", args.heartbeat)
     try:
-        return run_learner(learner_config_from_args(args, session), spec, args.env, process_hooks("learner/0"))
+        return run_learner(learner_config_from_args(args, session), spec, args.env, hooks)
     except (CheckpointError, FileNotFoundError) as err:  # nothing to resume from: say so, never start afresh
         log.error("tadpo learner: %s", err)
         return 2
@@ -156,13 +157,14 @@ def cmd_actor(args: argparse.Namespace) -> int:
     if cfg.role == "teacher" and cfg.teacher.startswith("demos:"):  # recorded drives: no env, no policy
         from teacher.pool import run_demo_pool
 
-        return run_demo_pool(cfg, cfg.teacher[len("demos:"):], rate=args.replay_rate, hooks=process_hooks(name))
+        return run_demo_pool(cfg, cfg.teacher[len("demos:"):], rate=args.replay_rate,
+                             hooks=process_hooks(name, args.heartbeat))
     teacher = None
     if cfg.teacher in PLANNER_TEACHERS:  # a teacher actor's mu, or a student's DAgger labeller
         from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
 
         teacher = make_planner_teacher(cfg.teacher, num_envs=cfg.num_envs, seed=cfg.seed)
-    return run_actor(cfg, teacher, process_hooks(name))
+    return run_actor(cfg, teacher, process_hooks(name, args.heartbeat))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -218,7 +220,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 
     from protocol.session import SessionConfig, open_session
 
-    cfg = SessionConfig(mode="router", listen=args.listen or [DEFAULT_ENDPOINT], connect=args.connect or [],
+    cfg = SessionConfig(mode="router", listen=args.listen or [default_endpoint()], connect=args.connect or [],
                         config_file=args.zenoh_config)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -258,6 +260,7 @@ def _add_learner(sub: argparse._SubParsersAction) -> None:
     add_common(p)
     add_learner_args(p)
     p.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="passed to gymnasium.make")
+    add_heartbeat_arg(p)
     add_session_args(p, listens=True)
     p.set_defaults(func=cmd_learner)
 
@@ -284,6 +287,7 @@ def _add_actor(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-steps", type=int, default=0, help="stop after this many env steps (0: never)")
     p.add_argument("--weights-timeout", type=float, default=300.0, help="seconds to wait for first weights")
     add_actor_args(p)
+    add_heartbeat_arg(p)
     add_session_args(p, listens=False)
     p.set_defaults(func=cmd_actor)
 
@@ -305,7 +309,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--teacher-num-envs", type=int, help="environments per teacher actor (default: --num-envs)")
     p.add_argument("--teacher-env", help="env id of the teacher actors (default: --env with -student -> -teacher)")
     p.add_argument("--duration", type=float, default=0.0, help="stop the fleet after this many seconds (0: never)")
-    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help=f"learner endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--endpoint", default=default_endpoint(), help=f"learner endpoint (default {endpoint_help()})")
     p.add_argument("--hang-timeout", type=float, default=60.0,
                    help="a process whose stats stop for this many seconds is killed and restarted (default 60)")
     p.add_argument("--max-restarts", type=int, default=5,
@@ -316,7 +320,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
 def _add_scale_and_set(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scale", help="change the number of actors of a running `tadpo run`",
                        description="Sends a scale command on tadpo/RUN/control/supervisor; the learner keeps training.")
-    p.add_argument("--run", default="default", help="run name (default default)")
+    add_run_arg(p, what="run name")
     p.add_argument("--students", type=int, help="new number of student actors")
     p.add_argument("--teachers", type=int, help="new number of teacher actors")
     add_session_args(p, listens=False)
@@ -325,7 +329,7 @@ def _add_scale_and_set(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("set", help="change learner hyper-parameters live (p, eps_mu, lr)",
                        description="Sends `set` on tadpo/RUN/control/learner, e.g. `tadpo set p=0.3 eps_mu=0.5`.")
     p.add_argument("values", nargs="+", metavar="KEY=VALUE")
-    p.add_argument("--run", default="default", help="run name (default default)")
+    add_run_arg(p, what="run name")
     add_session_args(p, listens=False)
     p.set_defaults(func=cmd_set)
 
@@ -335,7 +339,7 @@ def _add_monitor(sub: argparse._SubParsersAction) -> None:
         "A live view built only from Zenoh subscribers: processes alive per role, each actor's env steps/s and "
         "policy lag, learner iteration, samples/s, losses, drops and rejects, recent episodes (sr and cp per task "
         "category). Works from any machine that can reach the fleet (--connect tcp/HOST:7447)."))
-    p.add_argument("--run", default="default", help="run name (default default)")
+    add_run_arg(p, what="run name")
     p.add_argument("--json", action="store_true", help="print one JSON line a second instead of the view")
     p.add_argument("--interval", type=float, default=1.0, help="refresh period in seconds (default 1)")
     p.add_argument("--count", type=int, default=0, help="stop after this many refreshes (0: never)")
@@ -348,7 +352,8 @@ def _add_monitor(sub: argparse._SubParsersAction) -> None:
 def _add_router_and_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("router", help="run a Zenoh router for multi-machine topologies",
                        description="A Zenoh session in router mode; fleet processes --connect to it.")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ENDPOINT}")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help=f"repeatable; default {endpoint_help()}")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="other routers")
     p.add_argument("--zenoh-config", metavar="FILE", help="JSON5 Zenoh config applied first")
     p.add_argument("--log-level", default="INFO")

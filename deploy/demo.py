@@ -15,7 +15,7 @@ from pathlib import Path
 
 from deploy.monitor import FleetView, fmt
 from protocol import keys
-from protocol.session import member_config, open_session
+from protocol.session import DEFAULT_ENDPOINT, member_config, open_session
 
 OFFROAD_ENV = "tadpo/OffRoad-hybrid-student-v0"
 FALLBACK_ENV = "Pendulum-v1"
@@ -67,10 +67,11 @@ def run_demo(args: argparse.Namespace) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     log_path = run_dir / "fleet.log"
     batch = "1024" if env == FALLBACK_ENV else "512"
+    # --endpoint: the one the view below connects to, not a $TADPO_ENDPOINT left in the shell for a remote fleet
     cmd = [sys.executable, "-m", "deploy.cli", "run", "--run", args.run, "--env", env, "--algo", algo,
            "--students", str(args.students), "--teachers", str(teachers), "--duration", str(args.duration),
            "--batch-steps", batch, "--num-envs", "4", "--chunk-steps", "64", "--checkpoint-dir", str(run_dir),
-           "--log-level", "INFO", *extra]
+           "--log-level", "INFO", "--endpoint", DEFAULT_ENDPOINT, *extra]
     who = f"{args.students} student actors" + (f" + {teachers} MPPI teacher actors" if teachers else "")
     print(f"tadpo demo: {who} + learner ({algo}) on {env} for {args.duration:.0f} s")
     print(f"  fleet log: {log_path}   watch live from another shell: tadpo monitor --run {args.run}")

@@ -26,9 +26,13 @@ def rss_mb() -> float:
         return -1.0
 
 
-def process_hooks(name: str) -> ProcessHooks:
-    """Signals to a stop flag (from the main thread only, where Python delivers them) and the memory probe."""
-    hooks = ProcessHooks(probe=lambda: {"rss_mb": rss_mb()})
+def process_hooks(name: str, heartbeat: str | None = None) -> ProcessHooks:
+    """Signals to a stop flag (from the main thread only, where Python delivers them) and the memory probe, which
+    also touches the ``heartbeat`` file where one is given (deploy/health.py: a liveness probe reads its age)."""
+    from deploy.health import heartbeat_probe
+
+    touch = heartbeat_probe(heartbeat)
+    hooks = ProcessHooks(probe=lambda: {"rss_mb": rss_mb(), **(touch() if touch else {})})
 
     def on_signal(signum: int, frame: Any) -> None:
         if hooks.stop.is_set():  # second signal: leave now

@@ -23,11 +23,13 @@ def make_ca(out: Path, name: str = "ca") -> tuple[Path, Path]:
     return cert, key
 
 
-def make_cert(out: Path, ca: tuple[Path, Path], name: str, ips: tuple[str, ...] = ("127.0.0.1",)) -> tuple[Path, Path]:
-    """A certificate for ``ips`` (subjectAltName: peers verify the address they reach) signed by ``ca``."""
+def make_cert(out: Path, ca: tuple[Path, Path], name: str, ips: tuple[str, ...] = ("127.0.0.1",),
+              dns: tuple[str, ...] = ()) -> tuple[Path, Path]:
+    """A certificate for ``ips`` and ``dns`` names (subjectAltName: peers verify the address they reach) signed by
+    ``ca``."""
     cert, key, csr = out / f"{name}.pem", out / f"{name}.key", out / f"{name}.csr"
     ext = out / f"{name}.ext"
-    ext.write_text("subjectAltName=" + ",".join(f"IP:{ip}" for ip in ips) + "\n")
+    ext.write_text("subjectAltName=" + ",".join([f"IP:{ip}" for ip in ips] + [f"DNS:{d}" for d in dns]) + "\n")
     _openssl("req", "-newkey", "rsa:2048", "-nodes", "-subj", f"/CN={name}", "-keyout", str(key), "-out", str(csr))
     _openssl("x509", "-req", "-in", str(csr), "-CA", str(ca[0]), "-CAkey", str(ca[1]), "-CAcreateserial", "-days",
              "2", "-extfile", str(ext), "-out", str(cert))
