@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from deploy.session_args import add_session_args, session_config_from_args
+from deploy.session_args import add_run_arg, add_session_args, session_config_from_args
 
 SERVE_ENDPOINT = "tcp/127.0.0.1:7448"  # beside a learner's 7447 on the same machine
 
@@ -29,7 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "(deploy/policy_client_example.py). Listens on " + SERVE_ENDPOINT + " unless --listen.")
     p.add_argument("--checkpoint", required=True, metavar="CKPT",
                    help="a policy or learner checkpoint, or a TorchScript export (`tadpo export`)")
-    p.add_argument("--run", default="default", help="run name: the key tadpo/RUN/policy/act (default default)")
+    add_run_arg(p, what="run name: the key tadpo/RUN/policy/act")
     p.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING (default INFO)")
     add_session_args(p, listens=True)
+    # its own port, never $TADPO_ENDPOINT (the learner's): cmd_serve fills it in before the session is built
+    p._option_string_actions["--listen"].help = f"endpoint to listen on (repeatable; default {SERVE_ENDPOINT})"
     p.set_defaults(func=cmd_serve)
