@@ -218,10 +218,10 @@ def cmd_router(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from protocol.session import SessionConfig, open_session
+    from protocol.session import open_session
 
-    cfg = SessionConfig(mode="router", listen=args.listen or [default_endpoint()], connect=args.connect or [],
-                        config_file=args.zenoh_config)
+    args.mode = "router"
+    cfg = session_config_from_args(args, listens=True)  # TLS flags and $TADPO_ENDPOINT like every process
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with open_session(cfg):
@@ -352,11 +352,8 @@ def _add_monitor(sub: argparse._SubParsersAction) -> None:
 def _add_router_and_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("router", help="run a Zenoh router for multi-machine topologies",
                        description="A Zenoh session in router mode; fleet processes --connect to it.")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help=f"repeatable; default {endpoint_help()}")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="other routers")
-    p.add_argument("--zenoh-config", metavar="FILE", help="JSON5 Zenoh config applied first")
     p.add_argument("--log-level", default="INFO")
+    add_session_args(p, listens=True)  # --mode is ignored: a router is a router
     p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("demo", help="run a short local fleet end to end and print what happened",
