@@ -6,11 +6,12 @@ import argparse
 import logging
 
 from deploy.common import apply_config_file, env_policy_spec, parse_kv, setup_logging
+from deploy.config_cli import add_config_args, config_values
 from deploy.health import add_heartbeat_arg
 from deploy.session_args import add_run_arg, add_session_args, default_endpoint, endpoint_help, session_config_from_args
+from learner.config import ALGORITHM_NAMES, LearnerConfig
 
 DEFAULT_ENV = "Pendulum-v1"
-ALGOS = ("trivial", "ppo", "tadpo", "ppo-bc", "dagger")
 PLANNER_TEACHERS = ("mppi", "cem", "mppi-dense")  # `--teacher NAME`: a planner (teacher.teachers) for a checkpoint
 log = logging.getLogger("tadpo.cli")
 
@@ -20,31 +21,21 @@ log = logging.getLogger("tadpo.cli")
 
 def add_learner_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("learner")
-    g.add_argument("--algo", choices=ALGOS, default="ppo", help="update algorithm (default ppo)")
+    add_config_args(g, LearnerConfig)  # --algo, --batch-steps, ...: flags, defaults and help from the dataclass
     g.add_argument("--p", type=float, help="TADPO: probability of a TADPO minibatch (thesis best 0.5)")
     g.add_argument("--eps-mu", type=float, help="TADPO: clip of rho from above, 1 + eps_mu (default 0.5)")
     g.add_argument("--lr", type=float, help="learning rate")
     g.add_argument("--set", action="append", metavar="KEY=VALUE", help="any other algorithm option (repeatable)")
     g.add_argument("--net", action="append", metavar="KEY=VALUE", help="network option, e.g. hidden=128")
-    g.add_argument("--batch-steps", type=int, default=2048, help="student steps per update (default 2048)")
-    g.add_argument("--max-policy-lag", type=int, default=4, help="drop chunks older than this many versions")
-    g.add_argument("--teacher-buffer", type=int, default=50_000, help="N_mu, teacher transitions kept (FIFO)")
-    g.add_argument("--teacher-fill-once", action="store_true", help="keep the first N_mu teacher transitions")
-    g.add_argument("--max-updates", type=int, default=0, help="stop after this many updates (0: never)")
     g.add_argument("--checkpoint-dir", help="where latest.pt goes (default runs/RUN)")
-    g.add_argument("--checkpoint-every-min", type=float, default=5.0, help="periodic checkpoint (default 5 min)")
-    g.add_argument("--keep-checkpoints", type=int, default=3, help="keep the last N checkpoints as ckpt-vNNNNNN.pt "
-                   "beside latest.pt; --resume falls back to them when latest.pt is corrupt (default 3, 0: none)")
     g.add_argument("--resume", action="store_true", help="continue from CHECKPOINT_DIR/latest.pt")
     g.add_argument("--init-from", metavar="CKPT", default="", help="start from the weights and version of a policy "
                    "checkpoint (e.g. `tadpo export --policy-only`) with a fresh optimizer; not with --resume")
-    g.add_argument("--torch-threads", type=int, default=0, help="intra-op threads for updates (0: default)")
     g.add_argument("--max-message-mb", type=float, default=256.0,
                    help="reject incoming messages larger than this (default 256 MiB)")
 
 
 def learner_config_from_args(args: argparse.Namespace, session):
-    from learner.config import LearnerConfig
     from protocol.codec import Limits
 
     options = parse_kv(args.set, "--set")
@@ -52,13 +43,9 @@ def learner_config_from_args(args: argparse.Namespace, session):
         if value is not None:
             options[name] = value
     return LearnerConfig(
-        run=args.run, algo=args.algo, algo_options=options, net=parse_kv(args.net, "--net"),
-        batch_steps=args.batch_steps, max_policy_lag=args.max_policy_lag, teacher_buffer=args.teacher_buffer,
-        teacher_fill_once=args.teacher_fill_once, max_updates=args.max_updates,
-        checkpoint_dir=args.checkpoint_dir or f"runs/{args.run}", checkpoint_every_min=args.checkpoint_every_min,
-        keep_checkpoints=args.keep_checkpoints, resume=args.resume, init_from=args.init_from, seed=args.seed,
-        torch_threads=args.torch_threads, session=session,
-        limits=Limits(max_message_bytes=int(args.max_message_mb * 2**20)),
+        **config_values(args, LearnerConfig), run=args.run, algo_options=options, net=parse_kv(args.net, "--net"),
+        checkpoint_dir=args.checkpoint_dir or f"runs/{args.run}", resume=args.resume, init_from=args.init_from,
+        seed=args.seed, session=session, limits=Limits(max_message_bytes=int(args.max_message_mb * 2**20)),
     )
 
 
@@ -360,7 +347,7 @@ def _add_router_and_demo(sub: argparse._SubParsersAction) -> None:
                        description="A short `tadpo run` with a monitor, then a summary of versions, episodes, "
                                    "throughput and rejects.")
     p.add_argument("--env", help="env id (default: the off-road world when present, else Pendulum-v1)")
-    p.add_argument("--algo", choices=ALGOS, help="default: tadpo with an MPPI teacher on the off-road world, "
+    p.add_argument("--algo", choices=ALGORITHM_NAMES, help="default: tadpo with an MPPI teacher on the off-road world, "
                                                   "ppo on a Gymnasium task")
     p.add_argument("--students", type=int, default=2)
     p.add_argument("--teachers", type=int, help="MPPI teacher actors (default 1 with tadpo, else 0)")

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import zenoh
 
+from deploy.config_cli import config_argv, config_values
+from learner.config import LearnerConfig
 from protocol import keys
 from protocol.member import FleetMember
 from protocol.session import member_config
@@ -54,13 +56,9 @@ def _opt(flag: str, value) -> list[str]:
 
 def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
     argv = [sys.executable, "-m", "deploy.cli", "learner", "--run", args.run, "--env", args.env,
-            "--seed", str(args.seed), "--algo", args.algo, "--batch-steps", str(args.batch_steps),
-            "--max-policy-lag", str(args.max_policy_lag), "--teacher-buffer", str(args.teacher_buffer),
-            "--max-updates", str(args.max_updates), "--checkpoint-every-min", str(args.checkpoint_every_min),
-            "--keep-checkpoints", str(args.keep_checkpoints),
+            "--seed", str(args.seed), *config_argv(config_values(args, LearnerConfig), LearnerConfig),
             "--checkpoint-dir", args.checkpoint_dir or f"runs/{args.run}", "--listen", args.endpoint,
-            "--torch-threads", str(args.torch_threads), "--max-message-mb", str(args.max_message_mb),
-            "--log-level", args.log_level]
+            "--max-message-mb", str(args.max_message_mb), "--log-level", args.log_level]
     argv += _opt("--p", args.p) + _opt("--eps-mu", args.eps_mu) + _opt("--lr", args.lr)
     for item in [*(args.set or []), *forwarded_beta(args)]:
         argv += ["--set", item]
@@ -68,8 +66,6 @@ def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
         argv += ["--net", item]
     for item in args.env_kwarg or []:
         argv += ["--env-kwarg", item]
-    if args.teacher_fill_once:
-        argv.append("--teacher-fill-once")
     if resume:
         argv.append("--resume")
     elif args.init_from:

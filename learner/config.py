@@ -6,7 +6,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from protocol.codec import Limits
+from protocol.options import option
 from protocol.session import SessionConfig, listener_config
+
+ALGORITHM_NAMES = ("trivial", "ppo", "tadpo", "ppo-bc", "dagger")  # learner.algorithm.ALGORITHMS's keys
 
 
 @dataclass
@@ -14,23 +17,32 @@ class LearnerConfig:
     """The learner process: what it trains, how big its batches are, when it checkpoints."""
 
     run: str = "default"  # run namespace (key expressions tadpo/<run>/...)
-    algo: str = "ppo"  # ppo | tadpo | ppo-bc | dagger | trivial (the command line's default too)
+    algo: str = option("ppo", "update algorithm", choices=ALGORITHM_NAMES)
     algo_options: dict[str, Any] = field(default_factory=dict)  # the algorithm's Config fields
     net: dict[str, Any] = field(default_factory=dict)  # NetConfig fields
-    batch_steps: int = 2048  # student steps per update (whole chunks; the last chunk may overshoot)
-    max_policy_lag: int = 4  # drop student chunks older than this many versions
-    teacher_buffer: int = 50_000  # N_mu: most recent teacher transitions kept
-    teacher_fill_once: bool = False  # keep the first N_mu teacher transitions instead (reference behaviour)
-    max_updates: int = 0  # stop after this many updates (0: run until stopped)
+    # whole chunks: the last chunk of a batch may overshoot
+    batch_steps: int = option(2048, "student steps per update")
+    max_policy_lag: int = option(4, "drop student chunks older than this many versions")
+    teacher_buffer: int = option(50_000, "N_mu, the most recent teacher transitions kept (FIFO)")
+    teacher_fill_once: bool = option(False, "keep the first N_mu teacher transitions instead (the reference code's)")
+    max_updates: int = option(0, "stop after this many updates (0: never)")
     checkpoint_dir: str = "runs/default"  # where latest.pt goes
-    checkpoint_every_min: float = 5.0  # periodic checkpoint interval (also on stop and SIGINT/SIGTERM)
-    keep_checkpoints: int = 3  # ckpt-vNNNNNN.pt kept beside latest.pt, --resume's fallbacks (0: latest.pt only)
+    checkpoint_every_min: float = option(5.0, "periodic checkpoint interval in minutes (also one on stop)")
+    keep_checkpoints: int = option(3, "keep the last N checkpoints as ckpt-vNNNNNN.pt beside latest.pt; --resume "
+                                   "falls back to them when latest.pt is corrupt (0: latest.pt only)")
     resume: bool = False  # continue from checkpoint_dir/latest.pt
     init_from: str = ""  # start from this policy checkpoint's weights and version, with a fresh optimizer
     stats_every_s: float = 1.0  # stats period
     seed: int = 0  # model init, minibatch order, TADPO coin flips
-    inbox_capacity: int = 512  # raw messages buffered between Zenoh's threads and the learner
-    torch_threads: int = 0  # intra-op threads for updates (0: torch's default)
+    inbox_capacity: int = option(512, "raw messages buffered between Zenoh's threads and the learner (the oldest "
+                                 "is dropped beyond it, counted as inbox_overflow)")
+    # the inbox and the decoded queue behind it each hold at most inbox_capacity messages and inbox_mb MiB: with them
+    # the learner's memory is bounded whatever a peer sends (docs/ARCHITECTURE.md, Memory)
+    inbox_mb: float = option(1024.0, "payload MiB held by the inbox, and again by the decoded queue behind it; the "
+                             "oldest are dropped beyond it, counted as inbox_overflow (0: no byte bound)")
+    sender_rate_limit: float = option(0.0, "rollout messages/s taken from each sender key, the rest dropped and "
+                                      "counted per sender as limited_from (0: no limit)")
+    torch_threads: int = option(0, "intra-op threads for updates (0: torch's default)")
     limits: Limits = field(default_factory=Limits)  # decoding limits for incoming messages
     session: SessionConfig = field(default_factory=listener_config)
 
@@ -39,5 +51,7 @@ class LearnerConfig:
             raise ValueError("resume and init_from exclude each other (resume restores the weights too)")
         if self.batch_steps < 1 or self.max_policy_lag < 0 or self.teacher_buffer < 1:
             raise ValueError("batch_steps and teacher_buffer must be >= 1, max_policy_lag >= 0")
+        if self.inbox_capacity < 1 or self.inbox_mb < 0 or self.sender_rate_limit < 0:
+            raise ValueError("inbox_capacity must be >= 1, inbox_mb and sender_rate_limit >= 0")
         if self.keep_checkpoints < 0:
             raise ValueError(f"keep_checkpoints must be >= 0, not {self.keep_checkpoints}")
