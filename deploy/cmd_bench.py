@@ -13,6 +13,7 @@ BENCHMARKS = {
     "learner": "samples/s through full PPO and TADPO updates on CPU",
     "mppi": "ms per MPPI plan at the real-time and non-real-time budgets",
     "serve": "round trip of `tadpo serve` from another network namespace: paced at 10 Hz and back to back",
+    "soak": "RSS slope per hour of every process of a real off-road fleet, inbox depth, counters, versions/s",
 }
 
 

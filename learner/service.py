@@ -254,6 +254,7 @@ class LearnerService:
             "pending_steps": self.pending_steps, "teacher_buffer": len(self.teacher),
             "version_diff_min": vmin, "version_diff_avg": vavg, "version_diff_max": vmax,
             "rejects": member.rejects.total, "inbox_overflow": self._inbox.overflow, "paused": float(self.paused),
+            "inbox_depth": len(self._inbox), "ready_depth": self._ready.qsize(),
         }
         for k in ("student_chunks", "teacher_chunks", "trained_steps", "dropped_stale", "dropped_stale_steps",
                   "dropped_excess_steps", "dropped_future", "update_errors", "nonfinite_updates", "interrupted_updates",
