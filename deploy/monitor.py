@@ -116,6 +116,15 @@ def _by_category(eps) -> dict[str, dict[str, float]]:
                 "cp": sum(x.get("cp", 0.0) for x in m) / len(m)} for c, m in sorted(cats.items())}
 
 
+def sender_lines(learner: dict[str, Any], n: int = 4) -> str:
+    """The learner's busiest senders, most messages first: a flooding peer is the first name here."""
+    received = {k[len("received_from/"):]: v for k, v in learner.items() if k.startswith("received_from/")}
+    top = sorted(received.items(), key=lambda kv: -kv[1])[:n]
+    return "  ".join(f"{s} {v:.0f}/{learner.get(f'rejects_from/{s}', 0):.0f}/"
+                     f"{learner.get(f'overflow_from/{s}', 0) + learner.get(f'limited_from/{s}', 0):.0f}"
+                     for s, v in top)
+
+
 def fmt(x: Any, spec: str = ".3g") -> str:
     if x is None:
         return "-"
@@ -138,6 +147,9 @@ def render(snap: dict[str, Any], run: str) -> str:
                      f"version diff min/avg/max {fmt(lr.get('version_diff_min'))}/"
                      f"{fmt(lr.get('version_diff_avg'))}/{fmt(lr.get('version_diff_max'))}  "
                      f"update errors {fmt(lr.get('update_errors'))}  rss {fmt(lr.get('rss_mb'), '.0f')} MB")
+        senders = sender_lines(lr)
+        if senders:
+            lines.append("         senders (messages received / rejected / dropped by the inbox): " + senders)
         losses = {k: v for k, v in lr.items() if k.startswith(("losses/", "tadpo/", "hparams/"))}
         if losses:
             items = [f"{k} {fmt(v)}" for k, v in sorted(losses.items())]

@@ -70,8 +70,12 @@ class LearnerService:
         self.last_metrics: dict[str, float] = {}
         self.last_version_diff = (0.0, 0.0, 0.0)
         self.paused = False
-        self._ready: queue.Queue[Message] = queue.Queue(maxsize=cfg.inbox_capacity)
-        self._inbox = Inbox(cfg.inbox_capacity)
+        # the inbox and the decoded queue behind it each hold at most inbox_capacity messages and inbox_mb MiB:
+        # what a flood can make the learner hold, whatever its rate (docs/ARCHITECTURE.md, Memory)
+        self._ready: queue.Queue[tuple[Message, int]] = queue.Queue(maxsize=cfg.inbox_capacity)
+        self._ready_bytes = 0  # payload bytes of the decoded messages waiting for the main thread
+        self._ready_lock = threading.Lock()
+        self._inbox = Inbox(cfg.inbox_capacity, max_bytes=int(cfg.inbox_mb * 2**20), rate_limit=cfg.sender_rate_limit)
         self._stats_lock = threading.Lock()
         self._last_values: dict[str, float] = {}
         self._last_published = time.monotonic()
@@ -151,12 +155,32 @@ class LearnerService:
             except ValueError as err:  # a key outside the schema
                 member.rejects.record(sender, DecodeError("bad_value", str(err)))
                 continue
-            while not member.stopping:
-                try:
-                    self._ready.put(msg, timeout=0.2)
-                    break
-                except queue.Full:
-                    continue
+            self._hand_over(member, msg, len(payload))
+
+    def _hand_over(self, member: FleetMember, msg: Message, nbytes: int) -> None:
+        """To the main thread. While the decoded queue is full (messages or bytes: an update is running) this waits,
+        the inbox fills behind it and drops its oldest: the learner's memory stays bounded under any flood."""
+        limit = self.cfg.inbox_mb * 2**20
+        while not member.stopping:
+            with self._ready_lock:
+                room = not limit or not self._ready_bytes or self._ready_bytes + nbytes <= limit
+                if room:
+                    self._ready_bytes += nbytes
+            if not room:
+                time.sleep(0.01)
+                continue
+            try:
+                self._ready.put((msg, nbytes), timeout=0.2)
+                return
+            except queue.Full:
+                with self._ready_lock:
+                    self._ready_bytes -= nbytes
+
+    def _take(self, item: tuple[Message, int]) -> None:
+        msg, nbytes = item
+        with self._ready_lock:
+            self._ready_bytes -= nbytes
+        self._route(msg)
 
     def _route(self, msg: Message) -> None:
         steps = chunk_steps(msg)
@@ -255,6 +279,8 @@ class LearnerService:
             "version_diff_min": vmin, "version_diff_avg": vavg, "version_diff_max": vmax,
             "rejects": member.rejects.total, "inbox_overflow": self._inbox.overflow, "paused": float(self.paused),
             "inbox_depth": len(self._inbox), "ready_depth": self._ready.qsize(),
+            "inbox_mb": self._inbox.bytes / 2**20, "ready_mb": self._ready_bytes / 2**20,
+            "rate_limited": self._inbox.limited, "received_msgs": self._inbox.received,
         }
         for k in ("student_chunks", "teacher_chunks", "trained_steps", "dropped_stale", "dropped_stale_steps",
                   "dropped_excess_steps", "dropped_future", "update_errors", "nonfinite_updates", "interrupted_updates",
@@ -262,8 +288,12 @@ class LearnerService:
             values[k] = c[k]
         for reason, n in member.rejects.by_reason.items():
             values[f"rejects/{reason}"] = n
-        for sender, n in member.rejects.by_sender.most_common(8):
+        for sender, n in member.rejects.top_senders(8):
             values[f"rejects_from/{sender}"] = n
+        for sender, c in self._inbox.senders(8).items():  # who sends most: a flood names itself here
+            values[f"received_from/{sender}"] = c["received"]
+            values[f"overflow_from/{sender}"] = c["overflow"]
+            values[f"limited_from/{sender}"] = c["limited"]
         for k, v in self.algo.hparams().items():
             values[f"hparams/{k}"] = v
         values.update(self.last_metrics)
@@ -307,9 +337,9 @@ class LearnerService:
             updates_this_run = 0
             while not member.stopping:
                 try:
-                    self._route(self._ready.get(timeout=0.05))
+                    self._take(self._ready.get(timeout=0.05))
                     while True:
-                        self._route(self._ready.get_nowait())
+                        self._take(self._ready.get_nowait())
                 except queue.Empty:
                     pass
                 for msg in member.drain_controls():

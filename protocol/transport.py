@@ -24,12 +24,33 @@ from protocol.codec import DEFAULT_LIMITS, DecodeError, Limits, Message, decode
 log = logging.getLogger(__name__)
 
 
+MAX_SENDERS = 256  # per-sender tables hold this many names; later ones are counted together under OTHER
+OTHER = "other"
+
+
+class SenderCounter(collections.Counter):
+    """A Counter of senders that never holds more than ``MAX_SENDERS`` names: a peer that invents a new id for every
+    message must not grow the learner's memory, so names past the bound are counted together under ``OTHER``."""
+
+    def add(self, sender: str, n: int = 1) -> None:
+        if sender not in self and len(self) >= MAX_SENDERS:
+            sender = OTHER
+        self[sender] += n
+
+
+def sender_of(key: str) -> str:
+    try:
+        return keys.sender(key)
+    except ValueError:  # a key outside our namespace: counted under its own name
+        return key
+
+
 class RejectCounter:
     """Counts rejected messages per reason and per sender; logs the first few of each reason, then one a minute."""
 
     def __init__(self, logger: logging.Logger = log, first: int = 3, every_s: float = 60.0):
         self.by_reason: collections.Counter[str] = collections.Counter()
-        self.by_sender: collections.Counter[str] = collections.Counter()
+        self.by_sender = SenderCounter()
         self._logger, self._first, self._every_s = logger, first, every_s
         self._last_log: dict[str, float] = {}
         self._lock = threading.Lock()
@@ -37,7 +58,7 @@ class RejectCounter:
     def record(self, sender: str, err: DecodeError) -> None:
         with self._lock:
             self.by_reason[err.reason] += 1
-            self.by_sender[sender] += 1
+            self.by_sender.add(sender)
             n = self.by_reason[err.reason]
             now = time.monotonic()
             if n <= self._first or now - self._last_log.get(err.reason, 0.0) > self._every_s:
@@ -48,38 +69,85 @@ class RejectCounter:
     def total(self) -> int:
         return sum(self.by_reason.values())
 
+    def top_senders(self, n: int) -> list[tuple[str, int]]:
+        with self._lock:  # a snapshot: the table grows on the ingest thread while stats read it
+            return self.by_sender.most_common(n)
+
+
+class RateLimit:
+    """Token buckets per sender: ``rate`` messages/s each, bursts of up to one second's worth. Senders past
+    ``MAX_SENDERS`` share one bucket, so inventing ids buys a flood nothing."""
+
+    def __init__(self, rate: float):
+        self.rate, self.burst = rate, max(rate, 1.0)
+        self._buckets: dict[str, list[float]] = {}  # sender -> [tokens, monotonic time of the last refill]
+
+    def allow(self, sender: str) -> bool:
+        if sender not in self._buckets and len(self._buckets) >= MAX_SENDERS:
+            sender = OTHER
+        now = time.monotonic()
+        bucket = self._buckets.setdefault(sender, [self.burst, now])
+        bucket[0] = min(self.burst, bucket[0] + (now - bucket[1]) * self.rate)
+        bucket[1] = now
+        if bucket[0] < 1.0:
+            return False
+        bucket[0] -= 1.0
+        return True
+
 
 class Inbox:
     """Bounded thread-safe queue of (key, payload bytes) fed by a Zenoh callback.
 
-    The callback never blocks Zenoh's thread: when full, the OLDEST item is dropped (it is also the stalest) and
-    counted in ``overflow``.
+    The callback never blocks Zenoh's thread. It holds at most ``capacity`` messages and ``max_bytes`` of payload
+    (0: no byte bound): past either, the OLDEST items are dropped (they are also the stalest) and counted in
+    ``overflow``, and per sender in ``overflow_from``. With ``rate_limit`` > 0 a sender's messages past that many
+    per second are dropped before they are even copied (``limited_from``). Every arrival is counted per sender
+    (``received_from``), so a flood shows who sends it.
     """
 
-    def __init__(self, capacity: int):
+    def __init__(self, capacity: int, max_bytes: int = 0, rate_limit: float = 0.0):
         self._items: collections.deque[tuple[str, bytes]] = collections.deque()
-        self._capacity = capacity
+        self._capacity, self._max_bytes = capacity, max_bytes
+        self._limit = RateLimit(rate_limit) if rate_limit > 0 else None
         self._cond = threading.Condition()
-        self.overflow = 0
-        self.received = 0
-        self.received_bytes = 0
+        self.overflow = self.limited = self.received = self.received_bytes = self.bytes = 0
+        self.received_from, self.overflow_from, self.limited_from = SenderCounter(), SenderCounter(), SenderCounter()
 
     def callback(self, sample: zenoh.Sample) -> None:
-        item = (str(sample.key_expr), sample.payload.to_bytes())
+        key = str(sample.key_expr)
+        sender = sender_of(key)
         with self._cond:
-            if len(self._items) >= self._capacity:
-                self._items.popleft()
-                self.overflow += 1
-            self._items.append(item)
             self.received += 1
+            self.received_from.add(sender)
+            if self._limit is not None and not self._limit.allow(sender):
+                self.limited += 1
+                self.limited_from.add(sender)
+                return
+        item = (key, sample.payload.to_bytes())  # copied outside the lock: the reader is never held up by it
+        with self._cond:
             self.received_bytes += len(item[1])
+            self._items.append(item)
+            self.bytes += len(item[1])
+            while len(self._items) > self._capacity or (self._max_bytes and self.bytes > self._max_bytes):
+                old_key, old = self._items.popleft()
+                self.bytes -= len(old)
+                self.overflow += 1
+                self.overflow_from.add(sender_of(old_key))
             self._cond.notify()
 
     def get(self, timeout: float | None = None) -> tuple[str, bytes] | None:
         with self._cond:
             if not self._items and not self._cond.wait_for(lambda: bool(self._items), timeout):
                 return None
-            return self._items.popleft()
+            item = self._items.popleft()
+            self.bytes -= len(item[1])
+            return item
+
+    def senders(self, n: int) -> dict[str, dict[str, int]]:
+        """The ``n`` senders with the most messages: received, dropped by overflow, dropped by the rate limit."""
+        with self._cond:
+            return {s: {"received": k, "overflow": self.overflow_from[s], "limited": self.limited_from[s]}
+                    for s, k in self.received_from.most_common(n)}
 
     def __len__(self) -> int:
         return len(self._items)

@@ -15,8 +15,11 @@ from wire_samples import rollout_body, weights_body
 from protocol import keys
 from protocol.codec import DecodeError, decode, encode
 from protocol.transport import (
+    MAX_SENDERS,
+    OTHER,
     Inbox,
     RejectCounter,
+    SenderCounter,
     WeightsBroadcaster,
     WeightsReceiver,
     declare_event_publisher,
@@ -51,6 +54,9 @@ class _Payload:
     def to_bytes(self) -> bytes:
         return self.data
 
+    def __len__(self) -> int:
+        return len(self.data)
+
 
 @dataclass
 class _Sample:  # what Inbox.callback reads from a zenoh.Sample
@@ -68,6 +74,46 @@ def test_inbox_drops_oldest_when_full() -> None:
     t0 = time.monotonic()
     assert inbox.get(timeout=0.05) is None
     assert time.monotonic() - t0 >= 0.04
+
+
+def _put(inbox: Inbox, sender: str, n: int, size: int = 3) -> None:
+    for _ in range(n):
+        inbox.callback(_Sample(keys.rollout(RUN, "student", sender), _Payload(b"x" * size)))
+
+
+def test_inbox_holds_at_most_max_bytes_and_counts_what_it_drops_per_sender() -> None:
+    inbox = Inbox(capacity=100, max_bytes=10)
+    _put(inbox, "s0", 2)
+    _put(inbox, "evil", 4)  # 6 x 3 bytes: only the newest 3 (9 bytes) fit in 10
+    assert len(inbox) == 3 and inbox.bytes == 9 and inbox.overflow == 3
+    assert inbox.senders(8) == {"student/evil": {"received": 4, "overflow": 1, "limited": 0},
+                                "student/s0": {"received": 2, "overflow": 2, "limited": 0}}
+    assert inbox.get()[0] == keys.rollout(RUN, "student", "evil") and inbox.bytes == 6
+
+
+def test_inbox_rate_limit_drops_a_flooding_sender_and_spares_the_others() -> None:
+    inbox = Inbox(capacity=100, rate_limit=5.0)  # 5 messages/s per sender, bursts of 5
+    _put(inbox, "evil", 50)
+    _put(inbox, "s0", 3)
+    assert inbox.limited == 45 and len(inbox) == 8
+    assert inbox.senders(8)["student/evil"] == {"received": 50, "overflow": 0, "limited": 45}
+    assert inbox.senders(8)["student/s0"]["limited"] == 0
+    time.sleep(0.45)  # about 2 tokens come back
+    _put(inbox, "evil", 5)
+    assert 47 <= inbox.limited <= 48
+
+
+def test_sender_tables_stay_bounded_when_every_message_invents_a_sender() -> None:
+    counter = SenderCounter()
+    for i in range(MAX_SENDERS + 10):
+        counter.add(f"student/s{i}")
+    assert len(counter) == MAX_SENDERS + 1 and counter[OTHER] == 10
+    inbox = Inbox(capacity=4, rate_limit=1.0)
+    for i in range(MAX_SENDERS + 10):
+        _put(inbox, f"s{i}", 1)
+    # the names past the bound share one bucket: one message of theirs passes, the other 9 are limited
+    assert inbox.limited == 9 and sum(inbox.limited_from.values()) == 9
+    assert len(inbox.received_from) == MAX_SENDERS + 1 and inbox.received_from[OTHER] == 10
 
 
 def test_inbox_get_wakes_on_put_from_another_thread() -> None:
