@@ -10,17 +10,19 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import msgpack
 import numpy as np
+import psutil
 import pytest
 import torch
 from fleet_utils import Watcher, endpoint, free_port, kill_group, stop, tadpo
 
 from learner.checkpoint import load_resume
 from protocol import keys
-from protocol.codec import encode
+from protocol.codec import decode, encode
 from protocol.session import SessionConfig, open_session
 from protocol.transport import WeightsReceiver, declare_rollout_publisher
 
@@ -217,3 +219,73 @@ def test_malformed_oversized_and_nan_messages_are_counted_and_never_reach_the_we
     finally:
         watcher.close()
     assert [stop(p) for p in procs] == [0, 0]
+
+
+def _descendants(pid: int) -> dict[int, str]:
+    """Every process under ``pid``, by pid, named by its --id (actors) or its command (the learner)."""
+    out = {}
+    for p in psutil.Process(pid).children(recursive=True):
+        argv = p.cmdline()
+        out[p.pid] = argv[argv.index("--id") + 1] if "--id" in argv else argv[3] if len(argv) > 3 else str(argv)
+    return out
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_sigterm_to_a_busy_fleet_stops_every_process_in_its_grace_and_keeps_the_last_published_version(tmp_path,
+                                                                                                         procs):
+    """`tadpo run` with a learner inside a long PPO update, two students and a teacher stepping: SIGTERM stops each
+    within the supervisor's grace (actors 10 s, then the learner 60 s) without a kill, leaves no process behind, and
+    the final checkpoint is the last version the learner published."""
+    from test_fleet_teacher_and_scale import make_teacher_checkpoint
+
+    run, port, log, ckpt = "shutdown", free_port(), tmp_path / "run.log", tmp_path / "ckpt"
+    make_teacher_checkpoint(tmp_path / "teacher.pt")
+    fleet = tadpo("run", "--run", run, "--env", ENV, "--algo", "ppo", "--set", "n_epochs=200", "--students", "2",
+                  "--teachers", "1", "--teacher", str(tmp_path / "teacher.pt"), "--batch-steps", "256",
+                  "--num-envs", "2", "--chunk-steps", "32", "--endpoint", endpoint(port), "--checkpoint-dir",
+                  str(ckpt), log=log)
+    procs.append(fleet)
+    published, lock = [], threading.Lock()
+
+    def on_weights(sample) -> None:
+        with lock:
+            published.append(int(decode(sample.payload.to_bytes(), kinds=("weights",))["version"]))
+
+    watcher = Watcher(run, port)
+    sub = watcher.session.declare_subscriber(keys.weights(run), on_weights)
+    actors = [("student-0", "student"), ("student-1", "student"), ("teacher-0", "teacher")]
+    try:
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= 2 and watcher.learner().get("busy_s", 0) > 1
+                     and all(watcher.actor(a, r).get("env_steps_s", 0) > 0 for a, r in actors), 240,
+                     "a busy fleet: the learner in an update, every actor stepping")
+        children = _descendants(fleet.pid)
+        assert sorted(children.values()) == ["learner", "student-0", "student-1", "teacher-0"], children
+        t0 = time.monotonic()
+        fleet.send_signal(signal.SIGTERM)
+        exited: dict[str, float] = {}
+        while len(exited) < len(children) and time.monotonic() - t0 < 90:
+            for pid, name in children.items():
+                if name not in exited and _gone(pid):
+                    exited[name] = time.monotonic() - t0
+            time.sleep(0.05)
+        code = fleet.wait(30)
+    finally:
+        sub.undeclare()
+        watcher.close()
+    text = log.read_text()
+    print(f"exit after SIGTERM: {', '.join(f'{n} {s:.1f} s' for n, s in sorted(exited.items()))}")
+    assert code == 0 and "did not stop in" not in text and "fleet stopped" in text, text[-3000:]
+    assert all(exited[a] <= 10.0 for a, _ in actors), exited
+    assert exited["learner"] <= 10.0 + 60.0, exited
+    assert all(_gone(pid) for pid in children), "a process outlived tadpo run"
+    saved = load_resume(ckpt)
+    with lock:
+        assert int(saved["version"]) == max(published), (saved["version"], published[-5:])
