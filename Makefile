@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	@# torch first: 2.13.0 is a CPU build on this machine's disk; the project's torch range then installs nothing more
 	$(BIN)/pip install -q torch==2.13.0
 	@# the optional extras too, so that their tests run rather than skip (none of them replaces torch)
-	$(BIN)/pip install -q -e '.[dev,sb3,onnx]'
+	$(BIN)/pip install -q -e '.[dev,sb3,onnx,bench]'
 	@touch $(STAMP)
 
 demo: $(STAMP)

@@ -57,5 +57,8 @@ def test_a_short_run_leaves_config_stats_episodes_and_tensorboard_events(tmp_pat
     out = tmp_path / "curves.png"
     done = subprocess.run([sys.executable, "-m", "deploy.cli", "plot", str(run_dir), "--out", str(out)], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
+    if importlib.util.find_spec("matplotlib") is None:  # an optional extra: without it, a clear error and exit 2
+        assert done.returncode == 2 and "needs matplotlib" in done.stderr and "Traceback" not in done.stderr
+        return
     assert done.returncode == 0, done.stderr
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
