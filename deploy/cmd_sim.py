@@ -193,7 +193,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--no-verify", action="store_true", help="skip regenerating terrains")
     s.set_defaults(func=cmd_tasks_show)
     tasks.set_defaults(func=lambda a: (tasks.print_help(), 2)[1])
+    _register_eval(sub)
+    _register_render(sub)
 
+
+def _register_eval(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("eval", help="run a controller on a split; write sr/cp/ms/ti per category (Table 6.1)",
                        description="Evaluate a controller on every task of a split (in order) and report, per "
                                    "category, sr (success: final position within r_accept of the goal), cp "
@@ -212,6 +216,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--quiet", action="store_true", help="no per-episode lines")
     e.set_defaults(func=cmd_eval)
 
+
+def _register_render(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("render", help="pictures of the world: a task PNG or an episode MP4 (H.264)",
                        description="Top-down PNG of a task (terrain, obstacles, sand, waypoints, driven path) or an "
                                    "MP4 of an episode (top-down window and forward depth view).")

@@ -106,6 +106,12 @@ def run_demo(args: argparse.Namespace) -> int:
         snap = view.snapshot()
         for sub in subs:
             sub.undeclare()
+    print_summary(snap, code, first_returns, run_dir)
+    return code
+
+
+def print_summary(snap: dict, code: int, first_returns: list[float], run_dir: Path) -> None:
+    """What the demo's fleet did, from the view's last snapshot."""
     lr = snap["learner"] or {}
     eps = snap["episodes"].get("student", {})
     print("\nsummary")
@@ -126,4 +132,4 @@ def run_demo(args: argparse.Namespace) -> int:
     if tadpo_metrics:
         print("  " + "  ".join(f"{k} {v:.3g}" for k, v in sorted(tadpo_metrics.items())))
     print(f"  checkpoint: {run_dir / 'latest.pt'}")
-    return code
+
