@@ -171,6 +171,15 @@ def render(snap: dict[str, Any], run: str) -> str:
     return "\n".join(lines)
 
 
+def frame(text: str, tty: bool) -> str:
+    """One refresh of the view. On a terminal: redraw in place (cursor home, each line cleared to its end, the rest of
+    the screen cleared after it), never clearing the whole screen first, which is what flickers. Elsewhere (a pipe,
+    a file): plain blocks with a time stamp, no escape codes."""
+    if not tty:
+        return f"--- {time.strftime('%H:%M:%S')}\n{text}\n"
+    return "\x1b[H" + "".join(line + "\x1b[K\n" for line in text.split("\n")) + "\x1b[J"
+
+
 def run_monitor(args: argparse.Namespace) -> int:
     episode_log = open(args.episodes, "a", buffering=1) if args.episodes else None  # noqa: SIM115 (closed below)
     view = FleetView(episode_log)
@@ -189,7 +198,7 @@ def run_monitor(args: argparse.Namespace) -> int:
                 if args.json:
                     print(json.dumps(snap), flush=True)
                 else:
-                    sys.stdout.write("\x1b[2J\x1b[H" + render(snap, args.run) + "\n")
+                    sys.stdout.write(frame(render(snap, args.run), sys.stdout.isatty()))
                     sys.stdout.flush()
         except KeyboardInterrupt:
             pass
