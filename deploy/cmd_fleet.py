@@ -332,6 +332,10 @@ def _add_monitor(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--count", type=int, default=0, help="stop after this many refreshes (0: never)")
     p.add_argument("--episodes", metavar="FILE", help="append every episode report (role, actor, version, task, "
                    "category, return, sr, cp, ...) to FILE as one JSON line: a training log")
+    p.add_argument("--web", type=int, metavar="PORT", help="serve the view as a web page on PORT (learning curves, "
+                   "actors, losses; open http://HOST:PORT/) instead of drawing it in the terminal")
+    p.add_argument("--web-host", default="127.0.0.1", help="address the page listens on (default 127.0.0.1; "
+                   "0.0.0.0 to show it to other machines)")
     add_session_args(p, listens=False)
     p.set_defaults(func=cmd_monitor)
 

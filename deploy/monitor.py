@@ -180,6 +180,17 @@ def frame(text: str, tty: bool) -> str:
     return "\x1b[H" + "".join(line + "\x1b[K\n" for line in text.split("\n")) + "\x1b[J"
 
 
+def _start_web(args: argparse.Namespace, view: FleetView):
+    """The page for people (deploy/webview.py) when --web is given, else None."""
+    if getattr(args, "web", None) is None:
+        return None
+    from deploy.webview import WebView
+
+    web = WebView(view.snapshot, args.run, host=args.web_host, port=args.web)
+    print(f"tadpo monitor: the view of run {args.run!r} at {web.url} (Ctrl-C to stop)", flush=True)
+    return web
+
+
 def run_monitor(args: argparse.Namespace) -> int:
     episode_log = open(args.episodes, "a", buffering=1) if args.episodes else None  # noqa: SIM115 (closed below)
     view = FleetView(episode_log)
@@ -189,12 +200,16 @@ def run_monitor(args: argparse.Namespace) -> int:
             session.declare_subscriber(keys.stats_all(args.run), view.on_stats),
             session.declare_subscriber(keys.episodes_all(args.run), view.on_episode),
         ]
+        web = _start_web(args, view)
         n = 0
         try:
             while not args.count or n < args.count:
                 time.sleep(args.interval)
                 n += 1
                 snap = view.snapshot()
+                if web is not None:
+                    web.tick(snap)
+                    continue
                 if args.json:
                     print(json.dumps(snap), flush=True)
                 else:
@@ -205,6 +220,8 @@ def run_monitor(args: argparse.Namespace) -> int:
         finally:
             for sub in subs:
                 sub.undeclare()
+            if web is not None:
+                web.close()
             if episode_log is not None:
                 with view.lock:
                     episode_log.close()
