@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 import torch
 
+from actors.camera import Camera
 from actors.config import ActorConfig
 from actors.envs import EpisodeEnd, VecEnv
 from actors.policy_teacher import CheckpointTeacher, Teacher
@@ -94,6 +95,8 @@ class ActorShell:
         member.on_close(self.pub.undeclare)
         self.ep_pub = declare_event_publisher(member.session, keys.episodes(cfg.run, cfg.role, cfg.actor_id))
         member.on_close(self.ep_pub.undeclare)
+        self.camera = Camera(member.session, cfg.run, cfg.actor_id)  # renders only while someone watches
+        member.on_close(self.camera.close)
         self.encoder = MessageEncoder()  # one reused buffer: Zenoh copies the payload during put
         self.receiver: WeightsReceiver | None = None
         self.hparams: dict[str, float] = {}  # the learner's actor hyper-parameters last applied
@@ -121,6 +124,7 @@ class ActorShell:
                 member.sleep(min(0.1, max(wait, 0.01)))
                 continue
             self._send(rollout, rollout.step())
+            self.camera.maybe_send(rollout.envs)
             if rollout.between_chunks:
                 self._refresh(rollout)
             now = time.monotonic()
@@ -204,5 +208,5 @@ class ActorShell:
         self.member.publish_stats(rollout.version, {
             "env_steps_s": rate, "env_steps": envs.total_steps, "chunks": self.seq, "episodes": self.episodes,
             "weight_updates": self.weight_updates, "rejects": self.member.rejects.total,
-            "num_envs": envs.num_envs, "paused": float(self.paused),
+            "num_envs": envs.num_envs, "paused": float(self.paused), "camera_frames": self.camera.frames,
         })

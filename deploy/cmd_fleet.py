@@ -334,6 +334,8 @@ def _add_monitor(sub: argparse._SubParsersAction) -> None:
                    "category, return, sr, cp, ...) to FILE as one JSON line: a training log")
     p.add_argument("--web", type=int, metavar="PORT", help="serve the view as a web page on PORT (learning curves, "
                    "actors, losses; open http://HOST:PORT/) instead of drawing it in the terminal")
+    p.add_argument("--camera", metavar="ACTOR", help="with --web: show this actor's car live (e.g. student-0; it "
+                   "renders about 5 frames a second while the page's monitor runs, nothing otherwise)")
     p.add_argument("--web-host", default="127.0.0.1", help="address the page listens on (default 127.0.0.1; "
                    "0.0.0.0 to show it to other machines)")
     add_session_args(p, listens=False)

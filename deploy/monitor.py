@@ -180,13 +180,13 @@ def frame(text: str, tty: bool) -> str:
     return "\x1b[H" + "".join(line + "\x1b[K\n" for line in text.split("\n")) + "\x1b[J"
 
 
-def _start_web(args: argparse.Namespace, view: FleetView):
+def _start_web(args: argparse.Namespace, view: FleetView, session):
     """The page for people (deploy/webview.py) when --web is given, else None."""
     if getattr(args, "web", None) is None:
         return None
     from deploy.webview import WebView
 
-    web = WebView(view.snapshot, args.run, host=args.web_host, port=args.web)
+    web = WebView(view.snapshot, args.run, host=args.web_host, port=args.web, session=session, camera=args.camera)
     print(f"tadpo monitor: the view of run {args.run!r} at {web.url} (Ctrl-C to stop)", flush=True)
     return web
 
@@ -200,7 +200,7 @@ def run_monitor(args: argparse.Namespace) -> int:
             session.declare_subscriber(keys.stats_all(args.run), view.on_stats),
             session.declare_subscriber(keys.episodes_all(args.run), view.on_episode),
         ]
-        web = _start_web(args, view)
+        web = _start_web(args, view, session)
         n = 0
         try:
             while not args.count or n < args.count:

@@ -3,8 +3,9 @@
 The page (``PAGE``, plain HTML and JavaScript, nothing fetched from outside: fleets run on machines without
 internet) polls ``/api/view`` once a second and draws the learning curves (student and teacher training-episode sr,
 student mean return, against the learner's version), the table of actors (role, steps/s, version, lag) and the
-learner's losses. ``/api/view`` is the monitor's snapshot (what ``--json`` prints) plus ``history``: one point per
-refresh, at most ``HISTORY`` of them.
+learner's losses, and with ``--camera ACTOR`` that actor's car (its JPEG frames, ``/camera.jpg``: subscribing to
+``tadpo/RUN/camera/ACTOR`` is what makes that actor render; actors/camera.py). ``/api/view`` is the monitor's
+snapshot (what ``--json`` prints) plus ``history``: one point per refresh, at most ``HISTORY`` of them.
 """
 
 from __future__ import annotations
@@ -31,10 +32,17 @@ def history_point(snap: dict[str, Any]) -> dict[str, Any]:
 class WebView:
     """Serves ``snapshot()`` (the monitor's FleetView) and its history over HTTP on ``host:port``."""
 
-    def __init__(self, snapshot, run: str, host: str = "127.0.0.1", port: int = 8050):
-        self.snapshot, self.run = snapshot, run
+    def __init__(self, snapshot, run: str, host: str = "127.0.0.1", port: int = 8050, session=None,
+                 camera: str | None = None):
+        self.snapshot, self.run, self.camera = snapshot, run, camera
         self.history: collections.deque = collections.deque(maxlen=HISTORY)
         self.lock = threading.Lock()
+        self.frame: bytes | None = None  # the camera actor's latest JPEG
+        self._camera_sub = None
+        if camera and session is not None:  # subscribing is what makes that one actor render
+            from protocol import keys
+
+            self._camera_sub = session.declare_subscriber(keys.camera(run, camera), self._on_frame)
         self.server = ThreadingHTTPServer((host, port), self._handler())
         self.server.daemon_threads = True
         self.thread = threading.Thread(target=self.server.serve_forever, name="webview", daemon=True)
@@ -45,6 +53,12 @@ class WebView:
         host, port = self.server.server_address[:2]
         return f"http://{host}:{port}/"
 
+    def _on_frame(self, sample) -> None:
+        frame = sample.payload.to_bytes()
+        if frame[:2] == b"\xff\xd8":  # a JPEG; anything else on the key is ignored
+            with self.lock:
+                self.frame = frame
+
     def tick(self, snap: dict[str, Any]) -> None:
         """One refresh of the monitor: a point of the curves."""
         with self.lock:
@@ -53,7 +67,8 @@ class WebView:
     def view(self) -> dict[str, Any]:
         with self.lock:
             history = list(self.history)
-        return {"run": self.run, **self.snapshot(), "history": history}
+        return {"run": self.run, **self.snapshot(), "history": history, "camera": self.camera,
+                "camera_frame": self.frame is not None}
 
     def _handler(self):
         web = self
@@ -62,6 +77,8 @@ class WebView:
             def do_GET(self) -> None:  # noqa: N802 (http.server's name)
                 if self.path.split("?")[0] == "/api/view":
                     body, ctype = json.dumps(web.view()).encode(), "application/json"
+                elif self.path.split("?")[0] == "/camera.jpg" and web.frame is not None:
+                    body, ctype = web.frame, "image/jpeg"
                 elif self.path in ("/", "/index.html"):
                     body, ctype = PAGE.replace("__RUN__", web.run).encode(), "text/html; charset=utf-8"
                 else:
@@ -80,6 +97,8 @@ class WebView:
         return Handler
 
     def close(self) -> None:
+        if self._camera_sub is not None:
+            self._camera_sub.undeclare()
         self.server.shutdown()
         self.server.server_close()
 
@@ -100,6 +119,7 @@ canvas { border: 1px solid #ccc; } .stale { color: #b00; } #status { color: #666
 <canvas id="curves" width="720" height="260"></canvas>
 <div><span style="color:#1f77b4">&#9632; student sr</span> &nbsp;
 <span style="color:#ff7f0e">&#9632; teacher sr</span> &nbsp; x: learner version</div>
+<div id="camera" style="display:none"><h2>Camera: <span id="camname"></span></h2><img id="cam" alt="camera"></div>
 <h2>Actors</h2>
 <table id="actors"></table>
 <h2>Learner</h2>
@@ -141,6 +161,9 @@ async function refresh() {
       .filter(([k]) => k.startsWith("losses/") || k.startsWith("tadpo/") || k.endsWith("_s") || k === "version")
       .map(([k, val]) => ({cells: [k, val]})));
     drawCurves(v.history);
+    if (v.camera_frame) { document.getElementById("camera").style.display = "block";
+      document.getElementById("camname").textContent = v.camera;
+      document.getElementById("cam").src = "/camera.jpg?t=" + Date.now(); }
   } catch (e) { document.getElementById("status").textContent = "monitor unreachable: " + e; }
 }
 refresh(); setInterval(refresh, 1000);

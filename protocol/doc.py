@@ -93,6 +93,8 @@ def render() -> str:
         (keys.episodes("<run>", "<role>", "<id>"), "keys.episodes", "kind `episode`, one per finished episode"),
         (keys.control("<run>", "<target>"), "keys.control",
          "kind `control`; target " + " | ".join(("learner", "supervisor", "actors", "all"))),
+        ("tadpo/<run>/camera/<actor>", "keys.camera", "raw JPEG frames of the actor's first env, about 5 a second, "
+         "only while a subscriber matches"),
         (keys.policy_act("<run>"), "keys.policy_act", "`tadpo serve`'s queryable: kind `act` in, kind `action` back"),
         (keys.alive("<run>", "<role>", "<id>"), "keys.alive", "liveliness token (no payload)"),
     ]

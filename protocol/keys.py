@@ -55,6 +55,11 @@ def control_all(run: str) -> str:
     return f"{ROOT}/{run}/control/**"
 
 
+def camera(run: str, actor: str) -> str:
+    """JPEG frames of an actor's first env (raw JPEG bytes, no envelope), sent only while someone subscribes."""
+    return f"{ROOT}/{run}/camera/{check_id('actor id', actor)}"
+
+
 def policy_act(run: str) -> str:
     """`tadpo serve`'s queryable: an `act` message in, an `action` message back."""
     return f"{ROOT}/{run}/policy/act"
