@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from protocol.options import option
 from protocol.session import SessionConfig
 
 
@@ -16,8 +17,8 @@ class ActorConfig:
     role: str = "student"  # student | teacher
     actor_id: str = "student-0"  # unique within the run
     run: str = "default"  # run namespace (key expressions tadpo/<run>/...)
-    num_envs: int = 4  # E environments stepped together, policy batched over them
-    chunk_steps: int = 64  # T steps per student chunk (teacher chunks: at most T steps of a finished episode)
+    num_envs: int = option(4, "environments per actor, stepped together (the policy batched over them)")
+    chunk_steps: int = option(64, "T, steps per chunk (teacher chunks: at most T steps of a finished episode)")
     seed: int = 0  # env i of this actor is seeded seed + i; the action sampler with seed
     env_kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
     teacher: str | None = None  # teacher role: the teacher (checkpoint, or a planner name); student role: the
@@ -30,10 +31,12 @@ class ActorConfig:
     gamma: float = 0.99  # teacher role: discount of the return R sent with teacher chunks
     pinned: tuple[str, ...] = ()  # of gamma, dagger_beta0, dagger_decay: given by this actor's (deprecated) flags,
     #                               kept over the learner's values (a fleet started by an older `tadpo run`)
-    teacher_bootstrap: str = "critic"  # teacher role: R at a truncated end bootstraps on "critic" (mu's) or "zero"
+    teacher_bootstrap: str = option("critic", "teacher: R at a truncated episode end bootstraps on mu's critic or on 0",
+                                    choices=("critic", "zero"))
     max_episode_steps: int = 10_000  # teacher role: an episode longer than this is cut and flushed
-    teacher_horizon: int = 0  # teacher role: >0 sends steps of running episodes once this many later rewards are in,
-    #                           with n-step returns bootstrapped on the STUDENT's critic (0: exact episode returns)
+    teacher_horizon: int = option(0, "teacher: send steps of running episodes once H later rewards are in, with "
+                                  "n-step returns bootstrapped on the student's critic (for slow teachers such as "
+                                  "MPPI; 0: whole episodes)")
     weights_timeout_s: float = 300.0  # how long to wait for the learner's first weights
     wait_for_weights: bool = False  # wait for them even when the rollout needs no network (a teacher with exact
     #                                 returns): its gamma comes with them (`tadpo run` sets this)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 
+from actors.config import ActorConfig
 from deploy.common import apply_config_file, env_policy_spec, parse_kv, setup_logging
 from deploy.config_cli import add_config_args, config_values
 from deploy.health import add_heartbeat_arg
@@ -51,15 +52,9 @@ def learner_config_from_args(args: argparse.Namespace, session):
 
 def add_actor_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("actor")
-    g.add_argument("--num-envs", type=int, default=4, help="environments per actor, stepped together (default 4)")
-    g.add_argument("--chunk-steps", type=int, default=64, help="T, steps per chunk (default 64)")
+    add_config_args(g, ActorConfig)  # --num-envs, --chunk-steps, --teacher-bootstrap, --teacher-horizon
     g.add_argument("--gamma", type=float, default=None, help="deprecated: the learner's gamma (`--set gamma=G`) "
                    "reaches the actors with its weights; given here, it is kept over the learner's (default 0.99)")
-    g.add_argument("--teacher-bootstrap", choices=("critic", "zero"), default="critic",
-                   help="teacher: R at a truncated episode end bootstraps on mu's critic or on 0")
-    g.add_argument("--teacher-horizon", type=int, default=0,
-                   help="teacher: send steps of running episodes once H later rewards are in, with n-step returns "
-                        "bootstrapped on the student's critic (for slow teachers such as MPPI; 0: whole episodes)")
     g.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="passed to gymnasium.make")
     g.add_argument("--dagger-beta0", type=float, default=None, help="deprecated, use the learner's `--set beta0=B`, "
                    "which reaches the students with the weights: probability of executing the labeller's action at "
@@ -127,16 +122,14 @@ def cmd_learner(args: argparse.Namespace) -> int:
 def cmd_actor(args: argparse.Namespace) -> int:
     apply_config_file(args)
     setup_logging(args.log_level)
-    from actors.config import ActorConfig
     from actors.worker import run_actor
     from deploy.process import process_hooks
 
     pinned = pinned_actor_hparams(args)
     cfg = ActorConfig(
-        env_id=args.env, role=args.role, actor_id=args.id or f"{args.role}-0", run=args.run,
-        num_envs=args.num_envs, chunk_steps=args.chunk_steps, seed=args.seed,
-        env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), teacher=actor_teacher(args),
-        teacher_bootstrap=args.teacher_bootstrap, teacher_horizon=args.teacher_horizon, max_steps=args.max_steps,
+        **config_values(args, ActorConfig), env_id=args.env, role=args.role, actor_id=args.id or f"{args.role}-0",
+        run=args.run, seed=args.seed, env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), teacher=actor_teacher(args),
+        max_steps=args.max_steps,
         weights_timeout_s=args.weights_timeout, wait_for_weights=args.wait_for_weights,
         session=session_config_from_args(args, listens=False), pinned=tuple(pinned), **pinned,
     )

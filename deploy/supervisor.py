@@ -23,6 +23,7 @@ from pathlib import Path
 
 import zenoh
 
+from actors.config import ActorConfig
 from deploy.config_cli import config_argv, config_values
 from learner.config import LearnerConfig
 from protocol import keys
@@ -91,11 +92,11 @@ def forwarded_beta(args: argparse.Namespace) -> list[str]:
 def actor_argv(args: argparse.Namespace, role: str, index: int, restarts: int) -> list[str]:
     env = args.env if role == "student" else (args.teacher_env or args.env.replace("-student", "-teacher"))
     seed = args.seed + 1000 * (index + 1) + (500_000 if role == "teacher" else 0) + 100_000 * restarts
-    num_envs = args.teacher_num_envs if role == "teacher" and args.teacher_num_envs else args.num_envs
+    values = config_values(args, ActorConfig)
+    if role == "teacher" and args.teacher_num_envs:
+        values["num_envs"] = args.teacher_num_envs
     argv = [sys.executable, "-m", "deploy.cli", "actor", "--role", role, "--id", f"{role}-{index}", "--run",
-            args.run, "--env", env, "--seed", str(seed), "--num-envs", str(num_envs), "--chunk-steps",
-            str(args.chunk_steps), "--teacher-bootstrap", args.teacher_bootstrap,
-            "--teacher-horizon", str(args.teacher_horizon),
+            args.run, "--env", env, "--seed", str(seed), *config_argv(values, ActorConfig),
             "--connect", args.endpoint, "--log-level", args.log_level]
     for item in args.env_kwarg or []:
         argv += ["--env-kwarg", item]

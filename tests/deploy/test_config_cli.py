@@ -1,21 +1,24 @@
-"""The learner's flags are made from LearnerConfig: same defaults, same names, and the supervisor's argv for its
-learner parses back to the values it was made from."""
+"""The learner's and the actor's flags are made from LearnerConfig and ActorConfig: same defaults, same names, and
+the supervisor's argv for its children parses back to the values it was made from."""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
 
+from actors.config import ActorConfig
 from deploy.cli import build_parser
 from deploy.config_cli import add_config_args, config_argv, config_values
 from learner.config import ALGORITHM_NAMES, LearnerConfig
 from protocol.options import cli_fields
 
 
-def test_every_learner_option_is_a_flag_with_the_dataclass_default():
-    args = build_parser().parse_args(["learner"])
-    for f, _ in cli_fields(LearnerConfig):
-        assert getattr(args, f.name) == f.default, f.name
+def test_every_option_is_a_flag_with_the_dataclass_default():
+    for command, cls in (("learner", LearnerConfig), ("actor", ActorConfig), ("run", LearnerConfig),
+                         ("run", ActorConfig)):
+        args = build_parser().parse_args([command])
+        for f, _ in cli_fields(cls):
+            assert getattr(args, f.name) == f.default, (command, f.name)
 
 
 def test_the_algorithm_names_are_the_registrys():
@@ -43,3 +46,14 @@ def test_tadpo_run_forwards_the_learner_options_it_was_given():
     assert got["algo"] == "dagger" and got["batch_steps"] == 256 and got["teacher_fill_once"]
     assert got["inbox_capacity"] == 64
     assert {f.name for f in dataclasses.fields(LearnerConfig)} >= set(got)
+
+
+def test_tadpo_run_gives_teacher_actors_their_own_env_count():
+    from deploy.supervisor import actor_argv
+
+    args = build_parser().parse_args(["run", "--num-envs", "3", "--teacher-num-envs", "7", "--teacher-horizon", "16",
+                                      "--teacher", "t.pt", "--teachers", "1"])
+    for role, n in (("student", 3), ("teacher", 7)):
+        argv = actor_argv(args, role, 0, 0)
+        child = config_values(build_parser().parse_args(argv[argv.index("actor"):]), ActorConfig)
+        assert child["num_envs"] == n and child["teacher_horizon"] == 16 and child["chunk_steps"] == 64
