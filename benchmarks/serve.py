@@ -27,8 +27,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", default="teacher/checkpoints/teacher.pt", help="policy to serve")
     p.add_argument("--hz", type=float, default=10.0, help="paced request rate (default 10)")
     p.add_argument("--seconds", type=float, default=10.0, help="duration of each phase (default 10)")
+    p.add_argument("--tls", action="store_true", help="mutual TLS between server and client (test certificates "
+                   "made with openssl for this run), to compare with plain TCP")
     p.add_argument("--as-client", metavar="ENDPOINT", help=argparse.SUPPRESS)  # the client process itself
     p.add_argument("--obs", help=argparse.SUPPRESS)
+    p.add_argument("--client-tls", nargs=3, metavar=("CA", "CERT", "KEY"), help=argparse.SUPPRESS)
 
 
 def percentiles(ms: list[float]) -> dict[str, float]:
@@ -37,7 +40,7 @@ def percentiles(ms: list[float]) -> dict[str, float]:
             "max_ms": float(a.max())}
 
 
-def client(endpoint: str, obs_file: str, hz: float, seconds: float) -> dict:
+def client(endpoint: str, obs_file: str, hz: float, seconds: float, tls: list[str] | None = None) -> dict:
     """Paced, then back-to-back round trips against the server at ``endpoint``."""
     from protocol import keys
     from protocol.codec import decode, encode
@@ -45,7 +48,8 @@ def client(endpoint: str, obs_file: str, hz: float, seconds: float) -> dict:
 
     obs = dict(np.load(obs_file))
     payload = encode("act", obs=obs)
-    with open_session(SessionConfig(mode="client", connect=[endpoint])) as s:
+    ca, cert, key = tls or (None, None, None)
+    with open_session(SessionConfig(mode="client", connect=[endpoint], tls_ca=ca, tls_cert=cert, tls_key=key)) as s:
         def once() -> float:
             t0 = time.perf_counter()
             reply = next(iter(s.get(keys.policy_act(RUN), payload=payload, timeout=2.0)))
@@ -88,24 +92,41 @@ def _wait_for(log: Path, text: str, proc: subprocess.Popen, timeout: float) -> N
         time.sleep(0.2)
 
 
+def _with_tls(tmp: Path, server_ip: str, serve_args: list[str], client_args: list[str]):
+    """A CA and a certificate each for server and client (mutual TLS), added to both command lines."""
+    from benchmarks.certs import make_ca, make_cert
+
+    ca = make_ca(tmp)
+    srv, cli = make_cert(tmp, ca, "server", (server_ip,)), make_cert(tmp, ca, "client", ("127.0.0.1",))
+    return ([*serve_args, "--tls-ca", str(ca[0]), "--tls-cert", str(srv[0]), "--tls-key", str(srv[1])],
+            [*client_args, "--client-tls", str(ca[0]), str(cli[0]), str(cli[1])])
+
+
 def run_pair(args: argparse.Namespace, tmp: Path, obs_file: str) -> tuple[dict, str]:
     """Server and client in two namespaces when permitted, else on loopback; the client's figures and where."""
     from benchmarks.netns import Hosts, skip_reason
 
     client_args = ["-m", "deploy.cli", "bench", "serve", "--obs", obs_file, "--hz", str(args.hz), "--seconds",
-                   str(args.seconds), "--as-client"]
-    serve_args = ["serve", "--checkpoint", args.checkpoint, "--run", RUN, "--listen"]
+                   str(args.seconds)]
+    serve_args = ["serve", "--checkpoint", args.checkpoint, "--run", RUN]
     why_not = skip_reason()
+    scheme = "tls" if args.tls else "tcp"
     if why_not is None:
         with Hosts(["server", "client"]) as net:
-            ep = net.endpoint("server", PORT)
+            if args.tls:
+                serve_args, client_args = _with_tls(tmp, net.addr["server"], serve_args, client_args)
+            serve_args, client_args = [*serve_args, "--listen"], [*client_args, "--as-client"]
+            ep = net.endpoint("server", PORT).replace("tcp/", f"{scheme}/")
             server = net.tadpo("server", *serve_args, ep, log=tmp / "serve.log")
             _wait_for(tmp / "serve.log", "serving", server, 120)
             client_proc = net.python("client", *client_args, ep, log=tmp / "client.log")
             client_proc.wait(timeout=4 * args.seconds + 120)
             where = "server and client in two network namespaces, Zenoh over TCP through a bridge"
     else:
-        ep = f"tcp/127.0.0.1:{PORT}"
+        if args.tls:
+            serve_args, client_args = _with_tls(tmp, "127.0.0.1", serve_args, client_args)
+        serve_args, client_args = [*serve_args, "--listen"], [*client_args, "--as-client"]
+        ep = f"{scheme}/127.0.0.1:{PORT}"
         with open(tmp / "serve.log", "w") as f:
             server = subprocess.Popen([sys.executable, "-m", "deploy.cli", *serve_args, ep], stdout=f,
                                       stderr=subprocess.STDOUT)
@@ -126,7 +147,7 @@ def run_pair(args: argparse.Namespace, tmp: Path, obs_file: str) -> tuple[dict, 
 
 def main(args: argparse.Namespace) -> int:
     if args.as_client:
-        print(json.dumps(client(args.as_client, args.obs, args.hz, args.seconds)), flush=True)
+        print(json.dumps(client(args.as_client, args.obs, args.hz, args.seconds, args.client_tls)), flush=True)
         return 0
     from deploy.common import progress_bar
 
@@ -139,7 +160,8 @@ def main(args: argparse.Namespace) -> int:
         figures, where = run_pair(args, tmp, str(tmp / "obs.npz"))
         bar.update()
     mr = figures["max_rate"]
-    result = {"checkpoint": args.checkpoint, "env": env_id, "topology": where, "load_avg": os.getloadavg()[0],
+    result = {"checkpoint": args.checkpoint, "env": env_id, "topology": where, "tls": args.tls,
+              "load_avg": os.getloadavg()[0],
               **figures, "target_met": mr["requests_s"] >= 200 and mr["p99_ms"] <= 10.0}
     print(json.dumps(result, indent=1))
     if args.json:

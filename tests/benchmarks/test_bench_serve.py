@@ -7,14 +7,18 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from benchmarks.netns import ROOT
 
 
-def test_bench_serve_reports_paced_and_back_to_back_round_trips(tmp_path):
+@pytest.mark.parametrize("tls", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["tcp", "tls"])
+def test_bench_serve_reports_paced_and_back_to_back_round_trips(tmp_path, tls):
     out = tmp_path / "serve.json"
     subprocess.run([sys.executable, "-m", "deploy.cli", "bench", "serve", "--seconds", "1", "--hz", "20", "--json",
-                    str(out)], cwd=ROOT, check=True, capture_output=True, timeout=240)
+                    str(out), *(["--tls"] if tls else [])], cwd=ROOT, check=True, capture_output=True, timeout=240)
     r = json.loads(out.read_text())
+    assert r["tls"] is tls
     assert r["paced"]["n"] == 20 and r["paced"]["hz"] == 20.0
     assert r["max_rate"]["n"] > 20 and r["max_rate"]["requests_s"] > 0
     assert 0 < r["max_rate"]["p50_ms"] <= r["max_rate"]["p99_ms"] <= r["max_rate"]["max_ms"]

@@ -89,8 +89,7 @@ def test_the_tls_paths_lie_in_the_secret_s_mount_and_the_zenoh_options_load():
 
 def test_the_zenoh_option_lets_the_fleet_certificate_reach_an_address_it_does_not_name(tmp_path, monkeypatch):
     """As a gossip link to a pod IP: the certificate names tadpo-learner only. Mutual TLS still needs the CA."""
-    from tls_certs import have_openssl, make_ca, make_cert
-
+    from benchmarks.certs import have_openssl, make_ca, make_cert
     from deploy.cli import main
     from protocol.member import FleetMember
     from protocol.session import SessionConfig

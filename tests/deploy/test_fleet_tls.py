@@ -8,8 +8,8 @@ import time
 
 import pytest
 from fleet_utils import free_port, kill_group, stop, tadpo
-from tls_certs import have_openssl, make_ca, make_cert
 
+from benchmarks.certs import have_openssl, make_ca, make_cert
 from protocol import keys
 from protocol.codec import decode
 from protocol.session import SessionConfig, open_session

@@ -1,4 +1,5 @@
-"""Test certificates made with the openssl command: a CA, and certificates it signs for given addresses."""
+"""Certificates for tests and benchmarks, made with the openssl command: a CA, and certificates it signs for given
+addresses. Not for production: 2-day validity, keys without passphrases."""
 
 from __future__ import annotations
 
