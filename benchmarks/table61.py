@@ -297,6 +297,33 @@ def table(args: argparse.Namespace) -> int:
     return 0
 
 
+def plot(args: argparse.Namespace) -> int:
+    """Training-episode sr of each arm's student against student samples, one panel per category (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    recs = [json.loads(p.read_text()) for p in sorted(RECORDS.glob("*_s*.json")) if not p.name.endswith(".eval.json")]
+    fig, axes = plt.subplots(1, len(CATEGORIES), figsize=(4.2 * len(CATEGORIES), 3.4), sharey=True)
+    for ax, cat in zip(axes, CATEGORIES, strict=True):
+        for rec in recs:
+            pts = [(t["student_samples"], t.get(f"student_sr_{cat}")) for t in rec["timeline"]
+                   if t.get("student_samples") is not None and t.get(f"student_sr_{cat}") is not None]
+            if pts:
+                ax.plot([x / 1e3 for x, _ in pts], [y for _, y in pts], label=rec["name"])
+        ax.set_title(cat)
+        ax.set_xlabel("student samples trained (k)")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("training-episode sr (last 50)")
+    axes[-1].legend(fontsize=8)
+    fig.suptitle("Table 6.1 arms: the student's training episodes (benchmarks/records/table61)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.table61", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -311,8 +338,10 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
     tb = sub.add_parser("table", help="the table: Markdown on stdout, JSON with --json")
     tb.add_argument("--json", type=Path)
+    pl = sub.add_parser("plot", help="the arms' training curves (PNG; matplotlib from the bench extra)")
+    pl.add_argument("--out", type=Path, default=Path("docs/img/table61_curves.png"))
     args = ap.parse_args(argv)
-    return {"train": train, "eval": eval_all, "table": table}[args.cmd](args)
+    return {"train": train, "eval": eval_all, "table": table, "plot": plot}[args.cmd](args)
 
 
 if __name__ == "__main__":
