@@ -60,8 +60,11 @@ def test_only_actors_with_a_certificate_of_the_fleets_ca_join(tmp_path):
             seen = student_versions(watcher, run, 3.0)
         assert seen.get("good", -1) >= 3, (seen, (tmp_path / "good.log").read_text()[-1500:])
         assert set(seen) == {"good"}  # the others never joined
-        for name in ("no-cert", "stranger"):
-            assert "no weights after" in (tmp_path / f"{name}.log").read_text()
+        for name in ("no-cert", "stranger"):  # they say so every 5 s: the good one may have been faster
+            log, deadline = tmp_path / f"{name}.log", time.monotonic() + 30
+            while "no weights after" not in log.read_text() and time.monotonic() < deadline:
+                time.sleep(0.5)
+            assert "no weights after" in log.read_text(), log.read_text()[-1500:]
     finally:
         for p in procs:
             stop(p)
