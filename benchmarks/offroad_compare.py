@@ -78,13 +78,9 @@ def finish_arm(h: dict[str, Any], args: argparse.Namespace) -> float:
 
 def summarize_training(out_dir: Path, name: str, every_s: float = 60.0) -> dict[str, Any]:
     """Learner stats and training-episode returns over time, from the monitor's JSON lines and the fleet log."""
-    lines = []
-    for line in (out_dir / f"{name}.mon.jsonl").read_text().splitlines():
-        try:
-            lines.append(json.loads(line))
-        except ValueError:
-            continue
-    lines = [d for d in lines if d.get("learner")]
+    from benchmarks.table61 import monitor_lines
+
+    lines = monitor_lines(out_dir / f"{name}.mon.jsonl")
     timeline, last_t = [], -1e9
     t0 = lines[0]["time"] if lines else 0.0
     for i, d in enumerate(lines):

@@ -84,16 +84,21 @@ def start_mode(name: str) -> tuple[str, list[str]]:
     return "fresh", []
 
 
-def timeline_rows(mon_file: Path, t_offset: float, every_s: float = 60.0) -> list[dict[str, Any]]:
-    """One row a minute from the monitor's JSON lines: learner version and samples, training-episode sr per role
-    and category (the monitor's recent window)."""
+def monitor_lines(mon_file: Path) -> list[dict[str, Any]]:
+    """The `tadpo monitor --json` lines that carry learner stats; lines cut short or not JSON are skipped."""
     lines = []
     for line in mon_file.read_text().splitlines():
         try:
             lines.append(json.loads(line))
         except ValueError:
             continue
-    lines = [d for d in lines if d.get("learner")]
+    return [d for d in lines if d.get("learner")]
+
+
+def timeline_rows(mon_file: Path, t_offset: float, every_s: float = 60.0) -> list[dict[str, Any]]:
+    """One row a minute from the monitor's JSON lines: learner version and samples, training-episode sr per role
+    and category (the monitor's recent window)."""
+    lines = monitor_lines(mon_file)
     rows, last = [], -1e9
     t0 = lines[0]["time"] if lines else 0.0
     for i, d in enumerate(lines):
