@@ -14,6 +14,7 @@ from pathlib import Path
 
 import zenoh
 
+from benchmarks.soak import stop_fleet
 from protocol import keys
 from protocol.codec import DecodeError, decode
 from protocol.session import SessionConfig, open_session
@@ -40,14 +41,8 @@ def tadpo(*args: str, log: Path) -> subprocess.Popen:
 
 
 def stop(proc: subprocess.Popen, timeout: float = 30.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            return proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            return proc.wait()
-    return proc.returncode
+    """SIGTERM, and the process group SIGKILLed after ``timeout``: the soak bench's stop, with a test's patience."""
+    return stop_fleet(proc, timeout)
 
 
 def kill_group(proc: subprocess.Popen) -> None:
