@@ -33,6 +33,14 @@ class ActorConfig:
     #                               kept over the learner's values (a fleet started by an older `tadpo run`)
     teacher_bootstrap: str = option("critic", "teacher: R at a truncated episode end bootstraps on mu's critic or on 0",
                                     choices=("critic", "zero"))
+    demo_view: str = option("student", "teacher --teacher demos:DIR: the view (observations and reward) the replayed "
+                            "chunks carry; teacher to fine-tune a teacher on its own demonstrations",
+                            choices=("student", "teacher"))
+    demo_only_goal: bool = option(False, "teacher --teacher demos:DIR: replay only the drives that reached the goal "
+                                  "(a failed drive's labels push against a slope or a rock)")
+    demo_std: float = option(0.0, "teacher --teacher demos:DIR: the std of mu given with every replayed label (0: the "
+                             "planner's recorded spread, about 0.25; a fine-tuned teacher's own std keeps its KL to "
+                             "mu from pulling its std up)")
     max_episode_steps: int = 10_000  # teacher role: an episode longer than this is cut and flushed
     teacher_horizon: int = option(0, "teacher: send steps of running episodes once H later rewards are in, with "
                                   "n-step returns bootstrapped on the student's critic (for slow teachers such as "
@@ -52,6 +60,10 @@ class ActorConfig:
             raise ValueError("a teacher actor needs --teacher CKPT (a teacher policy checkpoint)")
         if self.teacher_bootstrap not in ("critic", "zero"):
             raise ValueError("teacher_bootstrap must be critic or zero")
+        if self.demo_view not in ("student", "teacher"):
+            raise ValueError("demo_view must be student or teacher")
+        if self.demo_std < 0:
+            raise ValueError("demo_std must be >= 0 (0: the recorded std)")
         if self.teacher_horizon < 0:
             raise ValueError("teacher_horizon must be >= 0")
         if self.num_envs < 1 or self.chunk_steps < 1:

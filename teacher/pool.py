@@ -5,9 +5,11 @@
 Each drive becomes teacher chunks of at most T steps: the STUDENT's view of every recorded state (stored with the
 drive), the executed action, log mu of that action under the planner's recorded Gaussian (mean = the clean action,
 std = its sampling spread), the student's reward and R, the discounted return of the drive under the student's
-reward (0 after the drive's end: a planner has no critic). Drives are replayed in a seeded random order, again and
-again, paced at ``rate`` steps/s (by default about what one simulator core makes) so the pool does not flood the
-learner. ``DemoStream`` is the math, ``DemoRollout`` the rollout the one actor shell runs (actors/worker.py).
+reward (0 after the drive's end: a planner has no critic). ``--demo-view teacher`` replays the teacher's view and
+reward instead (to fine-tune a teacher against its own demonstrations), ``--demo-only-goal`` the goal drives alone,
+``--demo-std S`` gives mu the std S instead of the recorded spread. Drives are replayed in a seeded random order,
+again and again, paced at ``rate`` steps/s (by default about what one simulator core makes) so the pool does not flood
+the learner. ``DemoStream`` is the math, ``DemoRollout`` the rollout the one actor shell runs (actors/worker.py).
 """
 
 from __future__ import annotations
@@ -33,10 +35,15 @@ from teacher.demos import VIEW_FIELDS, DemoIndex
 DEFAULT_RATE = 1500.0  # steps/s: about one core's off-road simulation (docs/BENCHMARKS.md, bench sim)
 
 
-def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float) -> list[dict[str, Any]]:
-    """One recorded drive as teacher-chunk fields, [T, 1, ...] each, T <= chunk_steps."""
+def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float, view: str = "student",
+                 std: float = 0.0) -> list[dict[str, Any]]:
+    """One recorded drive as teacher-chunk fields, [T, 1, ...] each, T <= chunk_steps: ``view``'s observations,
+    reward and return; mu's std ``std`` where > 0, else the recorded one."""
     n = int(arrays["action"].shape[0])
-    returns = discounted_returns(arrays["reward_student"], gamma, 0.0)
+    if std > 0:
+        arrays = {**arrays, "std": np.full_like(arrays["std"], std)}
+    reward = arrays[f"reward_{view}"]
+    returns = discounted_returns(reward, gamma, 0.0)
     logp = gaussian_log_prob(*(torch.from_numpy(arrays[k]) for k in ("action", "mean", "std"))).numpy()
     ended_by_task = bool(arrays["terminated"][-1])
     out = []
@@ -47,21 +54,26 @@ def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float) 
         if sl.stop == n:
             term[-1, 0], trunc[-1, 0] = ended_by_task, not ended_by_task
         out.append({
-            "obs": {f: np.ascontiguousarray(arrays[f"student.{f}"][sl, None]) for f in VIEW_FIELDS},
+            "obs": {f: np.ascontiguousarray(arrays[f"{view}.{f}"][sl, None]) for f in VIEW_FIELDS},
             "actions": arrays["action"][sl, None], "logp_mu": logp[sl, None],
             "mu_mean": arrays["mean"][sl, None], "mu_std": arrays["std"][sl, None],
-            "rewards": arrays["reward_student"][sl, None].astype(np.float32), "returns": returns[sl, None],
+            "rewards": reward[sl, None].astype(np.float32), "returns": returns[sl, None],
             "terminated": term, "truncated": trunc,
         })
     return out
 
 
 class DemoStream:
-    """Drives of a demonstration directory in a seeded random order, forever: (index entry, chunk fields)."""
+    """Drives of a demonstration directory in a seeded random order, forever: (index entry, chunk fields) in
+    ``view`` (student: what a student learns from; teacher: a teacher's own view, to fine-tune it)."""
 
-    KEYS = tuple(f"student.{f}" for f in VIEW_FIELDS) + ("action", "mean", "std", "reward_student", "terminated")
-
-    def __init__(self, root: str, chunk_steps: int, gamma: float, seed: int = 0, only_goal: bool = False):
+    def __init__(self, root: str, chunk_steps: int, gamma: float, seed: int = 0, only_goal: bool = False,
+                 view: str = "student", std: float = 0.0):
+        if view not in ("student", "teacher"):
+            raise ValueError(f"demonstration view must be student or teacher, not {view!r}")
+        self.view, self.std = view, std
+        self.keys = tuple(f"{view}.{f}" for f in VIEW_FIELDS) + ("action", "mean", "std", f"reward_{view}",
+                                                                  "terminated")
         self.index = DemoIndex.load(root)  # every file verified once, up front
         self.drives = [d for d in self.index.drives if d["outcome"]["sr"] or not only_goal]
         if not self.drives:
@@ -73,7 +85,8 @@ class DemoStream:
         while True:
             for i in self.rng.permutation(len(self.drives)):
                 entry = self.drives[i]
-                yield entry, drive_chunks(self.index.read(entry, self.KEYS), self.chunk_steps, self.gamma)
+                yield entry, drive_chunks(self.index.read(entry, self.keys), self.chunk_steps, self.gamma, self.view,
+                                          self.std)
 
 
 @dataclass
@@ -128,20 +141,22 @@ class DemoRollout:
         self.envs.total_steps += int(fields["rewards"].shape[0])
         out = StepOutput(chunks=[Chunk(self.kind, self.version, fields)])
         if not self._pending:
-            out.episodes.append(_episode_end(self._entry))
+            out.episodes.append(_episode_end(self._entry, self.stream.view))
         return out
 
 
-def _episode_end(entry: dict[str, Any]) -> EpisodeEnd:
+def _episode_end(entry: dict[str, Any], view: str = "student") -> EpisodeEnd:
     """A drive's report, in the form every actor sends (actors.worker.episode_message reads ``info[EPISODE_INFO]``)."""
     o = entry["outcome"]
     metrics = {k: v for k, v in o.items() if isinstance(v, int | float) and not isinstance(v, bool)}
     info = {EPISODE_INFO: {**metrics, "task": entry["task"], "category": entry["category"]}}
-    return EpisodeEnd(index=0, ret=float(o["return_student"]), length=int(entry["steps"]),
+    return EpisodeEnd(index=0, ret=float(o[f"return_{view}"]), length=int(entry["steps"]),
                       terminated=o["reason"] not in ("time_limit", "cap"), info=info)
 
 
 def run_demo_pool(cfg: ActorConfig, root: str, rate: float = DEFAULT_RATE, hooks: ProcessHooks | None = None) -> int:
     """Stream ``root``'s drives as teacher chunks (version 0) until stopped; pause/resume like any actor."""
-    stream = DemoStream(root, cfg.chunk_steps, cfg.gamma, cfg.seed)  # a damaged directory stops here, by name
+    # a damaged directory stops here, by name
+    stream = DemoStream(root, cfg.chunk_steps, cfg.gamma, cfg.seed, only_goal=cfg.demo_only_goal, view=cfg.demo_view,
+                        std=cfg.demo_std)
     return run_rollout(cfg, lambda member: DemoRollout(stream, rate, root), hooks)

@@ -80,3 +80,36 @@ def test_a_damaged_directory_stops_the_pool_with_its_name(tmp_path):
 
     with pytest.raises(DemoFormatError, match="no index.json"):
         DemoStream(str(tmp_path), chunk_steps=8, gamma=0.99)
+
+
+def test_the_teacher_view_carries_the_teacher_observations_reward_and_return(demos):
+    idx = DemoIndex.load(demos)
+    arrays = idx.read(idx.drives[0])
+    chunks = drive_chunks(arrays, chunk_steps=8, gamma=0.9, view="teacher")
+    R = np.concatenate([c["returns"][:, 0] for c in chunks])
+    assert np.allclose(R, discounted_returns(arrays["reward_teacher"], 0.9))
+    assert np.array_equal(chunks[0]["obs"]["map"][:, 0], arrays["teacher.map"][:8])
+    assert not np.array_equal(arrays["teacher.map"][:8], arrays["student.map"][:8])  # the views differ
+
+
+def test_a_given_std_replaces_the_recorded_spread_in_mu_and_log_mu(demos):
+    idx = DemoIndex.load(demos)
+    arrays = idx.read(idx.drives[1])
+    chunk = drive_chunks(arrays, chunk_steps=8, gamma=0.9, std=0.1)[0]
+    assert np.all(chunk["mu_std"] == np.float32(0.1)) and not np.allclose(arrays["std"][:8], 0.1)
+    expected = gaussian_log_prob(torch.from_numpy(arrays["action"][:8]), torch.from_numpy(arrays["mean"][:8]),
+                                 torch.full((8, 2), 0.1)).numpy()
+    assert np.allclose(chunk["logp_mu"][:, 0], expected, atol=1e-5)
+
+
+def test_only_goal_replays_the_goal_drives_and_says_when_there_are_none(demos):
+    from teacher.pool import DemoStream
+
+    idx = DemoIndex.load(demos)
+    # the fixture's drives are cut at 20 steps: none reaches the goal
+    assert not any(d["outcome"]["sr"] for d in idx.drives)
+    assert len(DemoStream(str(demos), chunk_steps=8, gamma=0.9).drives) == len(idx.drives)
+    with pytest.raises(ValueError, match="reached the goal"):
+        DemoStream(str(demos), chunk_steps=8, gamma=0.9, only_goal=True)
+    with pytest.raises(ValueError, match="student or teacher"):
+        DemoStream(str(demos), chunk_steps=8, gamma=0.9, view="both")
