@@ -41,6 +41,8 @@ class ActorConfig:
     demo_std: float = option(0.0, "teacher --teacher demos:DIR: the std of mu given with every replayed label (0: the "
                              "planner's recorded spread, about 0.25; a fine-tuned teacher's own std keeps its KL to "
                              "mu from pulling its std up)")
+    replay_rate: float = option(1500.0, "teacher --teacher demos:DIR: at most this many recorded steps/s (1500: about "
+                                "one simulator core)")
     max_episode_steps: int = 10_000  # teacher role: an episode longer than this is cut and flushed
     teacher_horizon: int = option(0, "teacher: send steps of running episodes once H later rewards are in, with "
                                   "n-step returns bootstrapped on the student's critic (for slow teachers such as "
@@ -62,6 +64,8 @@ class ActorConfig:
             raise ValueError("teacher_bootstrap must be critic or zero")
         if self.demo_view not in ("student", "teacher"):
             raise ValueError("demo_view must be student or teacher")
+        if self.replay_rate <= 0:
+            raise ValueError("replay_rate must be > 0 steps/s")
         if self.demo_std < 0:
             raise ValueError("demo_std must be >= 0 (0: the recorded std)")
         if self.teacher_horizon < 0:

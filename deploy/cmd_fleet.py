@@ -137,8 +137,7 @@ def cmd_actor(args: argparse.Namespace) -> int:
     if cfg.role == "teacher" and cfg.teacher.startswith("demos:"):  # recorded drives: no env, no policy
         from teacher.pool import run_demo_pool
 
-        return run_demo_pool(cfg, cfg.teacher[len("demos:"):], rate=args.replay_rate,
-                             hooks=process_hooks(name, args.heartbeat))
+        return run_demo_pool(cfg, cfg.teacher[len("demos:"):], hooks=process_hooks(name, args.heartbeat))
     teacher = None
     if cfg.teacher in PLANNER_TEACHERS:  # a teacher actor's mu, or a student's DAgger labeller
         from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
@@ -261,9 +260,6 @@ def _add_actor(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wait-for-weights", action="store_true",
                    help="wait for the learner's first weights even when the rollout needs no network (a teacher with "
                         "exact returns): its actor hyper-parameters (gamma) come with them")
-    p.add_argument("--replay-rate", type=float, default=1500.0,
-                   help="teacher --teacher demos:DIR: at most this many recorded steps/s (default 1500, about one "
-                        "simulator core)")
     p.add_argument("--max-steps", type=int, default=0, help="stop after this many env steps (0: never)")
     p.add_argument("--weights-timeout", type=float, default=300.0, help="seconds to wait for first weights")
     add_actor_args(p)

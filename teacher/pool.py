@@ -32,8 +32,6 @@ from protocol.member import ProcessHooks
 from sim import EPISODE_INFO
 from teacher.demos import VIEW_FIELDS, DemoIndex
 
-DEFAULT_RATE = 1500.0  # steps/s: about one core's off-road simulation (docs/BENCHMARKS.md, bench sim)
-
 
 def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float, view: str = "student",
                  std: float = 0.0) -> list[dict[str, Any]]:
@@ -154,9 +152,9 @@ def _episode_end(entry: dict[str, Any], view: str = "student") -> EpisodeEnd:
                       terminated=o["reason"] not in ("time_limit", "cap"), info=info)
 
 
-def run_demo_pool(cfg: ActorConfig, root: str, rate: float = DEFAULT_RATE, hooks: ProcessHooks | None = None) -> int:
+def run_demo_pool(cfg: ActorConfig, root: str, hooks: ProcessHooks | None = None) -> int:
     """Stream ``root``'s drives as teacher chunks (version 0) until stopped; pause/resume like any actor."""
     # a damaged directory stops here, by name
     stream = DemoStream(root, cfg.chunk_steps, cfg.gamma, cfg.seed, only_goal=cfg.demo_only_goal, view=cfg.demo_view,
                         std=cfg.demo_std)
-    return run_rollout(cfg, lambda member: DemoRollout(stream, rate, root), hooks)
+    return run_rollout(cfg, lambda member: DemoRollout(stream, cfg.replay_rate, root), hooks)
