@@ -12,7 +12,10 @@ checkpoint (a fresh optimizer: the record says so), else from scratch. After eve
 (benchmarks/records/table61/ARM_sSEED.json: the command, each segment's UTC times, wall clock, load average, learner
 version, student samples trained, teacher steps, and a timeline of training-episode sr per category) and the policy
 (ARM_sSEED.pt, a few MB) are written there, ready to commit. `eval` runs `tadpo eval` (mode action, 31 test tasks) on
-each policy; `table` joins those with the planner and teacher rows of docs/figures into the Table 6.1 layout.
+each policy, and each segment's policy snapshot (runs/table61/A_sS/policy_segK.pt) into
+benchmarks/records/table61/snapshots/ (the test-split learning curve); `table` joins those with the planner and teacher
+rows of docs/figures into the Table 6.1 layout, with a row per method of the mean over seeds; `plot` draws the
+training-episode and test-split curves against student samples and wall clock, with seed bands.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -31,6 +35,7 @@ from typing import Any
 RECIPES = Path("benchmarks/recipes/table61")
 RECORDS = Path("benchmarks/records/table61")
 RUNS = Path("runs/table61")
+SNAPSHOTS = RECORDS / "snapshots"  # test-split evals of each segment's policy: A_sS.segK.eval.json
 TADPO = [sys.executable, "-m", "deploy.cli"]  # the CLI of this interpreter, whatever is on PATH
 CATEGORIES = ("slopes", "obstacles", "hybrid")
 PORT0 = 17600  # learner port of an arm: PORT0 + hash of its name (two arms may share the machine)
@@ -161,6 +166,8 @@ def finish_segment(rec: dict[str, Any], seg: dict[str, Any]) -> None:
         subprocess.run([*TADPO, "export", "--policy-only", str(ckpt), str(RECORDS / f"{name}.pt")], check=True,
                        stdout=subprocess.DEVNULL)
         rec["policy"] = str(RECORDS / f"{name}.pt")
+        # a snapshot per segment (runs/ only, not committed): `eval` puts it on the test-split learning curve
+        shutil.copyfile(RECORDS / f"{name}.pt", out / f"policy_seg{seg['segment']}.pt")
     save_record(rec)
 
 
@@ -210,10 +217,42 @@ def eval_all(args: argparse.Namespace) -> int:
         evaluate(Path(rec["policy"]), out)
         rec["eval_of"] = last
         save_record(rec)
+    eval_snapshots(args)
     scripted = RECORDS / "scripted.eval.json"
     if not scripted.is_file() or args.force:
         evaluate(None, scripted, controller="scripted")
     return 0
+
+
+def snapshot_point(rec: dict[str, Any], k: int) -> dict[str, Any]:
+    """Where segment ``k``'s policy stands: learner version, student samples trained, wall clock spent."""
+    seg = rec["segments"][k]
+    return {"segment": k, "version": seg.get("version_end"), "student_samples": seg.get("student_samples_end"),
+            "t_s": round(sum(s["wall_s"] for s in rec["segments"][:k + 1]), 1)}
+
+
+def eval_snapshots(args: argparse.Namespace) -> None:
+    """Each segment snapshot (runs/table61/A_sS/policy_segK.pt) with no test-split eval yet."""
+    SNAPSHOTS.mkdir(parents=True, exist_ok=True)
+    for path in sorted(RECORDS.glob("*_s*.json")):
+        if path.name.endswith(".eval.json"):
+            continue
+        rec = json.loads(path.read_text())
+        if args.arms and rec["arm"] not in args.arms:
+            continue
+        final = RECORDS / f"{rec['name']}.eval.json"
+        for k, seg in enumerate(rec["segments"]):
+            ckpt, out = RUNS / rec["name"] / f"policy_seg{k}.pt", SNAPSHOTS / f"{rec['name']}.seg{k}.eval.json"
+            if out.is_file() and not args.force:
+                continue
+            if k == len(rec["segments"]) - 1 and final.is_file() and rec.get("eval_of") == seg["end_utc"]:
+                res = json.loads(final.read_text())  # the last segment's policy is the final one, evaluated
+            elif ckpt.is_file():
+                print(f"{rec['name']}: evaluating segment {k}'s policy on the test split", flush=True)
+                res = evaluate(ckpt, out)
+            else:
+                continue
+            out.write_text(json.dumps({**res, "snapshot": snapshot_point(rec, k)}, indent=1) + "\n")
 
 
 def category_cells(res: dict[str, Any]) -> tuple[dict[str, dict[str, float]], float]:
@@ -290,42 +329,129 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
+def mean_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per method: sr / cp / ms per category and ti as the mean over its seeds, with the per-seed values."""
+    out = []
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = sorted((r for r in rows if r["method"] == method), key=lambda r: r["seed"])
+        cats = {}
+        for c in CATEGORIES:
+            have = [r["categories"][c] for r in mine if c in r["categories"]]
+            cats[c] = {k: sum(m[k] for m in have) / len(have) for k in ("sr", "cp", "ms")} if have else {}
+            cats[c]["per_seed_sr"] = [m["sr"] for m in have]
+        out.append({"method": method, "seeds": [r["seed"] for r in mine], "categories": cats,
+                    "ti": sum(r["ti"] for r in mine) / len(mine),
+                    "student_samples": [r["budget"]["student_samples"] for r in mine]})
+    return out
+
+
+def mean_markdown(means: list[dict[str, Any]]) -> str:
+    head = "| method | seeds | " + " | ".join(f"{c} sr (per seed) | cp | ms" for c in CATEGORIES) + " | ti |"
+    out = [head, "|" + "---|" * (3 + 3 * len(CATEGORIES))]
+    for m in means:
+        cells = []
+        for c in CATEGORIES:
+            v = m["categories"][c]
+            seeds = ", ".join(f"{x:.2f}" for x in v["per_seed_sr"])
+            cells += [f"{v.get('sr', float('nan')):.2f} ({seeds})", f"{v.get('cp', float('nan')):.2f}",
+                      f"{v.get('ms', float('nan')):.2f}"]
+        out.append(f"| {m['method']} | {len(m['seeds'])} | " + " | ".join(cells) + f" | {m['ti']:.3f} |")
+    return "\n".join(out)
+
+
 def table(args: argparse.Namespace) -> int:
     rows = arm_rows()
     common = at_equal_samples(rows)
     for r in rows:
         r.pop("timeline")
+    means = mean_rows(rows)
     rows += reference_rows(Path("docs/figures"))
-    print(markdown(rows))
+    print(mean_markdown(means) + "\n\n" + markdown(rows))
     if args.json:
-        args.json.write_text(json.dumps({"equal_student_samples": common, "rows": rows}, indent=1) + "\n")
+        args.json.write_text(json.dumps({"equal_student_samples": common, "rows": rows, "means": means}, indent=1)
+                             + "\n")
     return 0
 
 
-def plot(args: argparse.Namespace) -> int:
-    """Training-episode sr of each arm's student against student samples, one panel per category (PNG)."""
+def band(ax, curves: list[tuple[list[float], list[float]]], label: str, color: str, marker: str = "") -> None:
+    """One arm's curve: the line of a single seed, or the mean over seeds with their min-max band (each seed
+    interpolated on a grid up to where the shortest one ends)."""
+    import numpy as np
+
+    if len(curves) == 1 or marker:  # points (segment ends) stay points: each seed its own line
+        for i, (x, y) in enumerate(curves):
+            ax.plot(x, y, label=label if i == 0 else None, color=color, marker=marker, alpha=1.0 if i == 0 else 0.5)
+        return
+    grid = np.linspace(0.0, min(max(x) for x, _ in curves), 60)
+    ys = np.array([np.interp(grid, x, y) for x, y in curves])
+    ax.plot(grid, ys.mean(0), label=f"{label} ({len(curves)} seeds)", color=color)
+    ax.fill_between(grid, ys.min(0), ys.max(0), color=color, alpha=0.2)
+
+
+def training_curves(recs: list[dict[str, Any]], cat: str, x_of) -> dict[str, list]:
+    """Per arm, one (x, training-episode sr) curve per seed."""
+    out: dict[str, list] = {}
+    for rec in recs:
+        pts = [(x_of(t), t.get(f"student_sr_{cat}")) for t in rec["timeline"]
+               if t.get("student_samples") is not None and t.get(f"student_sr_{cat}") is not None]
+        if pts:
+            out.setdefault(rec["arm"], []).append(([x for x, _ in pts], [y for _, y in pts]))
+    return out
+
+
+def test_curves(cat: str, x_of) -> dict[str, list]:
+    """Per arm, one (x, test-split sr) curve per seed from the segment snapshots' evals."""
+    by_run: dict[str, list] = {}
+    for path in sorted(SNAPSHOTS.glob("*.eval.json")):
+        res = json.loads(path.read_text())
+        if cat in res["categories"] and res["snapshot"].get("student_samples") is not None:
+            by_run.setdefault(path.name.split(".seg")[0], []).append(
+                (x_of(res["snapshot"]), res["categories"][cat]["sr"], res["snapshot"]["segment"]))
+    out: dict[str, list] = {}
+    for name, pts in by_run.items():
+        pts.sort(key=lambda p: p[2])
+        out.setdefault(name.rsplit("_s", 1)[0], []).append(([p[0] for p in pts], [p[1] for p in pts]))
+    return out
+
+
+AXES = (("student samples trained (k)", lambda t: t["student_samples"] / 1e3),
+        ("wall clock (min)", lambda t: t["t_s"] / 60.0))
+
+
+def curve_figure(curves_of, title: str, ylabel: str, out: Path, marker: str = "") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    recs = [json.loads(p.read_text()) for p in sorted(RECORDS.glob("*_s*.json")) if not p.name.endswith(".eval.json")]
-    fig, axes = plt.subplots(1, len(CATEGORIES), figsize=(4.2 * len(CATEGORIES), 3.4), sharey=True)
-    for ax, cat in zip(axes, CATEGORIES, strict=True):
-        for rec in recs:
-            pts = [(t["student_samples"], t.get(f"student_sr_{cat}")) for t in rec["timeline"]
-                   if t.get("student_samples") is not None and t.get(f"student_sr_{cat}") is not None]
-            if pts:
-                ax.plot([x / 1e3 for x, _ in pts], [y for _, y in pts], label=rec["name"])
-        ax.set_title(cat)
-        ax.set_xlabel("student samples trained (k)")
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("training-episode sr (last 50)")
-    axes[-1].legend(fontsize=8)
-    fig.suptitle("Table 6.1 arms: the student's training episodes (benchmarks/records/table61)", fontsize=10)
+    fig, axes = plt.subplots(2, len(CATEGORIES), figsize=(4.2 * len(CATEGORIES), 6.4), sharey=True)
+    colors: dict[str, str] = {}
+    for row, (xlabel, x_of) in enumerate(AXES):
+        for ax, cat in zip(axes[row], CATEGORIES, strict=True):
+            for arm, curves in sorted(curves_of(cat, x_of).items()):
+                color = colors.setdefault(arm, f"C{len(colors)}")
+                band(ax, curves, arm, color, marker)
+            ax.set_title(cat, fontsize=9)
+            ax.set_xlabel(xlabel)
+            ax.grid(alpha=0.3)
+        axes[row][0].set_ylabel(ylabel)
+    axes[0][-1].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
-    print(f"wrote {args.out}")
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    print(f"wrote {out}")
+
+
+def plot(args: argparse.Namespace) -> int:
+    """Each arm's sr per category against student samples and wall clock, mean and min-max over seeds: the
+    student's training episodes (--out) and the test split at each segment's policy (--test-out)."""
+    recs = [json.loads(p.read_text()) for p in sorted(RECORDS.glob("*_s*.json")) if not p.name.endswith(".eval.json")]
+    curve_figure(lambda cat, x_of: training_curves(recs, cat, x_of),
+                 "Table 6.1 arms: the student's training episodes (benchmarks/records/table61)",
+                 "training-episode sr (last 50)", args.out)
+    curve_figure(test_curves, "Table 6.1 arms: test split (31 tasks, mode action) at each segment's policy",
+                 "test sr", args.test_out, marker="o")
     return 0
 
 
@@ -345,6 +471,7 @@ def main(argv: list[str] | None = None) -> int:
     tb.add_argument("--json", type=Path)
     pl = sub.add_parser("plot", help="the arms' training curves (PNG; matplotlib from the bench extra)")
     pl.add_argument("--out", type=Path, default=Path("docs/img/table61_curves.png"))
+    pl.add_argument("--test-out", type=Path, default=Path("docs/img/table61_test_curves.png"))
     args = ap.parse_args(argv)
     return {"train": train, "eval": eval_all, "table": table, "plot": plot}[args.cmd](args)
 

@@ -51,6 +51,38 @@ def test_equal_samples_is_the_smallest_arms_budget():
                                            "hybrid": None}
 
 
+def _row(method: str, seed: int, sr: float, samples: int) -> dict:
+    cats = {c: {"sr": sr, "cp": sr + 0.5, "ms": 4.0, "episodes": 8} for c in t61.CATEGORIES}
+    return {"method": method, "seed": seed, "categories": cats, "ti": 0.01 * seed,
+            "budget": {"student_samples": samples}}
+
+
+def test_the_mean_row_averages_the_seeds_and_keeps_each_seeds_sr():
+    means = t61.mean_rows([_row("tadpo", 1, 0.5, 900), _row("ppo", 0, 0.0, 800), _row("tadpo", 0, 0.25, 1000)])
+    assert [m["method"] for m in means] == ["tadpo", "ppo"]
+    tadpo = means[0]
+    assert tadpo["seeds"] == [0, 1] and tadpo["student_samples"] == [1000, 900]
+    assert tadpo["categories"]["slopes"]["sr"] == pytest.approx(0.375)
+    assert tadpo["categories"]["slopes"]["cp"] == pytest.approx(0.875)
+    assert tadpo["categories"]["hybrid"]["per_seed_sr"] == [0.25, 0.5]
+    assert tadpo["ti"] == pytest.approx(0.005)
+    assert "0.38 (0.25, 0.50)" in t61.mean_markdown(means)
+
+
+def test_a_snapshot_eval_reuses_the_final_eval_of_the_last_segment(dirs, monkeypatch):
+    monkeypatch.setattr(t61, "SNAPSHOTS", dirs / "RECORDS" / "snapshots")
+    seg = {"wall_s": 900.0, "version_end": 10, "student_samples_end": 40960, "end_utc": "T1"}
+    rec = {"name": "tadpo_s0", "arm": "tadpo", "segments": [dict(seg, end_utc="T0"), seg], "eval_of": "T1"}
+    (t61.RECORDS / "tadpo_s0.json").write_text(json.dumps(rec))
+    (t61.RECORDS / "tadpo_s0.eval.json").write_text(json.dumps({"categories": {"slopes": {"sr": 0.5}}}))
+    monkeypatch.setattr(t61, "evaluate", lambda ckpt, out: pytest.fail("no snapshot file: nothing to evaluate"))
+    t61.eval_snapshots(type("Args", (), {"arms": None, "force": False})())
+    assert not (t61.SNAPSHOTS / "tadpo_s0.seg0.eval.json").exists()  # segment 0's policy was not kept
+    last = json.loads((t61.SNAPSHOTS / "tadpo_s0.seg1.eval.json").read_text())
+    assert last["snapshot"] == {"segment": 1, "version": 10, "student_samples": 40960, "t_s": 1800.0}
+    assert last["categories"]["slopes"]["sr"] == 0.5
+
+
 def test_a_segment_resumes_the_run_else_starts_from_the_committed_policy(dirs):
     assert t61.start_mode("ppo_s0") == ("fresh", [])
     (t61.RECORDS / "ppo_s0.pt").write_bytes(b"x")
