@@ -26,8 +26,8 @@ NET = {"hidden": 16, "feature_dim": 16, "vec_hidden": 16}  # ~20 KB checkpoints:
 NET_ARGS = [arg for k, v in NET.items() for arg in ("--net", f"{k}={v}")]
 
 
-def learner_args(run: str, port: int, ckpt: Path, *extra: str) -> list[str]:
-    return ["learner", "--run", run, "--env", ENV, "--algo", "trivial", "--batch-steps", "64", *NET_ARGS,
+def learner_args(run: str, port: int, ckpt: Path, *extra: str, batch_steps: int = 64) -> list[str]:
+    return ["learner", "--run", run, "--env", ENV, "--algo", "trivial", "--batch-steps", str(batch_steps), *NET_ARGS,
             "--listen", endpoint(port), "--checkpoint-dir", str(ckpt), "--log-level", "INFO", *extra]
 
 
@@ -44,13 +44,16 @@ def procs():
         kill_group(p)
 
 
-# slow: it failed once in a fresh-clone CI run (no second checkpoint within 120 s after space returned, learner at
-# v13876 and training); passes alone. Kept out of `make test` until that wait is understood (closing note, session 4)
-@pytest.mark.slow
+# The run record (stats.jsonl: ~1.4 KB a line, one line per update) lives on the same 1 MiB disk. With 64-step
+# batches the trivial learner made ~90 updates/s (version 13876 when the fresh-clone CI run of session 4 gave up),
+# ~130 KB/s of record, so the record took the space the filler gave back before the next checkpoint could, and no
+# retry succeeded within 60 s. 1024-step batches make 16 times fewer updates: the record still competes for the disk,
+# as it would in a real run, but no longer wins every race. (Back in `make test`.)
 def test_a_full_disk_fails_checkpoints_cleanly_while_training_goes_on_and_they_resume_with_space(
         small_disk, tmp_path, procs):
     run, port, log = "fulldisk", free_port(), tmp_path / "fleet.log"
-    procs.append(tadpo(*learner_args(run, port, small_disk, "--checkpoint-every-min", "0.02"), log=log))  # ~1 s
+    procs.append(tadpo(*learner_args(run, port, small_disk, "--checkpoint-every-min", "0.02", batch_steps=1024),
+                       log=log))  # a checkpoint every ~1 s
     procs.append(tadpo(*actor_args(run, port), log=log))
     watcher = Watcher(run, port)
     try:
