@@ -28,6 +28,7 @@ import shutil
 import subprocess
 import sys
 import time
+from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,8 @@ RUNS = Path("runs/table61")
 SNAPSHOTS = RECORDS / "snapshots"  # test-split evals of each segment's policy: A_sS.segK.eval.json
 TADPO = [sys.executable, "-m", "deploy.cli"]  # the CLI of this interpreter, whatever is on PATH
 CATEGORIES = ("slopes", "obstacles", "hybrid")
+DIAGNOSTICS = ("tadpo/delta_pos_frac", "tadpo/rho_clip_frac", "tadpo/share", "losses/explained_variance",
+               "losses/clipfrac", "losses/approx_kl")  # the learner's stats kept in the timeline, plotted by `diag`
 PORT0 = 17600  # learner port of an arm: PORT0 + hash of its name (two arms may share the machine)
 
 
@@ -111,7 +114,7 @@ def timeline_rows(mon_file: Path, t_offset: float, every_s: float = 60.0) -> lis
             continue
         last, ls = d["time"], d["learner"]
         row = {"t_s": round(t_offset + d["time"] - t0, 1), "version": ls.get("version"),
-               "student_samples": ls.get("trained_steps")}
+               "student_samples": ls.get("trained_steps"), **{k: ls[k] for k in DIAGNOSTICS if k in ls}}
         for role, e in (d.get("episodes") or {}).items():
             row[f"{role}_sr"] = e.get("sr")
             for cat, m in (e.get("by_category") or {}).items():
@@ -275,7 +278,10 @@ def arm_rows() -> list[dict[str, Any]]:
     rows = []
     for path in sorted(RECORDS.glob("*_s*.eval.json")):
         rec = json.loads((RECORDS / path.name.replace(".eval.json", ".json")).read_text())
-        cats, ti = category_cells(json.loads(path.read_text()))
+        res = json.loads(path.read_text())
+        cats, ti = category_cells(res)
+        for c in cats:  # how the test episodes ended: where a method fails, why
+            cats[c]["reasons"] = dict(Counter(e["reason"] for e in res["episodes"] if e["category"] == c))
         segs = rec["segments"]
         rows.append({"method": rec["arm"], "seed": rec["seed"], "checkpoint": rec.get("policy"), "categories": cats,
                      "ti": ti, "done": rec.get("done", False),
@@ -443,6 +449,34 @@ def curve_figure(curves_of, title: str, ylabel: str, out: Path, marker: str = ""
     print(f"wrote {out}")
 
 
+def diag(args: argparse.Namespace) -> int:
+    """The learner's diagnostics over training (DIAGNOSTICS) against student samples, one panel each, a line per
+    arm and seed whose monitor lines are in runs/table61 (every line, not the record's one a minute)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(12.6, 6.4))
+    for run in sorted(RUNS.glob(args.arms)):
+        lines = [d for f in sorted(run.glob("segment*.mon.jsonl")) for d in monitor_lines(f)]
+        for ax, key in zip(axes.flat, DIAGNOSTICS, strict=True):
+            pts = [(d["learner"]["trained_steps"] / 1e3, d["learner"][key]) for d in lines
+                   if d["learner"].get(key) is not None and d["learner"].get("trained_steps") is not None]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), label=run.name, lw=1)
+    for ax, key in zip(axes.flat, DIAGNOSTICS, strict=True):
+        ax.set_title(key, fontsize=9)
+        ax.set_xlabel("student samples trained (k)")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"Table 6.1: learner diagnostics of runs/table61/{args.arms}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def plot(args: argparse.Namespace) -> int:
     """Each arm's sr per category against student samples and wall clock, mean and min-max over seeds: the
     student's training episodes (--out) and the test split at each segment's policy (--test-out)."""
@@ -472,8 +506,11 @@ def main(argv: list[str] | None = None) -> int:
     pl = sub.add_parser("plot", help="the arms' training curves (PNG; matplotlib from the bench extra)")
     pl.add_argument("--out", type=Path, default=Path("docs/img/table61_curves.png"))
     pl.add_argument("--test-out", type=Path, default=Path("docs/img/table61_test_curves.png"))
+    dg = sub.add_parser("diag", help="TADPO's diagnostics over training from the monitor lines in runs/ (PNG)")
+    dg.add_argument("--arms", default="tadpo*", help="a glob of run names in runs/table61 (default tadpo*)")
+    dg.add_argument("--out", type=Path, default=Path("docs/img/table61_tadpo_diagnostics.png"))
     args = ap.parse_args(argv)
-    return {"train": train, "eval": eval_all, "table": table, "plot": plot}[args.cmd](args)
+    return {"train": train, "eval": eval_all, "table": table, "plot": plot, "diag": diag}[args.cmd](args)
 
 
 if __name__ == "__main__":
