@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import sys
+import time
+from pathlib import Path
 
 from actors.config import ActorConfig
 from deploy.common import apply_config_file, env_policy_spec, parse_kv, setup_logging
 from deploy.config_cli import add_config_args, config_values
+from deploy.fleet_config import FleetConfig
 from deploy.health import add_heartbeat_arg
 from deploy.session_args import add_run_arg, add_session_args, default_endpoint, endpoint_help, session_config_from_args
 from learner.config import ALGORITHM_NAMES, LearnerConfig
+from protocol.session import listener_config, member_config
 
 DEFAULT_ENV = "Pendulum-v1"
 PLANNER_TEACHERS = ("mppi", "cem", "mppi-dense")  # `--teacher NAME`: a planner (teacher.teachers) for a checkpoint
@@ -36,16 +42,24 @@ def add_learner_args(p: argparse.ArgumentParser) -> None:
                    help="reject incoming messages larger than this (default 256 MiB)")
 
 
-def learner_config_from_args(args: argparse.Namespace, session):
+def algo_options(args: argparse.Namespace, extra_set: list[str] | tuple[str, ...] = ()) -> dict:
+    """The algorithm's options: the --set items, then ``extra_set``, then --p / --eps-mu / --lr, which win."""
+    options = parse_kv([*(args.set or []), *extra_set], "--set")
+    for name in ("p", "eps_mu", "lr"):
+        value = getattr(args, name)
+        if value is not None:
+            options[name] = float(value)  # as the flag's type=float reads it (a --config file's 1 included)
+    return options
+
+
+def learner_config_from_args(args: argparse.Namespace, session, extra_set: list[str] | tuple[str, ...] = (),
+                             init_from: str | None = None) -> LearnerConfig:
     from protocol.codec import Limits
 
-    options = parse_kv(args.set, "--set")
-    for name, value in (("p", args.p), ("eps_mu", args.eps_mu), ("lr", args.lr)):
-        if value is not None:
-            options[name] = value
     return LearnerConfig(
-        **config_values(args, LearnerConfig), run=args.run, algo_options=options, net=parse_kv(args.net, "--net"),
-        checkpoint_dir=args.checkpoint_dir or f"runs/{args.run}", resume=args.resume, init_from=args.init_from,
+        **config_values(args, LearnerConfig), run=args.run, algo_options=algo_options(args, extra_set),
+        net=parse_kv(args.net, "--net"), checkpoint_dir=args.checkpoint_dir or f"runs/{args.run}",
+        resume=args.resume, init_from=args.init_from if init_from is None else init_from,
         seed=args.seed, session=session, limits=Limits(max_message_bytes=int(args.max_message_mb * 2**20)),
     )
 
@@ -91,6 +105,74 @@ def actor_teacher(args: argparse.Namespace) -> str | None:
     return labeller or args.teacher
 
 
+def actor_config_from_args(args: argparse.Namespace) -> ActorConfig:
+    """`tadpo actor`'s config: its flags unpacked, the deprecated ones pinned (with their warning)."""
+    pinned = pinned_actor_hparams(args)
+    return ActorConfig(
+        **config_values(args, ActorConfig), env_id=args.env, role=args.role, actor_id=args.id or f"{args.role}-0",
+        run=args.run, seed=args.seed, env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), teacher=actor_teacher(args),
+        max_steps=args.max_steps, weights_timeout_s=args.weights_timeout, wait_for_weights=args.wait_for_weights,
+        session=session_config_from_args(args, listens=False), pinned=tuple(pinned), **pinned,
+    )
+
+
+def add_fleet_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("fleet")
+    add_config_args(g, FleetConfig)  # --students, --teachers, --teacher, --duration, --hang-timeout, ...
+    g.add_argument("--endpoint", default=default_endpoint(), help=f"learner endpoint (default {endpoint_help()})")
+
+
+# `tadpo run`'s deprecated flags: each goes to the learner's algorithm options, which reach the actors with the weights
+RUN_DEPRECATED = (("--gamma", "gamma", "--set gamma=G"), ("--dagger-beta0", "dagger_beta0", "--set beta0=B"),
+                  ("--dagger-decay", "dagger_decay", "--set beta_decay=D"))
+
+
+def forwarded_beta(args: argparse.Namespace) -> list[str]:
+    """The deprecated ``--dagger-beta0`` / ``--dagger-decay`` of `tadpo run` become the learner's ``--set beta0`` /
+    ``beta_decay`` (a ``--set`` given wins): the students then get them with the weights, and the learner reports
+    the beta they drive by."""
+    if args.algo != "dagger":
+        return []
+    given = set(parse_kv(args.set, "--set"))
+    pairs = (("beta0", args.dagger_beta0), ("beta_decay", args.dagger_decay))
+    return [f"{key}={value}" for key, value in pairs if value is not None and key not in given]
+
+
+def run_configs(args: argparse.Namespace) -> tuple[FleetConfig, LearnerConfig, ActorConfig]:
+    """`tadpo run`'s command line unpacked, once: the fleet's config, its learner's and the config its actors share
+    (deploy/supervisor.py derives each actor's from it)."""
+    for flag, name, instead in RUN_DEPRECATED:
+        if getattr(args, name) is not None:
+            log.warning("%s is deprecated (kept for one release): use %s, the learner's, which reaches the actors "
+                        "with its weights", flag, instead)
+    try:
+        fleet = FleetConfig(**config_values(args, FleetConfig), endpoint=args.endpoint, log_level=args.log_level)
+    except ValueError as err:
+        raise SystemExit(f"tadpo run: {err}") from None
+    # --resume continues the run that a recipe's init_from started: the checkpoint wins over the weights it began from
+    learner = learner_config_from_args(args, listener_config(fleet.endpoint), extra_set=forwarded_beta(args),
+                                       init_from="" if args.resume else args.init_from)
+    if learner.algo == "dagger" and not fleet.teacher:
+        raise SystemExit("tadpo run --algo dagger: needs --teacher CKPT|mppi (the students' labeller)")
+    # a deprecated --gamma, and no --set gamma, is kept by the teacher actors over the learner's, as before
+    pinned = {"gamma": float(args.gamma)} if args.gamma is not None and "gamma" not in learner.algo_options else {}
+    actor = ActorConfig(**config_values(args, ActorConfig), env_id=args.env, run=args.run, seed=args.seed,
+                        env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), session=member_config(fleet.endpoint),
+                        pinned=tuple(pinned), **pinned)
+    return fleet, learner, actor
+
+
+def write_fleet_options(args: argparse.Namespace, directory: str) -> Path:
+    """RUN_DIR/fleet.json: `tadpo run`'s options after --config (students, teachers, envs per actor, chunk steps...),
+    beside the learner's config.json: what the fleet around the learner was, which the learner never sees."""
+    Path(directory).mkdir(parents=True, exist_ok=True)
+    options = {k: v for k, v in sorted(vars(args).items()) if not k.startswith("_") and k != "func"}
+    path = Path(directory) / "fleet.json"
+    path.write_text(json.dumps({"options": options, "argv": sys.argv, "started": time.time()}, indent=1,
+                               default=str) + "\n")
+    return path
+
+
 def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE.json", help="option values from a JSON file (flags given here win)")
     add_run_arg(p)
@@ -107,6 +189,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     from deploy.process import process_hooks
     from learner.checkpoint import CheckpointError
+    from learner.record import WandbMissing
     from learner.service import run_learner
 
     session = session_config_from_args(args, listens=True)
@@ -114,7 +197,8 @@ def cmd_learner(args: argparse.Namespace) -> int:
     hooks = process_hooks("learner/0", args.heartbeat)
     try:
         return run_learner(learner_config_from_args(args, session), spec, args.env, hooks)
-    except (CheckpointError, FileNotFoundError) as err:  # nothing to resume from: say so, never start afresh
+    # nothing to resume from: say so, never start afresh; --wandb without wandb: say how to install it
+    except (CheckpointError, FileNotFoundError, WandbMissing) as err:
         log.error("tadpo learner: %s", err)
         return 2
 
@@ -125,14 +209,7 @@ def cmd_actor(args: argparse.Namespace) -> int:
     from actors.worker import run_actor
     from deploy.process import process_hooks
 
-    pinned = pinned_actor_hparams(args)
-    cfg = ActorConfig(
-        **config_values(args, ActorConfig), env_id=args.env, role=args.role, actor_id=args.id or f"{args.role}-0",
-        run=args.run, seed=args.seed, env_kwargs=parse_kv(args.env_kwarg, "--env-kwarg"), teacher=actor_teacher(args),
-        max_steps=args.max_steps,
-        weights_timeout_s=args.weights_timeout, wait_for_weights=args.wait_for_weights,
-        session=session_config_from_args(args, listens=False), pinned=tuple(pinned), **pinned,
-    )
+    cfg = actor_config_from_args(args)
     name = f"{cfg.role}/{cfg.actor_id}"
     if cfg.role == "teacher" and cfg.teacher.startswith("demos:"):  # recorded drives: no env, no policy
         from teacher.pool import run_demo_pool
@@ -151,7 +228,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     from deploy.supervisor import run_fleet
 
-    return run_fleet(args)
+    fleet, learner, actor = run_configs(args)
+    write_fleet_options(args, learner.checkpoint_dir)
+    return run_fleet(fleet, learner, actor)
 
 
 def cmd_scale(args: argparse.Namespace) -> int:
@@ -277,19 +356,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     add_common(p)
     add_learner_args(p)
     add_actor_args(p)
-    p.add_argument("--students", type=int, default=2, help="student actors (default 2)")
-    p.add_argument("--teachers", type=int, default=0, help="teacher actors (default 0)")
-    p.add_argument("--teacher", metavar="CKPT|mppi|cem|mppi-dense",
-                   help="teacher actors' mu: a policy checkpoint or a planner (needed when --teachers > 0); with "
-                        "--algo dagger, the students' labeller (mppi-dense: MPPI + PID along the dense waypoints)")
-    p.add_argument("--teacher-num-envs", type=int, help="environments per teacher actor (default: --num-envs)")
-    p.add_argument("--teacher-env", help="env id of the teacher actors (default: --env with -student -> -teacher)")
-    p.add_argument("--duration", type=float, default=0.0, help="stop the fleet after this many seconds (0: never)")
-    p.add_argument("--endpoint", default=default_endpoint(), help=f"learner endpoint (default {endpoint_help()})")
-    p.add_argument("--hang-timeout", type=float, default=60.0,
-                   help="a process whose stats stop for this many seconds is killed and restarted (default 60)")
-    p.add_argument("--max-restarts", type=int, default=5,
-                   help="a process that dies this many times within 5 minutes is given up on (default 5)")
+    add_fleet_args(p)
     p.set_defaults(func=cmd_run)
 
 

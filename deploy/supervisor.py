@@ -8,23 +8,23 @@ and on Ctrl-C or SIGTERM stops the actors, then the learner (which writes its fi
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import collections
-import json
 import logging
 import os
 import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import zenoh
 
 from actors.config import ActorConfig
-from deploy.config_cli import config_argv, config_values
+from deploy.cmd_fleet import DEPRECATED_ACTOR_FLAGS
+from deploy.config_cli import config_argv, config_values, kv_argv
+from deploy.fleet_config import FleetConfig
 from learner.config import LearnerConfig
 from protocol import keys
 from protocol.member import FleetMember
@@ -51,75 +51,73 @@ class Child:
     task: asyncio.Task | None = None
 
 
-def _opt(flag: str, value) -> list[str]:
-    return [] if value is None else [flag, str(value)]
-
-
-def learner_argv(args: argparse.Namespace, resume: bool) -> list[str]:
-    argv = [sys.executable, "-m", "deploy.cli", "learner", "--run", args.run, "--env", args.env,
-            "--seed", str(args.seed), *config_argv(config_values(args, LearnerConfig), LearnerConfig),
-            "--checkpoint-dir", args.checkpoint_dir or f"runs/{args.run}", "--listen", args.endpoint,
-            "--max-message-mb", str(args.max_message_mb), "--log-level", args.log_level]
-    argv += _opt("--p", args.p) + _opt("--eps-mu", args.eps_mu) + _opt("--lr", args.lr)
-    for item in [*(args.set or []), *forwarded_beta(args)]:
-        argv += ["--set", item]
-    for item in args.net or []:
-        argv += ["--net", item]
-    for item in args.env_kwarg or []:
-        argv += ["--env-kwarg", item]
+def learner_argv(fleet: FleetConfig, learner: LearnerConfig, actor: ActorConfig, resume: bool) -> list[str]:
+    """The `tadpo learner` command line that parses back to ``learner`` (tests/deploy/test_fleet_config.py), on
+    the students' env; ``resume`` replaces the config's (a restarted learner resumes from its own checkpoint)."""
+    argv = [sys.executable, "-m", "deploy.cli", "learner", "--run", learner.run, "--env", actor.env_id,
+            "--seed", str(learner.seed), *config_argv(config_values(learner, LearnerConfig), LearnerConfig),
+            "--checkpoint-dir", learner.checkpoint_dir, "--log-level", fleet.log_level,
+            # bytes / 2**20 is exact in a float, and the learner's int(mb * 2**20) gives the bytes back
+            "--max-message-mb", str(learner.limits.max_message_bytes / 2**20)]
+    for endpoint in learner.session.listen:
+        argv += ["--listen", endpoint]
+    argv += kv_argv("--set", learner.algo_options) + kv_argv("--net", learner.net)
+    argv += kv_argv("--env-kwarg", actor.env_kwargs)
     if resume:
         argv.append("--resume")
-    elif args.init_from:
-        argv += ["--init-from", args.init_from]
+    elif learner.init_from:
+        argv += ["--init-from", learner.init_from]
     return argv
 
 
-def _set_keys(args: argparse.Namespace) -> set[str]:
-    return {item.partition("=")[0].strip() for item in args.set or []}
-
-
-def forwarded_beta(args: argparse.Namespace) -> list[str]:
-    """The deprecated ``--dagger-beta0`` / ``--dagger-decay`` of `tadpo run` become the learner's ``--set beta0`` /
-    ``beta_decay`` (a ``--set`` given wins): the students then get them with the weights, and the learner reports
-    the beta they drive by."""
-    if args.algo != "dagger":
-        return []
-    given = _set_keys(args)
-    pairs = (("beta0", args.dagger_beta0), ("beta_decay", args.dagger_decay))
-    return [f"{key}={value}" for key, value in pairs if value is not None and key not in given]
-
-
-def actor_argv(args: argparse.Namespace, role: str, index: int, restarts: int) -> list[str]:
-    env = args.env if role == "student" else (args.teacher_env or args.env.replace("-student", "-teacher"))
-    seed = args.seed + 1000 * (index + 1) + (500_000 if role == "teacher" else 0) + 100_000 * restarts
-    values = config_values(args, ActorConfig)
-    if role == "teacher" and args.teacher_num_envs:
-        values["num_envs"] = args.teacher_num_envs
-    argv = [sys.executable, "-m", "deploy.cli", "actor", "--role", role, "--id", f"{role}-{index}", "--run",
-            args.run, "--env", env, "--seed", str(seed), *config_argv(values, ActorConfig),
-            "--connect", args.endpoint, "--log-level", args.log_level]
-    for item in args.env_kwarg or []:
-        argv += ["--env-kwarg", item]
+def child_actor_config(fleet: FleetConfig, learner: LearnerConfig, actor: ActorConfig, role: str, index: int,
+                       restarts: int) -> ActorConfig:
+    """Actor ROLE-INDEX's config: the fleet's shared actor config with its role, id and a seed of its own (a new
+    one at each restart, so that a restarted actor does not replay its episodes); teachers get their env, env count
+    and mu, and wait for the weights, whose gamma discounts their returns."""
+    seed = actor.seed + 1000 * (index + 1) + (500_000 if role == "teacher" else 0) + 100_000 * restarts
     if role == "teacher":
-        # R is discounted with the learner's gamma, which comes with its weights: wait for them. A deprecated
-        # --gamma given to `tadpo run` (and no --set gamma) is kept over it, as before
-        argv += ["--teacher", args.teacher, "--wait-for-weights"]
-        if args.gamma is not None and "gamma" not in _set_keys(args):
-            argv += ["--gamma", str(args.gamma)]
-    elif args.algo == "dagger" and args.teacher:
-        argv += ["--labeller", args.teacher]  # the beta schedule comes with the weights
+        return replace(actor, role=role, actor_id=f"{role}-{index}", seed=seed, teacher=fleet.teacher,
+                       env_id=fleet.teacher_env_for(actor.env_id), num_envs=fleet.teacher_num_envs or actor.num_envs,
+                       wait_for_weights=True)
+    # a DAgger student's labeller (its beta schedule comes with the weights); students discount no returns, so a
+    # deprecated --gamma pinned for the teachers is not theirs
+    labeller = fleet.teacher if learner.algo == "dagger" and fleet.teacher else None
+    return replace(actor, role=role, actor_id=f"{role}-{index}", seed=seed, teacher=labeller,
+                   pinned=tuple(p for p in actor.pinned if p != "gamma"),
+                   gamma=actor.gamma if "gamma" not in actor.pinned else ActorConfig.gamma)
+
+
+def actor_argv(cfg: ActorConfig, log_level: str) -> list[str]:
+    """The `tadpo actor` command line that parses back to ``cfg`` (tests/deploy/test_fleet_config.py)."""
+    argv = [sys.executable, "-m", "deploy.cli", "actor", "--role", cfg.role, "--id", cfg.actor_id, "--run", cfg.run,
+            "--env", cfg.env_id, "--seed", str(cfg.seed), *config_argv(config_values(cfg, ActorConfig), ActorConfig),
+            "--max-steps", str(cfg.max_steps), "--weights-timeout", str(cfg.weights_timeout_s),
+            "--log-level", log_level]
+    for endpoint in cfg.session.connect:
+        argv += ["--connect", endpoint]
+    argv += kv_argv("--env-kwarg", cfg.env_kwargs)
+    if cfg.teacher:
+        argv += ["--teacher" if cfg.role == "teacher" else "--labeller", cfg.teacher]
+    if cfg.wait_for_weights:
+        argv.append("--wait-for-weights")
+    for name in cfg.pinned:  # the deprecated flags, which pin their values over the learner's
+        argv += [DEPRECATED_ACTOR_FLAGS[name][0], str(getattr(cfg, name))]
     return argv
 
 
 class Supervisor:
-    def __init__(self, args: argparse.Namespace):
-        self.args = args
+    """Keeps the fleet of ``fleet`` running: its learner from ``learner``, each actor from ``actor``
+    (child_actor_config)."""
+
+    def __init__(self, fleet: FleetConfig, learner: LearnerConfig, actor: ActorConfig):
+        self.fleet, self.learner, self.actor = fleet, learner, actor
         self.children: dict[str, Child] = {}
         self.stopping = asyncio.Event()
         self.exit_code = 0
         self.t0 = time.monotonic()
         self.env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
-        self._resume_learner = bool(args.resume)
+        self._resume_learner = learner.resume
         self._seen_lock = threading.Lock()
         self._last_seen: dict[str, float] = {}  # child name -> monotonic time of its last stats message
 
@@ -144,7 +142,7 @@ class Supervisor:
                 continue
             with self._seen_lock:
                 seen = self._last_seen.get(child.name)
-            if seen is not None and now - seen > self.args.hang_timeout:
+            if seen is not None and now - seen > self.fleet.hang_timeout:
                 print(f"[supervisor] {child.name} silent for {now - seen:.0f} s (no stats; hung?): killing it",
                       flush=True)
                 with self._seen_lock:
@@ -160,12 +158,13 @@ class Supervisor:
         child.task = asyncio.ensure_future(self._keep_running(child))
 
     def add_learner(self) -> None:
-        latest = Path(self.args.checkpoint_dir or f"runs/{self.args.run}") / "latest.pt"
+        latest = Path(self.learner.checkpoint_dir) / "latest.pt"
 
         def argv(restarts: int) -> list[str]:
             # a restarted learner resumes from its own checkpoint so the version keeps increasing (one that died
             # before its first checkpoint starts afresh)
-            return learner_argv(self.args, resume=self._resume_learner or (restarts > 0 and latest.is_file()))
+            resume = self._resume_learner or (restarts > 0 and latest.is_file())
+            return learner_argv(self.fleet, self.learner, self.actor, resume=resume)
 
         self._add(Child("learner", "learner", 0, argv))
 
@@ -173,7 +172,11 @@ class Supervisor:
         name = f"{role}-{index}"
         if name in self.children and self.children[name].wanted and not self.children[name].given_up:
             return
-        self._add(Child(name, role, index, lambda restarts: actor_argv(self.args, role, index, restarts)))
+        def argv(restarts: int) -> list[str]:
+            cfg = child_actor_config(self.fleet, self.learner, self.actor, role, index, restarts)
+            return actor_argv(cfg, self.fleet.log_level)
+
+        self._add(Child(name, role, index, argv))
 
     def count(self, role: str) -> int:
         return sum(1 for c in self.children.values() if c.role == role and c.wanted and not c.given_up)
@@ -226,7 +229,7 @@ class Supervisor:
             child.deaths.append(now)
             while child.deaths and now - child.deaths[0] > RESTART_WINDOW_S:
                 child.deaths.popleft()
-            if len(child.deaths) > self.args.max_restarts:
+            if len(child.deaths) > self.fleet.max_restarts:
                 child.given_up = True
                 print(f"[supervisor] {child.name} keeps dying ({len(child.deaths)} times in "
                       f"{RESTART_WINDOW_S / 60:.0f} min, last exit code {code}); giving up on it", flush=True)
@@ -270,60 +273,67 @@ class Supervisor:
                 c.task.cancel()
 
     # --- main -------------------------------------------------------------------------------------------------
+    async def apply_control(self, msg: dict) -> None:
+        """A command on tadpo/RUN/control/supervisor: ``scale`` (students / teachers) or ``stop``."""
+        if msg["command"] == "scale":
+            for role in ("students", "teachers"):
+                if role in msg["args"]:
+                    n = int(msg["args"][role])
+                    if role == "teachers" and n > 0 and not self.fleet.teacher:
+                        print("[supervisor] cannot scale teachers: no --teacher checkpoint", flush=True)
+                        continue
+                    await self.scale(role[:-1], max(0, n))
+        elif msg["command"] == "stop":
+            self.stopping.set()
+
+    def publish_stats(self, member: FleetMember) -> None:
+        self.check_silent()
+        member.publish_stats(0, {
+            "students": self.count("student"), "teachers": self.count("teacher"),
+            "restarts": sum(c.restarts for c in self.children.values()),
+            "given_up": sum(c.given_up for c in self.children.values()),
+            "uptime_s": time.monotonic() - self.t0,
+        })
+
+    async def supervise(self, member: FleetMember) -> None:
+        """Start the fleet, then apply controls, watch the duration and publish stats until asked to stop."""
+        fleet = self.fleet
+        self.add_learner()
+        for i in range(fleet.students):
+            self.add_actor("student", i)
+        for i in range(fleet.teachers):
+            self.add_actor("teacher", i)
+        print(f"[supervisor] run {self.learner.run!r}: learner + {fleet.students} students + {fleet.teachers} "
+              f"teachers on {self.actor.env_id}; Ctrl-C stops the fleet", flush=True)
+        deadline = self.t0 + fleet.duration if fleet.duration > 0 else None
+        next_stats = time.monotonic()
+        while not self.stopping.is_set():
+            for msg in member.drain_controls():  # filled on Zenoh's threads: polled from the loop
+                await self.apply_control(msg)
+            if deadline is not None and time.monotonic() >= deadline:
+                print(f"[supervisor] duration {fleet.duration:.0f} s reached; stopping the fleet", flush=True)
+                self.stopping.set()
+                break
+            if time.monotonic() >= next_stats:
+                next_stats = time.monotonic() + 1.0
+                self.publish_stats(member)
+            try:
+                await asyncio.wait_for(self.stopping.wait(), timeout=0.2)
+            except TimeoutError:
+                pass
+
     async def main(self) -> int:
-        args = self.args
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self.stopping.set)
-        controls: asyncio.Queue = asyncio.Queue()
-        member = FleetMember(member_config(args.endpoint), args.run, "supervisor", "0",
+        run = self.learner.run
+        member = FleetMember(member_config(self.fleet.endpoint), run, "supervisor", "0",
                              control_targets=("supervisor",))  # no hooks: the event loop owns the signals
         member.__enter__()
-        stats_sub = member.session.declare_subscriber(keys.stats_all(args.run), self.on_stats)
+        stats_sub = member.session.declare_subscriber(keys.stats_all(run), self.on_stats)
         member.on_close(stats_sub.undeclare)
         try:
-            # the member queue is filled on Zenoh's threads; poll it from the loop
-            self.add_learner()
-            for i in range(args.students):
-                self.add_actor("student", i)
-            for i in range(args.teachers):
-                self.add_actor("teacher", i)
-            print(f"[supervisor] run {args.run!r}: learner + {args.students} students + {args.teachers} teachers "
-                  f"on {args.env}; Ctrl-C stops the fleet", flush=True)
-            deadline = self.t0 + args.duration if args.duration > 0 else None
-            next_stats = time.monotonic()
-            while not self.stopping.is_set():
-                for msg in member.drain_controls():
-                    await controls.put(msg)
-                while not controls.empty():
-                    msg = controls.get_nowait()
-                    if msg["command"] == "scale":
-                        for role in ("students", "teachers"):
-                            if role in msg["args"]:
-                                n = int(msg["args"][role])
-                                if role == "teachers" and n > 0 and not args.teacher:
-                                    print("[supervisor] cannot scale teachers: no --teacher checkpoint", flush=True)
-                                    continue
-                                await self.scale(role[:-1], max(0, n))
-                    elif msg["command"] == "stop":
-                        self.stopping.set()
-                if deadline is not None and time.monotonic() >= deadline:
-                    print(f"[supervisor] duration {args.duration:.0f} s reached; stopping the fleet", flush=True)
-                    self.stopping.set()
-                    break
-                if time.monotonic() >= next_stats:
-                    next_stats = time.monotonic() + 1.0
-                    self.check_silent()
-                    member.publish_stats(0, {
-                        "students": self.count("student"), "teachers": self.count("teacher"),
-                        "restarts": sum(c.restarts for c in self.children.values()),
-                        "given_up": sum(c.given_up for c in self.children.values()),
-                        "uptime_s": time.monotonic() - self.t0,
-                    })
-                try:
-                    await asyncio.wait_for(self.stopping.wait(), timeout=0.2)
-                except TimeoutError:
-                    pass
+            await self.supervise(member)
             print("[supervisor] stopping: actors first, then the learner (final checkpoint)", flush=True)
             await self.stop_all()
         finally:
@@ -332,33 +342,12 @@ class Supervisor:
         return self.exit_code
 
 
-def write_fleet_options(args: argparse.Namespace) -> Path:
-    """RUN_DIR/fleet.json: `tadpo run`'s options after --config (students, teachers, envs per actor, chunk steps...),
-    beside the learner's config.json: what the fleet around the learner was, which the learner never sees."""
-    directory = Path(args.checkpoint_dir or f"runs/{args.run}")
-    directory.mkdir(parents=True, exist_ok=True)
-    options = {k: v for k, v in sorted(vars(args).items()) if not k.startswith("_") and k != "func"}
-    path = directory / "fleet.json"
-    path.write_text(json.dumps({"options": options, "argv": sys.argv, "started": time.time()}, indent=1,
-                               default=str) + "\n")
-    return path
-
-
-def run_fleet(args: argparse.Namespace) -> int:
-    for flag, value, instead in (("--gamma", args.gamma, "--set gamma=G"), ("--dagger-beta0", args.dagger_beta0,
-                                 "--set beta0=B"), ("--dagger-decay", args.dagger_decay, "--set beta_decay=D")):
-        if value is not None:
-            log.warning("%s is deprecated (kept for one release): use %s, the learner's, which reaches the actors "
-                        "with its weights", flag, instead)
-    if args.algo == "dagger" and not args.teacher:
-        raise SystemExit("tadpo run --algo dagger: needs --teacher CKPT|mppi (the students' labeller)")
-    if args.teachers > 0 and not args.teacher:
-        raise SystemExit("tadpo run: --teachers > 0 needs --teacher CKPT (a teacher policy checkpoint)")
-    write_fleet_options(args)
+def run_fleet(fleet: FleetConfig, learner: LearnerConfig, actor: ActorConfig) -> int:
+    """`tadpo run`'s entry point: the configs deploy/cmd_fleet.py run_configs unpacked from its command line."""
     try:
         import uvloop
 
         runner = uvloop.run
     except ImportError:  # uvloop is a dependency; asyncio's own loop works the same, only slower
         runner = asyncio.run
-    return runner(Supervisor(args).main())
+    return runner(Supervisor(fleet, learner, actor).main())

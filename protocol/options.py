@@ -17,11 +17,12 @@ from typing import Any
 
 HELP = "tadpo.help"  # metadata keys of a field declared with ``option``
 CHOICES = "tadpo.choices"
+METAVAR = "tadpo.metavar"
 
 
-def option(default: Any, help: str, choices: tuple[str, ...] = ()) -> Any:  # noqa: A002 (argparse's word)
-    """A config field that the command line offers as ``--name-with-dashes``."""
-    return dataclasses.field(default=default, metadata={HELP: help, CHOICES: tuple(choices)})
+def option(default: Any, help: str, choices: tuple[str, ...] = (), metavar: str = "") -> Any:  # noqa: A002
+    """A config field that the command line offers as ``--name-with-dashes`` (``help``: argparse's word)."""
+    return dataclasses.field(default=default, metadata={HELP: help, CHOICES: tuple(choices), METAVAR: metavar})
 
 
 def cli_fields(cls: type) -> list[tuple[dataclasses.Field, type]]:

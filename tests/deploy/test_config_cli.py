@@ -9,13 +9,14 @@ import dataclasses
 from actors.config import ActorConfig
 from deploy.cli import build_parser
 from deploy.config_cli import add_config_args, config_argv, config_values
+from deploy.fleet_config import FleetConfig
 from learner.config import ALGORITHM_NAMES, LearnerConfig
 from protocol.options import cli_fields
 
 
 def test_every_option_is_a_flag_with_the_dataclass_default():
     for command, cls in (("learner", LearnerConfig), ("actor", ActorConfig), ("run", LearnerConfig),
-                         ("run", ActorConfig)):
+                         ("run", ActorConfig), ("run", FleetConfig)):
         args = build_parser().parse_args([command])
         for f, _ in cli_fields(cls):
             assert getattr(args, f.name) == f.default, (command, f.name)
@@ -35,12 +36,18 @@ def test_config_argv_parses_back_to_its_values():
     assert config_values(p.parse_args(config_argv(values, LearnerConfig)), LearnerConfig) == values
 
 
+def _run_configs(*argv: str):
+    from deploy.cmd_fleet import run_configs
+
+    return run_configs(build_parser().parse_args(["run", *argv]))
+
+
 def test_tadpo_run_forwards_the_learner_options_it_was_given():
     from deploy.supervisor import learner_argv
 
-    args = build_parser().parse_args(["run", "--algo", "dagger", "--batch-steps", "256", "--teacher-fill-once",
-                                      "--inbox-capacity", "64"])
-    argv = learner_argv(args, resume=False)
+    fleet, learner, actor = _run_configs("--algo", "dagger", "--teacher", "mppi", "--batch-steps", "256",
+                                         "--teacher-fill-once", "--inbox-capacity", "64")
+    argv = learner_argv(fleet, learner, actor, resume=False)
     child = build_parser().parse_args(argv[argv.index("learner"):])
     got = config_values(child, LearnerConfig)
     assert got["algo"] == "dagger" and got["batch_steps"] == 256 and got["teacher_fill_once"]
@@ -49,11 +56,11 @@ def test_tadpo_run_forwards_the_learner_options_it_was_given():
 
 
 def test_tadpo_run_gives_teacher_actors_their_own_env_count():
-    from deploy.supervisor import actor_argv
+    from deploy.supervisor import actor_argv, child_actor_config
 
-    args = build_parser().parse_args(["run", "--num-envs", "3", "--teacher-num-envs", "7", "--teacher-horizon", "16",
-                                      "--teacher", "t.pt", "--teachers", "1"])
+    fleet, learner, actor = _run_configs("--num-envs", "3", "--teacher-num-envs", "7", "--teacher-horizon", "16",
+                                         "--teacher", "t.pt", "--teachers", "1")
     for role, n in (("student", 3), ("teacher", 7)):
-        argv = actor_argv(args, role, 0, 0)
+        argv = actor_argv(child_actor_config(fleet, learner, actor, role, 0, 0), fleet.log_level)
         child = config_values(build_parser().parse_args(argv[argv.index("actor"):]), ActorConfig)
         assert child["num_envs"] == n and child["teacher_horizon"] == 16 and child["chunk_steps"] == 64

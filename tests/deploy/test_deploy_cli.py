@@ -85,31 +85,35 @@ def _run_args(*argv: str) -> argparse.Namespace:
     return args
 
 
+def _children(args: argparse.Namespace, role: str) -> tuple[list[str], list[str]]:
+    """The learner's argv and actor ROLE-0's, as `tadpo run` with ``args`` starts them."""
+    from deploy.cmd_fleet import run_configs
+    from deploy.supervisor import actor_argv, child_actor_config, learner_argv
+
+    fleet, learner, actor = run_configs(args)
+    return (learner_argv(fleet, learner, actor, resume=False),
+            actor_argv(child_actor_config(fleet, learner, actor, role, 0, 0), fleet.log_level))
+
+
 def test_the_dagger_recipe_s_beta0_reaches_the_learner_and_the_students_carry_no_schedule():
     from pathlib import Path
 
-    from deploy.supervisor import actor_argv, learner_argv
-
     recipe = Path(__file__).resolve().parents[2] / "teacher" / "recipes" / "teacher_dagger.json"
-    args = _run_args("--config", str(recipe))
-    learner = learner_argv(args, resume=False)
+    learner, student = _children(_run_args("--config", str(recipe)), "student")
     assert "beta0=0.0" in [learner[i + 1] for i, a in enumerate(learner) if a == "--set"]
-    student = actor_argv(args, "student", 0, 0)
     assert "--labeller" in student and "--dagger-beta0" not in student and "--gamma" not in student
     # a --set given wins over the deprecated flag
-    learner = learner_argv(_run_args("--algo", "dagger", "--teacher", "mppi", "--dagger-beta0", "0.5", "--set",
-                                     "beta0=0.2"), resume=False)
+    learner, _ = _children(_run_args("--algo", "dagger", "--teacher", "mppi", "--dagger-beta0", "0.5", "--set",
+                                     "beta0=0.2"), "student")
     assert "beta0=0.5" not in learner and "beta0=0.2" in learner
 
 
 def test_teacher_actors_wait_for_the_learner_s_gamma_unless_the_old_flag_pins_it():
-    from deploy.supervisor import actor_argv
-
-    teacher = actor_argv(_run_args("--teachers", "1", "--teacher", "t.pt"), "teacher", 0, 0)
+    _, teacher = _children(_run_args("--teachers", "1", "--teacher", "t.pt"), "teacher")
     assert "--wait-for-weights" in teacher and "--gamma" not in teacher
-    pinned = actor_argv(_run_args("--teachers", "1", "--teacher", "t.pt", "--gamma", "0.9"), "teacher", 0, 0)
+    _, pinned = _children(_run_args("--teachers", "1", "--teacher", "t.pt", "--gamma", "0.9"), "teacher")
     assert pinned[pinned.index("--gamma") + 1] == "0.9"
-    learner_wins = actor_argv(_run_args("--teacher", "t.pt", "--gamma", "0.9", "--set", "gamma=0.95"), "teacher", 0, 0)
+    _, learner_wins = _children(_run_args("--teacher", "t.pt", "--gamma", "0.9", "--set", "gamma=0.95"), "teacher")
     assert "--gamma" not in learner_wins
 
 
