@@ -189,6 +189,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     from deploy.process import process_hooks
     from learner.checkpoint import CheckpointError
+    from learner.record import WandbMissing
     from learner.service import run_learner
 
     session = session_config_from_args(args, listens=True)
@@ -196,7 +197,8 @@ def cmd_learner(args: argparse.Namespace) -> int:
     hooks = process_hooks("learner/0", args.heartbeat)
     try:
         return run_learner(learner_config_from_args(args, session), spec, args.env, hooks)
-    except (CheckpointError, FileNotFoundError) as err:  # nothing to resume from: say so, never start afresh
+    # nothing to resume from: say so, never start afresh; --wandb without wandb: say how to install it
+    except (CheckpointError, FileNotFoundError, WandbMissing) as err:
         log.error("tadpo learner: %s", err)
         return 2
 

@@ -30,6 +30,22 @@ class LearnerConfig:
     checkpoint_every_min: float = option(5.0, "periodic checkpoint interval in minutes (also one on stop)")
     keep_checkpoints: int = option(3, "keep the last N checkpoints as ckpt-vNNNNNN.pt beside latest.pt; --resume "
                                    "falls back to them when latest.pt is corrupt (0: latest.pt only)")
+    # the best policy by a periodic evaluation (learner/best.py): `tadpo eval` in a low-priority subprocess
+    best_eval_every_min: float = option(0.0, "evaluate the policy every this many minutes in a background `tadpo "
+                                        "eval` and keep the best as best.pt / best.json (0: off)")
+    best_eval_split: str = option("train", "task split of that evaluation (never tune on test)",
+                                  choices=("train", "test"))
+    best_eval_tasks_dir: str = option("", "task directory of that evaluation (default: the split generated in memory)")
+    best_eval_categories: str = option("", "comma-separated categories to evaluate (default: the env id's category, "
+                                       "all three for mixed)")
+    best_eval_max_tasks: int = option(3, "at most this many tasks per category in that evaluation (0: all)")
+    best_eval_episodes: int = option(1, "episodes per task in that evaluation")
+    best_eval_world_config: str = option("", "world config JSON file for that evaluation (`tadpo eval --config`)")
+    best_eval_timeout_min: float = option(30.0, "kill an evaluation running longer than this, counted as failed")
+    # Weights & Biases (optional: `pip install wandb`); WANDB_MODE=offline is honoured
+    wandb: bool = option(False, "also log the run record's scalars to Weights & Biases (needs `pip install wandb`)")
+    wandb_project: str = option("tadpo", "Weights & Biases project")
+    wandb_name: str = option("", "Weights & Biases run name (default: the run's)")
     resume: bool = False  # continue from checkpoint_dir/latest.pt
     init_from: str = ""  # start from this policy checkpoint's weights and version, with a fresh optimizer
     stats_every_s: float = 1.0  # stats period
@@ -55,3 +71,5 @@ class LearnerConfig:
             raise ValueError("inbox_capacity must be >= 1, inbox_mb and sender_rate_limit >= 0")
         if self.keep_checkpoints < 0:
             raise ValueError(f"keep_checkpoints must be >= 0, not {self.keep_checkpoints}")
+        if self.best_eval_every_min < 0 or self.best_eval_max_tasks < 0 or self.best_eval_episodes < 1:
+            raise ValueError("best_eval_every_min and best_eval_max_tasks must be >= 0, best_eval_episodes >= 1")

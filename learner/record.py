@@ -5,7 +5,12 @@
     RUN_DIR/stats.jsonl               one line per update: the values the learner's next stats message carries
     RUN_DIR/episodes.jsonl            one line per episode report that reached the learner: the `episode` message
                                       body (the format of `tadpo monitor --episodes`) plus ``env_steps``
+    RUN_DIR/evals.jsonl               one line per finished periodic evaluation (learner/best.py): eval/sr_<category>,
+                                      eval/cp_<category>, eval/sr, eval/cp (the score), eval/version, eval/improved
     RUN_DIR/events.out.tfevents.*     TensorBoard scalars (CleanRL's tags) against env steps
+    RUN_DIR/wandb/, RUN_DIR/wandb_id  with ``--wandb``: the same scalars in a Weights & Biases run (``env_steps`` its
+                                      x axis; its id kept so that a resumed run continues it; WANDB_MODE=offline
+                                      honoured, as wandb itself reads it)
 
 Env steps are the student env steps whose chunks reached the learner (``student_steps``; restored on resume), the
 x axis of every scalar. Episode reports arrive on Zenoh's threads and updates on the training thread: both only
@@ -20,6 +25,7 @@ import json
 import logging
 import os
 import queue
+import secrets
 import subprocess
 import sys
 import threading
@@ -36,7 +42,7 @@ from protocol.codec import DecodeError, decode
 
 log = logging.getLogger("tadpo.record")
 
-CONFIG, STATS, EPISODES = "config.json", "stats.jsonl", "episodes.jsonl"
+CONFIG, STATS, EPISODES, EVALS, WANDB_ID = "config.json", "stats.jsonl", "episodes.jsonl", "evals.jsonl", "wandb_id"
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("tadpo", "torch", "eclipse-zenoh", "mujoco", "gymnasium", "numpy", "tensorboardX")
 
@@ -91,6 +97,43 @@ def episode_scalars(ep: dict[str, Any]) -> dict[str, float]:
     return out
 
 
+class WandbMissing(RuntimeError):
+    """``--wandb`` without wandb installed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class WandbTarget:
+    """Where ``--wandb`` logs: a Weights & Biases project and run name."""
+
+    project: str
+    name: str
+
+
+def require_wandb() -> Any:
+    """The wandb module, or a WandbMissing that says how to install it (it is no dependency of tadpo)."""
+    try:
+        import wandb
+    except ImportError:
+        raise WandbMissing("--wandb needs Weights & Biases, which is not installed: pip install wandb (or pip install "
+                           "'tadpo[wandb]'); WANDB_MODE=offline logs without an account") from None
+    return wandb
+
+
+def open_wandb(target: WandbTarget, directory: Path, config: dict[str, Any]) -> Any:
+    """A wandb run whose every scalar is plotted against ``env_steps`` (a logged value, not wandb's own step, which
+    must only grow: episode reports and updates interleave a little out of step order). The run's id is kept in the
+    run directory, so a resumed learner continues the same wandb run."""
+    wandb = require_wandb()
+    id_file = directory / WANDB_ID
+    run_id = id_file.read_text().strip() if id_file.is_file() else secrets.token_hex(8)
+    id_file.write_text(run_id + "\n")
+    run = wandb.init(project=target.project, name=target.name, id=run_id, resume="allow", dir=str(directory),
+                     config=json.loads(json.dumps(config, default=str)))
+    run.define_metric("env_steps")
+    run.define_metric("*", step_metric="env_steps")
+    return run
+
+
 class RunRecord:
     """Owns a run directory's record files; ``with RunRecord(...) as record:`` closes them (and flushes)::
 
@@ -101,16 +144,18 @@ class RunRecord:
     """
 
     def __init__(self, directory: str | Path, config: dict[str, Any], env_steps: Callable[[], int],
-                 capacity: int = 10_000):
+                 capacity: int = 10_000, wandb: WandbTarget | None = None):
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self._env_steps = env_steps
         self._queue: queue.Queue[tuple | None] = queue.Queue(maxsize=capacity)
-        self.dropped = self.bad_episodes = self.write_errors = 0
+        self.dropped = self.bad_episodes = self.write_errors = self.wandb_errors = 0
         self._write_config(config)
+        self._wandb = open_wandb(wandb, self.dir, config) if wandb else None  # first: a missing wandb fails here
         # appended: a resumed run continues its record; closed by close(), which every way out of a run reaches
         self._stats = open(self.dir / STATS, "a")  # noqa: SIM115
         self._episodes = open(self.dir / EPISODES, "a")  # noqa: SIM115
+        self._evals = open(self.dir / EVALS, "a")  # noqa: SIM115
         # TensorBoardX names the file by the second and the host: a learner restarted within the same second would
         # overwrite its predecessor's events without a suffix of its own
         suffix = f".{os.getpid()}.{time.time_ns()}"
@@ -144,6 +189,10 @@ class RunRecord:
         """One update's stats (training thread)."""
         self._put(("stats", dict(values), self._env_steps(), time.time()))
 
+    def evaluation(self, values: dict[str, float]) -> None:
+        """A finished periodic evaluation's scalars (``eval/...``, learner/best.py)."""
+        self._put(("eval", dict(values), self._env_steps(), time.time()))
+
     # --- the writer thread ------------------------------------------------------------------------------------
     def _write_loop(self) -> None:
         while (item := self._queue.get()) is not None:
@@ -151,6 +200,9 @@ class RunRecord:
             try:
                 if kind == "stats":
                     self._write_stats(body, steps, t)
+                elif kind == "eval":
+                    self._write_line(self._evals, {"time": t, "env_steps": steps, **body})
+                    self._scalars(body, steps, t)
                 else:
                     self._write_episode(body, steps, t)
             except OSError as err:
@@ -160,11 +212,14 @@ class RunRecord:
 
     def _write_stats(self, values: dict[str, float], steps: int, t: float) -> None:
         sps = (steps - self._steps0) / max(t - self._t0, 1e-9)  # CleanRL's SPS: env steps/s since this start
-        self._stats.write(json.dumps({"time": t, "env_steps": steps, **values, "charts/SPS": sps}) + "\n")
-        self._stats.flush()
-        for name, value in values.items():
-            self._scalar(scalar_tag(name), float(value), steps, t)
-        self._scalar("charts/SPS", sps, steps, t)
+        self._write_line(self._stats, {"time": t, "env_steps": steps, **values, "charts/SPS": sps})
+        self._scalars({**{scalar_tag(name): float(value) for name, value in values.items()}, "charts/SPS": sps},
+                      steps, t)
+
+    @staticmethod
+    def _write_line(f: Any, data: dict[str, Any]) -> None:
+        f.write(json.dumps(data) + "\n")
+        f.flush()
 
     def _write_episode(self, payload: bytes, steps: int, t: float) -> None:
         try:
@@ -172,15 +227,22 @@ class RunRecord:
         except DecodeError:
             self.bad_episodes += 1  # the learner counts rejects on its rollout keys; here a bad report is skipped
             return
-        self._episodes.write(json.dumps({**ep, "env_steps": steps}) + "\n")
-        self._episodes.flush()
-        for tag, value in episode_scalars(ep).items():
-            self._scalar(tag, value, steps, t)
+        self._write_line(self._episodes, {**ep, "env_steps": steps})
+        self._scalars(episode_scalars(ep), steps, t)
 
-    def _scalar(self, tag: str, value: float, steps: int, t: float) -> None:
+    def _scalars(self, values: dict[str, float], steps: int, t: float) -> None:
+        """TensorBoard's scalars, then the same in one wandb step (with ``--wandb``)."""
         if not self._tb_alive():
             raise OSError("TensorBoard's writer thread stopped after a failed write (a full disk?)")
-        self._tb.add_scalar(tag, value, steps, walltime=t)
+        for tag, value in values.items():
+            self._tb.add_scalar(tag, float(value), steps, walltime=t)
+        if self._wandb is not None:
+            try:
+                self._wandb.log({**values, "env_steps": steps})
+            except Exception as err:  # wandb's own failures (its service gone) must not stop the record
+                self.wandb_errors += 1
+                if self.wandb_errors <= 3:
+                    log.error("run record %s: wandb log failed (%s: %s)", self.dir, type(err).__name__, err)
 
     def _tb_alive(self) -> bool:
         """tensorboardX's own writer thread dies on its first failed write (a full disk), and from then on
@@ -197,12 +259,17 @@ class RunRecord:
         except queue.Full:
             log.error("run record %s: the writer is stuck; %d record lines not written", self.dir, self._queue.qsize())
         self._writer.join(timeout=30.0)
-        closers = (self._stats.close, self._episodes.close)
+        closers = (self._stats.close, self._episodes.close, self._evals.close)
         for closer in ((self._tb.close, *closers) if self._tb_alive() else closers):
             try:
                 closer()
             except OSError as err:
                 log.error("run record %s: close failed (%s)", self.dir, err)
+        if self._wandb is not None:
+            try:
+                self._wandb.finish()
+            except Exception as err:  # as in _scalars: the run record's files are closed already
+                log.error("run record %s: wandb finish failed (%s: %s)", self.dir, type(err).__name__, err)
 
     def __enter__(self) -> RunRecord:
         return self

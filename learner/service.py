@@ -10,20 +10,23 @@ from __future__ import annotations
 
 import collections
 import copy
+import functools
 import logging
 import queue
 import threading
 import time
+from pathlib import Path
 
 import torch
 
 from learner.algorithm import UpdateInterrupted, make_algorithm
 from learner.batch import FUTURE, STALE, admit, assemble, chunk_steps
+from learner.best import BestKeeper, eval_argv, eval_categories, read_best
 from learner.buffers import TeacherBuffer
 from learner.checkpoint import find_resumable, free_space, save_checkpoint
 from learner.config import LearnerConfig
-from learner.record import RunRecord, run_config
-from policy.checkpoint import load_policy
+from learner.record import RunRecord, WandbTarget, require_wandb, run_config
+from policy.checkpoint import load_policy, policy_payload
 from policy.networks import ActorCritic, NetConfig
 from policy.spec import PolicySpec
 from policy.weights import to_arrays
@@ -79,10 +82,13 @@ class LearnerService:
         self._stats_lock = threading.Lock()
         self._last_values: dict[str, float] = {}
         self._last_published = time.monotonic()
+        if cfg.wandb:
+            require_wandb()  # before any session or file: `--wandb` without wandb says how to install it
         if cfg.resume:
             self._resume()
         elif cfg.init_from:
             self._init_from(cfg.init_from)
+        self.best = self._best_keeper()
 
     # --- state ------------------------------------------------------------------------------------------------
     def _resume(self) -> None:
@@ -133,7 +139,36 @@ class LearnerService:
         """config.json, stats.jsonl, episodes.jsonl and TensorBoard events in the checkpoint directory."""
         config = run_config(self.cfg, self.algo, self.model.cfg.to_dict(), self.spec.to_dict(), self.env_id,
                             self.version)
-        return RunRecord(self.cfg.checkpoint_dir, config, env_steps=lambda: self.counters["student_steps"])
+        wandb = WandbTarget(self.cfg.wandb_project, self.cfg.wandb_name or self.cfg.run) if self.cfg.wandb else None
+        return RunRecord(self.cfg.checkpoint_dir, config, env_steps=lambda: self.counters["student_steps"],
+                         wandb=wandb)
+
+    # --- the best policy (learner/best.py) --------------------------------------------------------------------
+    def _best_keeper(self) -> BestKeeper | None:
+        """The periodic evaluation, when ``best_eval_every_min`` asks for one; on resume it must beat best.json."""
+        cfg = self.cfg
+        if cfg.best_eval_every_min <= 0:
+            return None
+        command = functools.partial(eval_argv, split=cfg.best_eval_split,
+                                    categories=eval_categories(self.env_id, cfg.best_eval_categories),
+                                    tasks_dir=cfg.best_eval_tasks_dir, max_tasks=cfg.best_eval_max_tasks,
+                                    episodes=cfg.best_eval_episodes, world_config=cfg.best_eval_world_config)
+        best = read_best(cfg.checkpoint_dir) if cfg.resume else None
+        return BestKeeper(cfg.checkpoint_dir, cfg.best_eval_every_min * 60, command, best=best,
+                          timeout_s=cfg.best_eval_timeout_min * 60)
+
+    def _write_candidate(self, path: Path) -> None:
+        """The policy of this version, in the format `tadpo eval` loads (no optimizer: a few hundred KiB)."""
+        torch.save(policy_payload(self.model, self.algo.name, self.version, env=self.env_id), path)
+
+    def _best_tick(self, record: RunRecord) -> None:
+        """Read an evaluation that has finished, start the next when due: never waits for the child."""
+        if self.best is None:
+            return
+        scalars = self.best.poll(self.counters["student_steps"])
+        if scalars is not None:
+            record.evaluation(scalars)
+        self.best.maybe_start(time.monotonic(), self.version, self._write_candidate)
 
     # --- ingest -----------------------------------------------------------------------------------------------
     def _ingest(self, member: FleetMember) -> None:
@@ -286,6 +321,8 @@ class LearnerService:
                   "dropped_excess_steps", "dropped_future", "update_errors", "nonfinite_updates", "interrupted_updates",
                   "checkpoints", "checkpoint_errors"):
             values[k] = c[k]
+        if self.best is not None:
+            values["best_evals"], values["best_eval_errors"] = self.best.evals, self.best.errors
         for reason, n in member.rejects.by_reason.items():
             values[f"rejects/{reason}"] = n
         for sender, n in member.rejects.top_senders(8):
@@ -323,6 +360,8 @@ class LearnerService:
             member.on_close(record.subscribe(member.session, cfg.run))
             broadcaster = WeightsBroadcaster(member.session, cfg.run)
             member.on_close(broadcaster.close)
+            if self.best is not None:
+                member.on_close(self.best.close)  # an evaluation still running dies with the learner
             self.algo.should_stop = lambda: member.stopping  # Ctrl-C / SIGTERM cut a running update short
             ingest = threading.Thread(target=self._ingest, args=(member,), name="ingest", daemon=True)
             ingest.start()
@@ -331,42 +370,51 @@ class LearnerService:
             broadcaster.publish(self.weights_payload())
             log.info("learner %s (%s) on %s: version %d, batch %d steps, listening on %s", cfg.run, self.algo.name,
                      self.env_id or "?", self.version, cfg.batch_steps, cfg.session.listen)
-            next_stats = time.monotonic() + cfg.stats_every_s
-            next_ckpt = time.monotonic() + cfg.checkpoint_every_min * 60
-            last_stats_t, prev = time.monotonic(), dict(self.counters)
-            updates_this_run = 0
-            while not member.stopping:
-                try:
-                    self._take(self._ready.get(timeout=0.05))
-                    while True:
-                        self._take(self._ready.get_nowait())
-                except queue.Empty:
-                    pass
-                for msg in member.drain_controls():
-                    self._apply_control(msg)
-                if not self.paused and self.pending_steps >= cfg.batch_steps:
-                    version = self.version
-                    self._update()
-                    if self.version != version:
-                        broadcaster.publish(self.weights_payload())
-                        updates_this_run += 1
-                        record.update(self.stats_values(member, max(time.monotonic() - last_stats_t, 1e-3), prev))
-                now = time.monotonic()
-                if now >= next_stats:
-                    self._publish(member, self.stats_values(member, now - last_stats_t, prev))
-                    last_stats_t, prev, next_stats = now, dict(self.counters), now + cfg.stats_every_s
-                if now >= next_ckpt:
-                    self.checkpoint()
-                    next_ckpt = now + cfg.checkpoint_every_min * 60
-                if cfg.max_updates and updates_this_run >= cfg.max_updates:
-                    log.info("reached max_updates=%d", cfg.max_updates)
-                    break
+            last_stats_t, prev = self._loop(member, broadcaster, record)
             member.request_stop()
             ingest.join(timeout=2.0)
             saved = self.checkpoint()
             member.publish_stats(self.version, self.stats_values(member, max(time.monotonic() - last_stats_t, 1e-3),
                                                                  prev))
         return 0 if saved else 1  # a lost final checkpoint is not a clean exit: scripts that resume must know
+
+    def _loop(self, member: FleetMember, broadcaster: WeightsBroadcaster,
+              record: RunRecord) -> tuple[float, dict[str, int]]:
+        """Route, update, publish, report, checkpoint, evaluate until stopped (or max_updates); returns when the
+        last stats went out and the counters then, for the final stats."""
+        cfg = self.cfg
+        next_stats = time.monotonic() + cfg.stats_every_s
+        next_ckpt = time.monotonic() + cfg.checkpoint_every_min * 60
+        last_stats_t, prev = time.monotonic(), dict(self.counters)
+        updates_this_run = 0
+        while not member.stopping:
+            try:
+                self._take(self._ready.get(timeout=0.05))
+                while True:
+                    self._take(self._ready.get_nowait())
+            except queue.Empty:
+                pass
+            for msg in member.drain_controls():
+                self._apply_control(msg)
+            if not self.paused and self.pending_steps >= cfg.batch_steps:
+                version = self.version
+                self._update()
+                if self.version != version:
+                    broadcaster.publish(self.weights_payload())
+                    updates_this_run += 1
+                    record.update(self.stats_values(member, max(time.monotonic() - last_stats_t, 1e-3), prev))
+            now = time.monotonic()
+            if now >= next_stats:
+                self._publish(member, self.stats_values(member, now - last_stats_t, prev))
+                last_stats_t, prev, next_stats = now, dict(self.counters), now + cfg.stats_every_s
+            if now >= next_ckpt:
+                self.checkpoint()
+                next_ckpt = now + cfg.checkpoint_every_min * 60
+            self._best_tick(record)
+            if cfg.max_updates and updates_this_run >= cfg.max_updates:
+                log.info("reached max_updates=%d", cfg.max_updates)
+                break
+        return last_stats_t, prev
 
 
 def run_learner(cfg: LearnerConfig, spec: PolicySpec, env_id: str = "", hooks: ProcessHooks | None = None) -> int:
