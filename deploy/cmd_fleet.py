@@ -154,6 +154,13 @@ def run_configs(args: argparse.Namespace) -> tuple[FleetConfig, LearnerConfig, A
                                        init_from="" if args.resume else args.init_from)
     if learner.algo == "dagger" and not fleet.teacher:
         raise SystemExit("tadpo run --algo dagger: needs --teacher CKPT|mppi (the students' labeller)")
+    if learner.wandb:  # here, not in the learner child: the supervisor would restart it until it gave up
+        from learner.record import WandbMissing, require_wandb
+
+        try:
+            require_wandb()
+        except WandbMissing as err:
+            raise SystemExit(f"tadpo run: {err}") from None
     # a deprecated --gamma, and no --set gamma, is kept by the teacher actors over the learner's, as before
     pinned = {"gamma": float(args.gamma)} if args.gamma is not None and "gamma" not in learner.algo_options else {}
     actor = ActorConfig(**config_values(args, ActorConfig), env_id=args.env, run=args.run, seed=args.seed,

@@ -129,6 +129,9 @@ def test_wandb_not_installed_is_a_clear_error_saying_pip_install_wandb(tmp_path,
     assert not (tmp_path / "s").exists()
     assert main(["learner", "--wandb", "--algo", "trivial", "--checkpoint-dir", str(tmp_path / "c")]) == 2
     assert any("pip install wandb" in r.getMessage() and r.levelname == "ERROR" for r in caplog.records)
+    with pytest.raises(SystemExit, match="pip install wandb"):  # `tadpo run` says so before starting any child
+        main(["run", "--wandb", "--algo", "trivial", "--env", "Pendulum-v1", "--checkpoint-dir", str(tmp_path / "f")])
+    assert not (tmp_path / "f").exists()
 
 
 def test_wandb_offline_writes_its_run_in_the_run_directory(tmp_path, monkeypatch):
