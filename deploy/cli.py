@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "deploy.cmd_teacher",  # teacher planners and dense waypoints
     "deploy.cmd_bench",  # bench <name>
     "deploy.health",  # health: cluster probes and readiness waits
+    "deploy.demo_student",  # the demo's student-stage flags, on the demo parser registered above
 )
 
 

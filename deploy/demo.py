@@ -1,4 +1,5 @@
-"""`tadpo demo` (what `make demo` runs): a short local fleet end to end, watched through Zenoh, then a summary.
+"""`tadpo demo` (what `make demo` runs): a short local fleet end to end, watched through Zenoh, then a summary,
+then the committed TADPO student driving a test task (deploy/demo_student.py).
 
 It starts `tadpo run` as a child process (its log goes to runs/<run>/fleet.log), follows the fleet with the same
 subscribers as `tadpo monitor`, prints a progress line every few seconds and a summary at the end.
@@ -13,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from deploy.demo_student import run_student_stage
 from deploy.monitor import FleetView, fmt
 from protocol import keys
 from protocol.session import DEFAULT_ENDPOINT, member_config, open_session
@@ -107,7 +109,8 @@ def run_demo(args: argparse.Namespace) -> int:
         for sub in subs:
             sub.undeclare()
     print_summary(snap, code, first_returns, run_dir)
-    return code
+    stage = run_student_stage(args, run_dir)
+    return code or stage
 
 
 def print_summary(snap: dict, code: int, first_returns: list[float], run_dir: Path) -> None:

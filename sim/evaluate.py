@@ -109,13 +109,15 @@ def evaluate(controller, name: str, split: str = "test", categories=CATEGORIES, 
     return {"controller": name, "split": split, "categories": summarize(episodes), "episodes": episodes}
 
 
-def filmed_episode(env: OffRoadEnv, controller, task_id: str, seed: int, out: Path) -> dict[str, Any]:
+def filmed_episode(env: OffRoadEnv, controller, task_id: str, seed: int, out: Path,
+                   record_path: bool = False) -> dict[str, Any]:
     """``run_episode`` with every state drawn by ``sim.render.episode_frame`` into the MP4 ``out`` (streamed, so a
     long episode costs no memory); the episode's ``video`` is its path."""
     from sim.render import Mp4Writer, episode_frame
 
     with Mp4Writer(out, fps=round(1.0 / env.cfg.control_dt)) as writer:
-        ep = run_episode(env, controller, task_id, seed=seed, on_step=lambda e: writer.add(episode_frame(e)))
+        ep = run_episode(env, controller, task_id, seed=seed, record_path=record_path,
+                         on_step=lambda e: writer.add(episode_frame(e)))
     ep["video"] = str(out)
     return ep
 

@@ -3,7 +3,7 @@ imageio-ffmpeg's ffmpeg).
 
 Top-down images are north-up (world +y up, +x right): terrain shaded by elevation with a hillshade, sand tinted
 yellow, obstacles dark, the A* route thin white, dense waypoints small cyan dots, sparse waypoints large red rings
-(numbered), start green, goal a magenta ring of radius r_accept, a driven path orange.
+(numbered), start green, goal a magenta ring of radius r_accept, a driven path orange (or a colour the caller picks).
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ class TopDown:
 
 
 def draw_task(img: np.ndarray, task: Task, size_m: float, goal_radius_m: float = 5.0,
-              path: list | np.ndarray | None = None) -> np.ndarray:
+              path: list | np.ndarray | None = None, path_color: tuple[int, int, int] = (0, 140, 255)) -> np.ndarray:
     out = img.copy()
     to = TopDown(size_m, out.shape[0])
     route = np.vstack([np.array(task.start[:2])[None], task.dense])
@@ -64,7 +64,7 @@ def draw_task(img: np.ndarray, task: Task, size_m: float, goal_radius_m: float =
         cv2.putText(out, str(i + 1), (to(p)[0] + 12, to(p)[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (40, 40, 230), 1,
                     cv2.LINE_AA)
     if path is not None and len(path) > 1:
-        cv2.polylines(out, [to.poly(path)], False, (0, 140, 255), 2, cv2.LINE_AA)
+        cv2.polylines(out, [to.poly(path)], False, path_color, 2, cv2.LINE_AA)
     sx, sy, yaw = task.start
     cv2.circle(out, to((sx, sy)), 7, (60, 200, 60), -1, cv2.LINE_AA)
     tip = (sx + 8 * math.cos(yaw), sy + 8 * math.sin(yaw))
@@ -84,10 +84,12 @@ def legend(img: np.ndarray, task: Task, extra: str = "") -> np.ndarray:
 
 
 def task_png(task: Task, out_path: str | Path, path=None, px: int = 800, extra: str = "",
-             terrain: Terrain | None = None) -> Path:
-    """Write the top-down picture of ``task`` (with a driven ``path`` if given) to ``out_path``."""
+             terrain: Terrain | None = None, path_color: tuple[int, int, int] = (0, 140, 255)) -> Path:
+    """Write the top-down picture of ``task`` (with a driven ``path`` if given, in BGR ``path_color``) to
+    ``out_path``."""
     terrain = terrain or task.terrain()
-    img = legend(draw_task(terrain_image(terrain, px), task, terrain.size_m, path=path), task, extra)
+    img = legend(draw_task(terrain_image(terrain, px), task, terrain.size_m, path=path, path_color=path_color), task,
+                 extra)
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out_path), img, [cv2.IMWRITE_PNG_COMPRESSION, 9]):

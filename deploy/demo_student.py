@@ -1,0 +1,204 @@
+"""`tadpo demo`'s second stage: the committed TADPO student on the test tasks, after the live fleet.
+
+It prints the Table 6.1 rows (test split, sr / cp per category) of TADPO beside PPO and the other learners from
+docs/figures/table61.json, then drives the committed TADPO student (mode action) on one test task, live in MuJoCo,
+and writes the episode as an H.264 MP4 (``sim.render.episode_frame``: top-down window, forward depth, student map)
+and a PNG of the driven path over the task's map (``sim.render.task_png``), both into the demo's run directory.
+
+    run_student_stage(args, Path("runs/demo"))   # args: student_task (task id or None), no_student
+
+The task is one the committed evaluation saw the student finish (the shortest such episode, so the stage stays
+short), else the one it came closest on; ``--student-task ID`` picks another.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]  # the table names files relative to the repository, not to the shell
+TABLE = ROOT / "docs/figures/table61.json"
+FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
+# learners beside TADPO, then the teacher it follows; the names Table 6.1 gives them
+SHOWN = {"tadpo": "TADPO", "ppo": "PPO", "ppo-bc": "PPO+BC", "dagger": "DAgger", "mppi-teacher": "MPPI + Teacher"}
+TABLE_CATEGORIES = ("slopes", "obstacles", "hybrid")  # Table 6.1's column order
+PNG_PX = 640  # the path PNG, small enough to commit (docs/img)
+# the driven path: orange (as in every task picture) when it reached the goal, red when it ended anywhere else
+GOAL_BGR, FAIL_BGR = (0, 140, 255), (0, 0, 255)
+SKIP = " (or skip this stage: tadpo demo --no-student)"
+
+
+class StageInputError(Exception):
+    """A file the stage reads is missing or unreadable; the message names it and the command that makes it."""
+
+
+def add_student_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-student", action="store_true",
+                   help="skip the second stage (the committed TADPO student's Table 6.1 row and one driven episode)")
+    p.add_argument("--student-task", metavar="ID", help="the test task the student drives, e.g. slopes-test-000 "
+                   "(default: the shortest one its committed evaluation reached the goal on)")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """The stage's flags on `tadpo demo`, whose parser deploy.cmd_fleet builds: the stage keeps its flags with it."""
+    demo = sub.choices.get("demo")
+    if demo is None:
+        return
+    add_student_args(demo)
+    demo.description = (demo.description or "") + (
+        " Then the committed TADPO student: its Table 6.1 row beside PPO's and one of its test episodes driven "
+        "live, written to the run directory as an H.264 MP4 and a PNG of its path.")
+
+
+def display_path(path: Path) -> str:
+    """``path`` relative to the working directory when it is under it: what a newcomer types to open it."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _read_json(path: Path, made_by: str) -> dict[str, Any]:
+    if not path.is_file():
+        raise StageInputError(f"{display_path(path)} is missing; `{made_by}` writes it{SKIP}")
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise StageInputError(f"cannot read {path}: {err}") from None
+
+
+def shown_rows(table: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per method of SHOWN present in the table: its mean over seeds (``means``) when the table has one,
+    else its seed rows averaged here (a single seed: that row). Each: method, seeds, categories {cat: {sr, cp}}."""
+    means = {m["method"]: m for m in table.get("means") or []}
+    out = []
+    for method in SHOWN:
+        if method in means:
+            m = means[method]
+            out.append({"method": method, "seeds": len(m.get("seeds", [])) or 1, "categories": m["categories"]})
+            continue
+        mine = [r for r in table.get("rows", []) if r["method"] == method]
+        if not mine:
+            continue
+        cats = {}
+        for c in TABLE_CATEGORIES:
+            have = [r["categories"][c] for r in mine if c in r["categories"]]
+            if have:
+                cats[c] = {k: sum(m[k] for m in have) / len(have) for k in ("sr", "cp")}
+        out.append({"method": method, "seeds": len(mine), "categories": cats})
+    return out
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    head = f"  {'method':14s} {'seeds':>5s}" + "".join(f"  {c + ' sr / cp':>20s}" for c in TABLE_CATEGORIES)
+    lines = [head]
+    for r in rows:
+        cells = []
+        for c in TABLE_CATEGORIES:
+            m = r["categories"].get(c) or {}
+            cells.append(f"{m['sr']:.2f} / {m['cp']:.2f}" if "sr" in m else "-")
+        lines.append(f"  {SHOWN[r['method']]:14s} {r['seeds']:5d}" + "".join(f"  {cell:>20s}" for cell in cells))
+    return "\n".join(lines)
+
+
+def student_checkpoint(table: dict[str, Any]) -> Path:
+    """The TADPO row's checkpoint (the lowest seed's), else the committed seed-0 policy."""
+    rows = sorted((r for r in table.get("rows", []) if r["method"] == "tadpo" and r.get("checkpoint")),
+                  key=lambda r: r["seed"])
+    ckpt = ROOT / rows[0]["checkpoint"] if rows else FALLBACK_CHECKPOINT
+    if not ckpt.is_file():
+        raise StageInputError(f"the TADPO student {display_path(ckpt)} is missing; `python -m benchmarks.table61 train "
+                              f"--arm tadpo --seed 0` writes it{SKIP}")
+    return ckpt
+
+
+def pick_task(evaluation: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """(task id, its committed episode): the shortest episode that reached the goal, else the one with the best cp."""
+    eps = evaluation.get("episodes") or []
+    if not eps:
+        raise StageInputError("the committed evaluation has no episodes; `python -m benchmarks.table61 eval --force` "
+                              "writes them")
+    goals = [e for e in eps if e["sr"] >= 1.0]
+    ep = min(goals, key=lambda e: e["length"]) if goals else max(eps, key=lambda e: e["cp"])
+    return ep["task"], ep
+
+
+def drive(ckpt: Path, task_id: str, out_dir: Path) -> dict[str, Any]:
+    """One episode of the student on ``task_id`` (test split, mode action), filmed to out_dir/student-TASK.mp4,
+    its path drawn to out_dir/student-TASK.png; returns the episode (reason, sr, cp, length, ...) with both paths."""
+    import torch
+
+    from policy.eval_controller import load_controller
+    from sim.config import CATEGORIES
+    from sim.env import OffRoadEnv
+    from sim.evaluate import filmed_episode
+    from sim.render import task_png
+
+    category = task_id.split("-")[0]
+    if category not in CATEGORIES:
+        raise StageInputError(f"task {task_id!r} is not a test task id (CATEGORY-test-NNN, e.g. slopes-test-000)")
+    video, png = out_dir / f"student-{task_id}.mp4", out_dir / f"student-{task_id}.png"
+    env = OffRoadEnv(category=category, view="student", split="test")  # as sim.evaluate builds it: same episode
+    threads = torch.get_num_threads()
+    try:
+        if task_id not in {t.id for t in env.tasks}:  # checked first: loading the policy takes seconds
+            raise StageInputError(f"task {task_id!r} is not in the {category} test split "
+                                  f"({env.tasks[0].id} .. {env.tasks[-1].id})")
+        # one torch thread: on two busy cores a second one makes each action ~100x slower (0.16 s against 1.5 ms
+        # measured), and the network's init as long again
+        torch.set_num_threads(1)
+        try:
+            controller = load_controller(ckpt)
+        except (OSError, ValueError, KeyError) as err:
+            raise StageInputError(f"cannot load the TADPO student {display_path(ckpt)}: {err}") from None
+        ep = filmed_episode(env, controller, task_id, 0, video, record_path=True)
+        extra = (f"TADPO student ({ckpt.name}, mode action): {ep['reason']}, sr {ep['sr']:.0f} cp {ep['cp']:.2f} "
+                 f"in {ep['length']:.0f} steps")
+        task_png(env.task, png, path=ep["path"], px=PNG_PX, extra=extra, terrain=env.world.terrain,
+                 path_color=GOAL_BGR if ep["sr"] >= 1.0 else FAIL_BGR)
+    finally:
+        env.close()
+        torch.set_num_threads(threads)
+    return {**ep, "png": str(png)}
+
+
+def run_stage(table_path: Path, task_id: str | None, out_dir: Path) -> dict[str, Any]:
+    """Print the table rows, drive the student, print where the files are; returns the episode."""
+    table = _read_json(table_path, "python -m benchmarks.table61 table --json docs/figures/table61.json")
+    print(f"\nthe committed policies on the test split (Table 6.1, mode action; {display_path(table_path)}):")
+    print(format_table(shown_rows(table)))
+    print("  (thesis: TADPO sr 0.75 / 0.85 / 0.67, PPO 0 / 0 / 0)")
+    ckpt = student_checkpoint(table)
+    eval_path = ckpt.with_name(ckpt.stem + ".eval.json")  # tadpo_s0.pt -> tadpo_s0.eval.json, as table61 names it
+    made_by = "python -m benchmarks.table61 eval"
+    if task_id is None:
+        task_id, committed = pick_task(_read_json(eval_path, made_by))
+    else:  # the committed episode of a task picked by hand, to set beside this one when there is one
+        eps = _read_json(eval_path, made_by).get("episodes", []) if eval_path.is_file() else []
+        committed = next((e for e in eps if e["task"] == task_id), None)
+    why = (f", where its committed evaluation ended in {committed['reason']} (cp {committed['cp']:.2f})"
+           if committed else "")
+    print(f"\nthe TADPO student {display_path(ckpt)} drives {task_id}{why}, live in MuJoCo ...", flush=True)
+    t0 = time.monotonic()
+    ep = drive(ckpt, task_id, out_dir)
+    print(f"  outcome: {ep['reason']}, sr {ep['sr']:.0f}, cp {ep['cp']:.2f}, {ep['length']:.0f} steps "
+          f"({time.monotonic() - t0:.0f} s wall clock, the video included)")
+    print(f"  video (H.264 MP4, plays in a browser): {display_path(Path(ep['video']))}")
+    print(f"  path over the task's map (PNG):       {display_path(Path(ep['png']))}")
+    return ep
+
+
+def run_student_stage(args: argparse.Namespace, run_dir: Path) -> int:
+    """The stage as `tadpo demo` calls it: 0, or 1 with the reason on stderr when a file it needs is missing."""
+    if getattr(args, "no_student", False):
+        return 0
+    try:
+        run_stage(TABLE, getattr(args, "student_task", None), run_dir)
+    except StageInputError as err:
+        print(f"tadpo demo: {err}", file=sys.stderr)
+        return 1
+    return 0
