@@ -95,9 +95,12 @@ def cmd_tasks_show(args) -> int:
 
 
 def cmd_eval(args) -> int:
+    import torch
+
     from sim.evaluate import evaluate, markdown_table
     from sim.tasks import TaskFileError
 
+    torch.set_num_threads(args.torch_threads)
     controller, name = make_controller(args)
     total = eval_episodes(args.split, args.categories, args.tasks_dir, args.max_tasks, args.episodes_per_task)
 
@@ -214,6 +217,9 @@ def _register_eval(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--video", metavar="DIR", help="also write an H.264 MP4 of every episode to DIR/TASK-K.mp4 "
                    "(as `tadpo render episode` draws it: top-down window, forward depth, student map; 10 fps)")
     e.add_argument("--quiet", action="store_true", help="no per-episode lines")
+    e.add_argument("--torch-threads", type=int, default=1,
+                   help="torch threads for the policy (default 1: one observation at a time gains nothing from more, "
+                        "and on a busy machine extra threads made each action 100 times slower)")
     e.set_defaults(func=cmd_eval)
 
 
