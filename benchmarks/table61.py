@@ -458,18 +458,19 @@ def diag(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 3, figsize=(12.6, 6.4))
-    for run in sorted(RUNS.glob(args.arms)):
+    for i, run in enumerate(sorted(p for p in RUNS.glob(args.arms) if p.is_dir())):
         lines = [d for f in sorted(run.glob("segment*.mon.jsonl")) for d in monitor_lines(f)]
         for ax, key in zip(axes.flat, DIAGNOSTICS, strict=True):
             pts = [(d["learner"]["trained_steps"] / 1e3, d["learner"][key]) for d in lines
                    if d["learner"].get(key) is not None and d["learner"].get("trained_steps") is not None]
-            if pts:
-                ax.plot(*zip(*pts, strict=True), label=run.name, lw=1)
+            if pts:  # one colour per run in every panel; the legend names each run once
+                ax.plot(*zip(*pts, strict=True), label=run.name if key == DIAGNOSTICS[-1] else None, lw=1,
+                        color=f"C{i}")
     for ax, key in zip(axes.flat, DIAGNOSTICS, strict=True):
         ax.set_title(key, fontsize=9)
         ax.set_xlabel("student samples trained (k)")
         ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
+    fig.legend(loc="upper right", fontsize=7)
     fig.suptitle(f"Table 6.1: learner diagnostics of runs/table61/{args.arms}", fontsize=10)
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
@@ -507,8 +508,8 @@ def main(argv: list[str] | None = None) -> int:
     pl.add_argument("--out", type=Path, default=Path("docs/img/table61_curves.png"))
     pl.add_argument("--test-out", type=Path, default=Path("docs/img/table61_test_curves.png"))
     dg = sub.add_parser("diag", help="TADPO's diagnostics over training from the monitor lines in runs/ (PNG)")
-    dg.add_argument("--arms", default="tadpo*", help="a glob of run names in runs/table61 (default tadpo*)")
-    dg.add_argument("--out", type=Path, default=Path("docs/img/table61_tadpo_diagnostics.png"))
+    dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
+    dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
     return {"train": train, "eval": eval_all, "table": table, "plot": plot, "diag": diag}[args.cmd](args)
 
