@@ -204,17 +204,18 @@ def evaluate(ckpt: Path | None, out: Path, controller: str = "policy", extra: tu
     return json.loads(out.read_text())
 
 
+def run_records(arms: list[str] | None = None) -> list[dict[str, Any]]:
+    """Every arm-and-seed run record in RECORDS (not their evaluations), of ``arms`` only when given."""
+    recs = [json.loads(p.read_text()) for p in sorted(RECORDS.glob("*_s*.json")) if not p.name.endswith(".eval.json")]
+    return [r for r in recs if not arms or r["arm"] in arms]
+
+
 def eval_all(args: argparse.Namespace) -> int:
     """Each record with a policy and no evaluation of that policy yet (``--force``: all), then the scripted row."""
-    for path in sorted(RECORDS.glob("*_s*.json")):
-        if path.name.endswith(".eval.json"):
-            continue
-        rec = json.loads(path.read_text())
+    for rec in run_records(args.arms):
         out = RECORDS / f"{rec['name']}.eval.json"
         last = rec["segments"][-1]["end_utc"] if rec["segments"] else None
         if "policy" not in rec or (out.is_file() and not args.force and rec.get("eval_of") == last):
-            continue
-        if args.arms and rec["arm"] not in args.arms:
             continue
         print(f"{rec['name']}: evaluating {rec['policy']} on the test split", flush=True)
         evaluate(Path(rec["policy"]), out)
@@ -237,12 +238,7 @@ def snapshot_point(rec: dict[str, Any], k: int) -> dict[str, Any]:
 def eval_snapshots(args: argparse.Namespace) -> None:
     """Each segment snapshot (runs/table61/A_sS/policy_segK.pt) with no test-split eval yet."""
     SNAPSHOTS.mkdir(parents=True, exist_ok=True)
-    for path in sorted(RECORDS.glob("*_s*.json")):
-        if path.name.endswith(".eval.json"):
-            continue
-        rec = json.loads(path.read_text())
-        if args.arms and rec["arm"] not in args.arms:
-            continue
+    for rec in run_records(args.arms):
         final = RECORDS / f"{rec['name']}.eval.json"
         for k, seg in enumerate(rec["segments"]):
             ckpt, out = RUNS / rec["name"] / f"policy_seg{k}.pt", SNAPSHOTS / f"{rec['name']}.seg{k}.eval.json"
@@ -424,12 +420,18 @@ AXES = (("student samples trained (k)", lambda t: t["student_samples"] / 1e3),
         ("wall clock (min)", lambda t: t["t_s"] / 60.0))
 
 
-def curve_figure(curves_of, title: str, ylabel: str, out: Path, marker: str = "") -> None:
+def pyplot():
+    """matplotlib's pyplot on the file-only backend (matplotlib comes with the bench extra)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def curve_figure(curves_of, title: str, ylabel: str, out: Path, marker: str = "") -> None:
+    plt = pyplot()
     fig, axes = plt.subplots(2, len(CATEGORIES), figsize=(4.2 * len(CATEGORIES), 6.4), sharey=True)
     colors: dict[str, str] = {}
     for row, (xlabel, x_of) in enumerate(AXES):
@@ -452,11 +454,7 @@ def curve_figure(curves_of, title: str, ylabel: str, out: Path, marker: str = ""
 def diag(args: argparse.Namespace) -> int:
     """The learner's diagnostics over training (DIAGNOSTICS) against student samples, one panel each, a line per
     arm and seed whose monitor lines are in runs/table61 (every line, not the record's one a minute)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(12.6, 6.4))
     for i, run in enumerate(sorted(p for p in RUNS.glob(args.arms) if p.is_dir())):
         lines = [d for f in sorted(run.glob("segment*.mon.jsonl")) for d in monitor_lines(f)]
@@ -481,7 +479,7 @@ def diag(args: argparse.Namespace) -> int:
 def plot(args: argparse.Namespace) -> int:
     """Each arm's sr per category against student samples and wall clock, mean and min-max over seeds: the
     student's training episodes (--out) and the test split at each segment's policy (--test-out)."""
-    recs = [json.loads(p.read_text()) for p in sorted(RECORDS.glob("*_s*.json")) if not p.name.endswith(".eval.json")]
+    recs = run_records()
     curve_figure(lambda cat, x_of: training_curves(recs, cat, x_of),
                  "Table 6.1 arms: the student's training episodes (benchmarks/records/table61)",
                  "training-episode sr (last 50)", args.out)
