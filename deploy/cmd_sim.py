@@ -10,7 +10,7 @@ import json
 import sys
 from pathlib import Path
 
-from deploy.common import eval_episodes, progress_bar, say, write_eval_result
+from deploy.common import SPLITS, eval_episodes, progress_bar, say, write_eval_result
 
 CATS = ("obstacles", "slopes", "hybrid")
 
@@ -25,8 +25,9 @@ def _config(args) -> dict | None:
 
 
 def _add_world_args(p: argparse.ArgumentParser, split_default: str = "test") -> None:
-    p.add_argument("--split", choices=("train", "test"), default=split_default,
-                   help=f"task split (default {split_default}); seeds of the two splits are disjoint")
+    p.add_argument("--split", choices=SPLITS, default=split_default,
+                   help=f"task split (default {split_default}); the splits' seeds are disjoint (extra: the teacher's "
+                        "additional worlds)")
     p.add_argument("--tasks-dir", metavar="DIR",
                    help="read tasks from DIR (written by `tadpo tasks build`); default: generate the split in memory")
     p.add_argument("--config", metavar="JSON", help="world config overrides as a JSON file of WorldConfig fields, "
@@ -184,8 +185,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     b = tsub.add_parser("build", help="generate a split's tasks (terrain seed, start, goal, A* waypoints) to a dir",
                         description="Generate the tasks of a split deterministically from its seeds and write them "
                                     "as a task directory. Train: 15/15/20, test: 8/8/15 (obstacles/slopes/hybrid).")
-    b.add_argument("--split", choices=("train", "test", "all"), default="all",
-                   help="which split (default all: writes OUT/train and OUT/test)")
+    b.add_argument("--split", choices=(*SPLITS, "all"), default="all",
+                   help="which split (default all: writes OUT/train and OUT/test; extra, the teacher's 100 additional "
+                        "worlds, only when named)")
     b.add_argument("--out", default="tasks", help="output directory (default ./tasks)")
     b.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
     b.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")

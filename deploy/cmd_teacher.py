@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from deploy.common import eval_episodes, progress_bar, say, write_eval_result
+from deploy.common import SPLITS, eval_episodes, progress_bar, say, write_eval_result
 
 CATS = ("obstacles", "slopes", "hybrid")
 
@@ -306,7 +306,7 @@ def _register_dense(tsub) -> None:
                                     "marked 'astar:mppi-failed'. Writes the whole split to OUT (resumable: tasks "
                                     "already in OUT are kept) and OUT/dense_report.json with per-category reach "
                                     "rates.")
-    d.add_argument("--split", choices=("train", "test", "all"), default="all", help="split (default all: OUT/train "
+    d.add_argument("--split", choices=(*SPLITS, "all"), default="all", help="split (default all: OUT/train "
                    "and OUT/test)")
     d.add_argument("--out", default="tasks", help="task directory to write (default ./tasks)")
     d.add_argument("--tasks-dir", metavar="DIR", help="read the split from DIR when OUT has none (default: generate)")
@@ -332,7 +332,7 @@ def _register_eval(tsub) -> None:
                    "core; nrt: large N and H, as long as it takes (default rt)")
     e.add_argument("--first-action", action="store_true", help="apply the planner's first action instead of "
                    "tracking its path with PID")
-    e.add_argument("--split", choices=("train", "test"), default="test", help="task split (default test)")
+    e.add_argument("--split", choices=SPLITS, default="test", help="task split (default test)")
     e.add_argument("--tasks-dir", metavar="DIR", help="read tasks from DIR (default: generate the split in memory)")
     _task_options(e, max_tasks_help="at most this many tasks per category")
     e.add_argument("--episodes-per-task", type=int, default=1, help="episodes per task (default 1)")

@@ -11,8 +11,10 @@ Task directory (format ``tadpo-tasks``, version 1)::
                          "goal": [x, y], "sparse": [[x, y], ...], "dense": [[x, y], ...], "dense_source": "astar"|...,
                          "route_m", "terrain": {TerrainConfig fields}, "checksum"}
 
-Splits (thesis 5.3): train 15 / 15 / 20 and test 8 / 8 / 15 tasks for obstacles / slopes / hybrid. Train seeds are
-``1000 * (category index + 1) + i``, test seeds ``100000 + 1000 * (category index + 1) + i``: disjoint by construction.
+Splits (thesis 5.3): train 15 / 15 / 20 and test 8 / 8 / 15 tasks for obstacles / slopes / hybrid. ``extra``
+(30 / 30 / 40) is ours: more worlds for the TEACHER's demonstrations (50 train tasks are too few for a policy that
+generalises to unseen ones), never a student's and never evaluated as a result. Seeds are ``base + 1000 * (category
+index + 1) + i`` with base 0 (train), 100000 (test), 200000 (extra): disjoint by construction.
 """
 
 from __future__ import annotations
@@ -32,7 +34,9 @@ from sim.terrain import Terrain, generate_ground, place_obstacles
 
 FORMAT_VERSION = 1
 SPLIT_SIZES = {"train": {"obstacles": 15, "slopes": 15, "hybrid": 20},
-               "test": {"obstacles": 8, "slopes": 8, "hybrid": 15}}
+               "test": {"obstacles": 8, "slopes": 8, "hybrid": 15},
+               "extra": {"obstacles": 30, "slopes": 30, "hybrid": 40}}
+SPLIT_SEED_BASE = {"train": 0, "test": 100000, "extra": 200000}
 CLEAR_RADIUS_M = 10.0  # no obstacle within this of the start or the goal
 
 
@@ -122,10 +126,10 @@ def generate_task(seed: int, category: str, split: str, index: int, cfg: WorldCo
 
 def split_seeds(split: str, category: str) -> list[int]:
     if split not in SPLIT_SIZES:
-        raise ValueError(f"unknown split {split!r}; expected 'train' or 'test'")
+        raise ValueError(f"unknown split {split!r}; expected one of {tuple(SPLIT_SIZES)}")
     if category not in CATEGORIES:
         raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
-    base = (100000 if split == "test" else 0) + 1000 * (CATEGORIES.index(category) + 1)
+    base = SPLIT_SEED_BASE[split] + 1000 * (CATEGORIES.index(category) + 1)
     return [base + i for i in range(SPLIT_SIZES[split][category])]
 
 

@@ -26,6 +26,19 @@ def test_tasks_build_show_and_eval_from_dir(tmp_path, capsys):
     assert "obstacles-test-000.json: not valid JSON" in capsys.readouterr().err
 
 
+def test_the_cli_names_the_sim_s_splits_and_builds_the_teacher_s_extra_worlds(tmp_path):
+    from deploy.common import SPLITS
+    from sim.tasks import SPLIT_SIZES, split_seeds
+
+    assert SPLITS == tuple(SPLIT_SIZES)
+    out = tmp_path / "extra"
+    assert main(["tasks", "build", "--split", "extra", "--categories", "slopes", "--out", str(out)]) == 0
+    index = json.loads((out / "index.json").read_text())
+    assert index["split"] == "extra" and len(index["tasks"]) == 30 and index["tasks"][0] == "slopes-extra-000"
+    first = json.loads((out / "slopes-extra-000.json").read_text())
+    assert first["seed"] == split_seeds("extra", "slopes")[0] == 202000
+
+
 def video_meta(path) -> tuple[dict, int]:
     """(ffmpeg's metadata of the video stream, frames decoded) of an MP4, read with imageio-ffmpeg's own ffmpeg."""
     import imageio_ffmpeg

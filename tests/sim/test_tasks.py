@@ -11,7 +11,11 @@ def test_split_sizes_and_disjoint_seeds():
         assert tuple(SPLIT_SIZES[split].values()) == sizes
     train = {s for c in ("obstacles", "slopes", "hybrid") for s in split_seeds("train", c)}
     test = {s for c in ("obstacles", "slopes", "hybrid") for s in split_seeds("test", c)}
-    assert len(train) == 50 and len(test) == 31 and not train & test
+    extra = {s for c in ("obstacles", "slopes", "hybrid") for s in split_seeds("extra", c)}
+    assert len(train) == 50 and len(test) == 31 and len(extra) == 100
+    assert not train & test and not extra & (train | test)  # the teacher's extra worlds are never a test world
+    with pytest.raises(ValueError, match="unknown split 'val'"):
+        split_seeds("val", "slopes")
 
 
 @pytest.fixture(scope="module")
