@@ -9,7 +9,6 @@ n-step returns bootstrapped on a value of its newest state (``head_ready`` / ``f
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -67,14 +66,47 @@ def discounted_returns(rewards: np.ndarray, gamma: float, bootstrap: float = 0.0
     return out.astype(np.float32)
 
 
-@dataclass
-class _Episode:
-    obs: dict[str, list[np.ndarray]] = field(default_factory=dict)
-    actions: list[np.ndarray] = field(default_factory=list)
-    logp_mu: list[float] = field(default_factory=list)
-    mu_mean: list[np.ndarray] = field(default_factory=list)
-    mu_std: list[np.ndarray] = field(default_factory=list)
-    rewards: list[float] = field(default_factory=list)
+class EpisodeRows:
+    """One env's running episode as columns preallocated [capacity, ...]: a step is one row written, the capacity
+    doubles when full and stays for the next episode: one write per step instead of an allocation per step and
+    field (per-step lists of small arrays), so a long-running teacher does not churn its heap."""
+
+    def __init__(self, capacity: int = 256):
+        self.cols: dict[str, np.ndarray] = {}
+        self.n, self.capacity = 0, capacity
+
+    def append(self, row: dict[str, Any]) -> None:
+        if not self.cols:
+            self.cols = {k: np.empty((self.capacity, *np.shape(v)), np.asarray(v).dtype) for k, v in row.items()}
+        elif self.n == self.capacity:
+            self.capacity *= 2
+            self.cols = {k: _grown(a, self.capacity) for k, a in self.cols.items()}
+        for k, v in row.items():
+            self.cols[k][self.n] = v
+        self.n += 1
+
+    def rows(self, sl: slice) -> dict[str, np.ndarray]:
+        """Copies of rows ``sl`` of every column (the buffer is reused)."""
+        return {k: a[sl].copy() for k, a in self.cols.items()}
+
+    def column(self, key: str) -> np.ndarray:
+        """A view of one column's filled rows."""
+        return self.cols[key][: self.n]
+
+    def drop_head(self, k: int) -> None:
+        """Forget the first ``k`` rows; the rest move to the front."""
+        for a in self.cols.values():
+            a[: self.n - k] = a[k : self.n]
+        self.n -= k
+
+    def clear(self) -> None:
+        self.n = 0
+
+
+def _grown(a: np.ndarray, capacity: int) -> np.ndarray:
+    out = np.empty((capacity, *a.shape[1:]), a.dtype)
+    out[: len(a)] = a
+    return out
 
 
 class TeacherEpisodes:
@@ -84,55 +116,48 @@ class TeacherEpisodes:
     """
 
     def __init__(self, num_envs: int, chunk_steps: int, gamma: float, max_episode_steps: int = 100_000):
-        self.episodes = [_Episode() for _ in range(num_envs)]
+        self.episodes = [EpisodeRows() for _ in range(num_envs)]
         self.chunk_steps, self.gamma, self.max_episode_steps = chunk_steps, gamma, max_episode_steps
 
     def add(self, student_obs: dict[str, np.ndarray], actions: np.ndarray, logp_mu: np.ndarray,
             mu_mean: np.ndarray, mu_std: np.ndarray, rewards: np.ndarray) -> None:
         """One step of every env; arrays [E, ...]."""
         for i, ep in enumerate(self.episodes):
-            for k, v in student_obs.items():
-                ep.obs.setdefault(k, []).append(np.array(v[i]))
-            ep.actions.append(np.array(actions[i], np.float32))
-            ep.logp_mu.append(float(logp_mu[i]))
-            ep.mu_mean.append(np.array(mu_mean[i], np.float32))
-            ep.mu_std.append(np.array(mu_std[i], np.float32))
-            ep.rewards.append(float(rewards[i]))
+            row = {f"obs/{k}": v[i] for k, v in student_obs.items()}
+            row.update(actions=np.asarray(actions[i], np.float32), logp_mu=np.float32(logp_mu[i]),
+                       mu_mean=np.asarray(mu_mean[i], np.float32), mu_std=np.asarray(mu_std[i], np.float32),
+                       rewards=np.float32(rewards[i]))
+            ep.append(row)
 
     def pending_steps(self, env: int) -> int:
-        return len(self.episodes[env].rewards)
+        return self.episodes[env].n
 
     def head_ready(self, env: int, horizon: int) -> bool:
         """Enough steps buffered that the first chunk_steps of them each see ``horizon`` real rewards."""
-        return len(self.episodes[env].rewards) >= horizon + self.chunk_steps
+        return self.episodes[env].n >= horizon + self.chunk_steps
 
     def flush_head(self, env: int, bootstrap: float) -> dict[str, Any]:
         """Emit the first chunk_steps steps of a running episode with n-step returns: every reward buffered after
         them, then ``bootstrap`` (a value of the newest state). The rest stays buffered."""
         ep = self.episodes[env]
         n = self.chunk_steps
-        returns = discounted_returns(np.asarray(ep.rewards, np.float32), self.gamma, bootstrap)[:n]
+        returns = discounted_returns(ep.column("rewards"), self.gamma, bootstrap)[:n]
         out = self._fields(ep, slice(0, n), returns, terminated=False, last=False)
-        for k in ep.obs:
-            del ep.obs[k][:n]
-        for lst in (ep.actions, ep.logp_mu, ep.mu_mean, ep.mu_std, ep.rewards):
-            del lst[:n]
+        ep.drop_head(n)
         return out
 
     @staticmethod
-    def _fields(ep: _Episode, sl: slice, returns: np.ndarray, terminated: bool, last: bool) -> dict[str, Any]:
+    def _fields(ep: EpisodeRows, sl: slice, returns: np.ndarray, terminated: bool, last: bool) -> dict[str, Any]:
+        rows = {k: v[:, None] for k, v in ep.rows(sl).items()}  # [T, 1, ...]: one env per teacher chunk
         T = sl.stop - sl.start
         term = np.zeros((T, 1), bool)
         trunc = np.zeros((T, 1), bool)
         if last:
             term[-1, 0], trunc[-1, 0] = terminated, not terminated
         return {
-            "obs": {k: np.stack(v[sl])[:, None] for k, v in ep.obs.items()},
-            "actions": np.stack(ep.actions[sl])[:, None],
-            "logp_mu": np.asarray(ep.logp_mu[sl], np.float32)[:, None],
-            "mu_mean": np.stack(ep.mu_mean[sl])[:, None],
-            "mu_std": np.stack(ep.mu_std[sl])[:, None],
-            "rewards": np.asarray(ep.rewards[sl], np.float32)[:, None],
+            "obs": {k[len("obs/"):]: v for k, v in rows.items() if k.startswith("obs/")},
+            "actions": rows["actions"], "logp_mu": rows["logp_mu"], "mu_mean": rows["mu_mean"],
+            "mu_std": rows["mu_std"], "rewards": rows["rewards"],
             "returns": returns[:, None],
             "terminated": term,
             "truncated": trunc,
@@ -140,13 +165,14 @@ class TeacherEpisodes:
 
     def finish(self, env: int, terminated: bool, bootstrap: float = 0.0) -> list[dict[str, Any]]:
         """End env ``env``'s episode: returns its chunks (field dicts of shape [T, 1, ...], T <= chunk_steps)."""
-        ep, self.episodes[env] = self.episodes[env], _Episode()
-        n = len(ep.rewards)
+        ep = self.episodes[env]
+        n = ep.n
         if n == 0:
             return []
-        returns = discounted_returns(np.asarray(ep.rewards, np.float32), self.gamma, 0.0 if terminated else bootstrap)
+        returns = discounted_returns(ep.column("rewards"), self.gamma, 0.0 if terminated else bootstrap)
         chunks = []
         for start in range(0, n, self.chunk_steps):
             sl = slice(start, min(start + self.chunk_steps, n))
             chunks.append(self._fields(ep, sl, returns[sl], terminated, last=sl.stop == n))
+        ep.clear()
         return chunks

@@ -43,6 +43,9 @@ class ActorConfig:
                              "mu from pulling its std up)")
     replay_rate: float = option(1500.0, "teacher --teacher demos:DIR: at most this many recorded steps/s (1500: about "
                                 "one simulator core)")
+    preload_worlds: bool = option(False, "build every task's world when the actor starts (off-road: about 40 ms "
+                                  "and 6 MB per task), so that its memory is set from the start and no episode "
+                                  "waits for a build; without it memory grows by one world per task first seen")
     max_episode_steps: int = 10_000  # teacher role: an episode longer than this is cut and flushed
     teacher_horizon: int = option(0, "teacher: send steps of running episodes once H later rewards are in, with "
                                   "n-step returns bootstrapped on the student's critic (for slow teachers such as "

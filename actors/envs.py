@@ -103,6 +103,15 @@ class VecEnv:
         self.total_steps += n
         return StepResult(stack_obs(obs_list), rewards, terminated, truncated, final_obs, infos, episodes)
 
+    def preload_worlds(self) -> None:
+        """Build every env's task worlds now (off-road envs); an env without them is refused."""
+        for env in self.envs:
+            preload = getattr(env.unwrapped, "preload_worlds", None)
+            if preload is None:
+                raise ValueError(f"{self.env_id} has no task worlds to preload (--preload-worlds is for the off-road "
+                                 "envs)")
+            preload()
+
     def observe(self, view: str) -> dict[str, np.ndarray]:
         """[E, ...] observation of every env in the given view (envs that offer several views)."""
         return stack_obs([as_obs_dict(env.unwrapped.observe(view)) for env in self.envs])

@@ -72,6 +72,8 @@ def run_actor(cfg: ActorConfig, teacher: Teacher | None = None, hooks: ProcessHo
     def build(member: FleetMember) -> Rollout:
         envs = VecEnv(cfg.env_id, cfg.num_envs, cfg.seed, cfg.env_kwargs)
         member.on_close(envs.close)
+        if cfg.preload_worlds:
+            envs.preload_worlds()
         return make_rollout(cfg, envs, teacher)
 
     return run_rollout(cfg, build, hooks)

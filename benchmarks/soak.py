@@ -51,6 +51,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "transitions, full within the warm-up, so its filling is not taken for a leak)")
     p.add_argument("--startup-s", type=float, default=300.0, help="most seconds for every process to report")
     p.add_argument("--dir", help="run directory (default: a temporary one, removed after)")
+    p.add_argument("--no-preload", action="store_true", help="actors build a task's world at its first episode "
+                   "(their memory then grows by about 6 MB per task first seen, up to the split's 50 tasks: a teacher "
+                   "with long episodes is still filling its cache after the warm-up); default: --preload-worlds")
     p.add_argument("--plot", metavar="PNG", help="draw every process's RSS against time (needs matplotlib)")
 
 
@@ -66,6 +69,8 @@ def fleet_argv(args: argparse.Namespace, endpoint: str, run_dir: str) -> list[st
             "--chunk-steps", "32", "--batch-steps", str(args.batch_steps), "--teacher-buffer",
             str(args.teacher_buffer), "--set", "n_epochs=2", "--set", "batch_size=256", "--torch-threads", "1",
             "--endpoint", endpoint, "--checkpoint-dir", run_dir, "--log-level", "WARNING"]
+    if not args.no_preload:
+        argv.append("--preload-worlds")
     for item in RECIPE_KWARGS if args.env_kwarg is None else args.env_kwarg:
         argv += ["--env-kwarg", item]
     return argv
@@ -245,6 +250,7 @@ def main(args: argparse.Namespace) -> int:
         log_tail = (Path(run_dir) / "fleet.log").read_text(errors="replace")[-2000:]
     report = summarise(rows, args.minutes, warm_min * 60.0, args.max_slope_pct)
     report["fleet_exit_code"] = code
+    report["preload_worlds"] = not args.no_preload
     if code != 0:
         report["failures"].append(f"tadpo run exited with code {code}")
         report["ok"] = False

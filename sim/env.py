@@ -132,6 +132,17 @@ class OffRoadEnv(gym.Env):
     def _world_for(self, task: Task) -> _World:
         return shared_world(task, self.cfg, self._terrains.get(task.id))
 
+    def preload_worlds(self) -> int:
+        """Build every task's world now (about 40 ms and 6 MB per task here) instead of at its first episode, so
+        that the process's memory is set from the start (a soak reads growth as a leak otherwise) and no episode
+        waits for a build. Returns the number of worlds in the process's cache."""
+        if len(self.tasks) > MAX_SHARED_WORLDS:
+            raise ValueError(f"cannot preload {len(self.tasks)} task worlds: the process keeps at most "
+                             f"{MAX_SHARED_WORLDS} (sim.env.MAX_SHARED_WORLDS)")
+        for task in self.tasks:
+            self._world_for(task)
+        return len(_WORLDS)
+
     def _data_for(self, world: _World) -> mujoco.MjData:
         """This env's MjData for a world (kept for the most recent tasks)."""
         key = id(world.car.model)

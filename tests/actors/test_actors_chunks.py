@@ -113,3 +113,24 @@ def test_the_learner_s_beta_schedule_replaces_the_actor_s():
         beta.update({"dagger_beta0": 2.0})
     assert beta.beta0 == 0.5  # a bad schedule leaves the old one
 
+
+
+def test_episode_rows_grow_past_their_capacity_and_are_reused_by_the_next_episode():
+    from actors.chunks import EpisodeRows
+
+    buf = TeacherEpisodes(num_envs=1, chunk_steps=4, gamma=1.0)
+    buf.episodes[0] = EpisodeRows(capacity=2)
+    for r in range(5):  # 5 rows into a capacity of 2: grown twice, to 8
+        _teacher_step(buf, 1, float(r))
+    chunks = buf.finish(0, terminated=True)
+    np.testing.assert_array_equal(np.concatenate([c["actions"][:, 0, 0] for c in chunks]), [0, 1, 2, 3, 4])
+    np.testing.assert_allclose(chunks[0]["returns"][:, 0], [10, 10, 9, 7])  # sums of the rewards still to come
+    cols = dict(buf.episodes[0].cols)
+    assert buf.episodes[0].capacity == 8
+    for r in (7.0, 8.0):  # the next episode writes into the same arrays: no allocation per step
+        _teacher_step(buf, 1, r)
+    assert all(buf.episodes[0].cols[k] is a for k, a in cols.items())
+    (chunk,) = buf.finish(0, terminated=False, bootstrap=0.0)
+    np.testing.assert_array_equal(chunk["obs"]["obs"][:, 0, 0], [7.0, 8.0])
+    chunks[0]["actions"][:] = -1  # chunks are copies: writing one leaves the buffer (and later chunks) alone
+    assert buf.episodes[0].cols["actions"][0, 0] == 7.0
