@@ -196,3 +196,28 @@ def test_render_rgb_array():
     env.step(np.array([0.5, 0.0], np.float32))
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3 and frame.shape[1] == 3 * frame.shape[0]
+
+
+def test_preloading_builds_every_task_s_world_once_and_refuses_more_than_the_cache_holds(monkeypatch):
+    import sim.env as sim_env
+
+    monkeypatch.setattr(sim_env, "_WORLDS", type(sim_env._WORLDS)())  # this process's cache, empty for the test
+    env = OffRoadEnv(category="obstacles", split="test")  # 8 tasks
+    assert env.preload_worlds() == 8
+    built = {k[0]: w for k, w in sim_env._WORLDS.items()}
+    env.reset(seed=0)
+    assert env.world is built[env.world.task.id]  # the episode uses the preloaded world: nothing built at reset
+    assert len(sim_env._WORLDS) == 8 and OffRoadEnv(category="obstacles", split="test").preload_worlds() == 8
+    monkeypatch.setattr(sim_env, "MAX_SHARED_WORLDS", 4)
+    with pytest.raises(ValueError, match="cannot preload 8 task worlds: the process keeps at most 4"):
+        env.preload_worlds()
+    env.close()
+
+
+def test_an_actor_cannot_preload_an_env_without_task_worlds():
+    from actors.envs import VecEnv
+
+    envs = VecEnv("Pendulum-v1", num_envs=1, seed=0)
+    with pytest.raises(ValueError, match="Pendulum-v1 has no task worlds to preload"):
+        envs.preload_worlds()
+    envs.close()
