@@ -128,7 +128,7 @@ def _dense_split(args, split: str, cfg) -> int:
 
     with progress_bar(len(chosen), f"dense {split}", unit="task") as bar:  # minutes a task: time left matters
         densify(chosen, spacing_m=args.spacing, planner=args.planner, budget=args.budget, seed=args.seed,
-                config=cfg, on_task=task_done)
+                config=cfg, on_task=task_done, workers=args.workers)
     full = write()
     for c, m in full["categories"].items():
         print(f"{split} {c:9s}: reached {m['reached']}/{m['tasks']} ({m['reach_rate']:.2f}); failed: "
@@ -316,7 +316,10 @@ def _register_dense(tsub) -> None:
     d.add_argument("--spacing", type=float, default=6.0, help="metres between dense waypoints (default 6)")
     d.add_argument("--planner", choices=("mppi", "cem"), default="mppi", help="default mppi")
     d.add_argument("--budget", choices=("rt", "nrt"), default="nrt", help="default nrt (non-real-time)")
-    d.add_argument("--seed", type=int, default=0, help="planner and episode seed (default 0)")
+    d.add_argument("--seed", type=int, default=0, help="planner and episode seed (default 0; each task's planner is "
+                   "seeded from it and the task's seed, so a task drives the same with any --workers or --ids)")
+    d.add_argument("--workers", type=int, default=1, help="processes, one per core (default 1); OUT is written by "
+                   "this process after every task")
     d.add_argument("--eval-json", metavar="FILE", help="also write this run's episodes as a `tadpo teacher eval` "
                    "result (the drive is the planner's eval episode: same controller, seed and tasks)")
     d.set_defaults(func=cmd_dense)

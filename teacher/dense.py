@@ -32,41 +32,83 @@ def dense_from_path(path_xy: np.ndarray, goal_xy, spacing_m: float = 6.0) -> np.
 
 
 def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", budget: str = "nrt", seed: int = 0,
-            config=None, on_task: Callable[[Task, dict, dict], None] | None = None) -> tuple[list[Task], dict]:
-    """Drive each task once (seed ``seed``) and return the tasks with dense waypoints and a report (with the episodes
-    in sim.evaluate's format: the same closed loop as `tadpo teacher eval --budget nrt`, so on the test split it is
-    that row too)."""
+            config=None, on_task: Callable[[Task, dict, dict], None] | None = None,
+            workers: int = 1) -> tuple[list[Task], dict]:
+    """Drive each task once and return the tasks with dense waypoints and a report (with the episodes in
+    sim.evaluate's format: the same closed loop as `tadpo teacher eval --budget nrt`, so on the test split it is that
+    row too). Each drive's planner is seeded from (``seed``, the task's seed), so a task's drive is the same whatever
+    the order, the ``workers`` (processes, one per core) or the subset driven. ``on_task`` hears each task as it ends
+    (in the order they end)."""
+    import multiprocessing as mp
+
+    opts = {"tasks": tasks, "spacing_m": spacing_m, "planner": planner, "budget": budget, "seed": seed,
+            "config": config}
+    ids = [t.id for t in tasks]
+    pool = None
+    if workers <= 1:
+        _init_worker(opts)
+        results = map(_drive_task, ids)
+    else:
+        pool = mp.get_context("spawn").Pool(min(workers, len(ids)) or 1, initializer=_init_worker,
+                                            initargs=(opts, True))
+        results = pool.imap_unordered(_drive_task, ids)
+    out, rows, episodes = [], [], []
+    try:
+        for nt, row, episode in results:
+            out.append(nt)
+            rows.append(row)
+            episodes.append(episode)
+            if on_task:
+                on_task(nt, row, episode)
+    finally:
+        if pool is not None:
+            pool.terminate()
+        _WORKER.clear()
+    order = {t.id: i for i, t in enumerate(tasks)}
+    out.sort(key=lambda t: order[t.id])
+    rows.sort(key=lambda r: order[r["task"]])
+    episodes.sort(key=lambda e: order[e["task"]])
+    rep = report(rows, spacing_m, planner, budget)
+    rep["episodes"] = episodes  # sim.evaluate episode dicts: the drive is also the planner's non-RT eval row
+    return out, rep
+
+
+_WORKER: dict = {}  # this process's densify options, and an env + planner controller per category
+
+
+def _init_worker(opts: dict, pool_process: bool = False) -> None:
+    if pool_process:  # one core each
+        import torch
+
+        torch.set_num_threads(1)
+    _WORKER.clear()
+    _WORKER["opts"] = opts
+
+
+def _drive_task(task_id: str) -> tuple[Task, dict, dict]:
+    """Drive one task closed loop with the worker's planner; the task with its dense waypoints, its report row and
+    its sim.evaluate episode."""
     from sim.env import OffRoadEnv
     from sim.evaluate import run_episode
     from teacher.controllers import make_controller
 
-    out, rows, episodes = [], [], []
-    by_cat: dict[str, list[Task]] = {}
-    for t in tasks:
-        by_cat.setdefault(t.category, []).append(t)
-    for cat, cat_tasks in by_cat.items():
-        env = OffRoadEnv(category=cat, tasks=cat_tasks, config=config)
-        ctrl = make_controller(planner, budget, env, seed=seed)
-        for t in cat_tasks:
-            t0 = time.perf_counter()
-            ep = run_episode(env, ctrl, t.id, seed=seed, record_path=True)
-            ok = ep["reason"] == "goal"
-            episodes.append({k: v for k, v in ep.items() if k != "path"})
-            nt = t.with_dense(dense_from_path(ep["path"], t.goal, spacing_m), planner) if ok else \
-                t.with_dense(t.dense, FAILED_SOURCE)
-            out.append(nt)
-            row = {"task": t.id, "category": cat, "reached": ok, "reason": ep["reason"], "cp": ep["cp"],
-                   "ms": ep["ms"], "collisions": ep["collisions"], "steps": ep["length"], "path_m": ep["path_m"],
-                   "dense": len(nt.dense), "wall_s": time.perf_counter() - t0, "plan_ms": ep["ti"] * 1e3}
-            rows.append(row)
-            if on_task:
-                on_task(nt, row, episodes[-1])
-        env.close()
-    order = {t.id: i for i, t in enumerate(tasks)}
-    out.sort(key=lambda t: order[t.id])
-    rep = report(rows, spacing_m, planner, budget)
-    rep["episodes"] = episodes  # sim.evaluate episode dicts: the drive is also the planner's non-RT eval row
-    return out, rep
+    o = _WORKER["opts"]
+    task = next(t for t in o["tasks"] if t.id == task_id)
+    if task.category not in _WORKER:
+        env = OffRoadEnv(category=task.category, tasks=[t for t in o["tasks"] if t.category == task.category],
+                         config=o["config"])
+        _WORKER[task.category] = (env, make_controller(o["planner"], o["budget"], env, seed=o["seed"]))
+    env, ctrl = _WORKER[task.category]
+    ctrl.planner.gen.manual_seed(int(np.random.default_rng([o["seed"], task.seed]).integers(2 ** 31)))
+    t0 = time.perf_counter()
+    ep = run_episode(env, ctrl, task.id, seed=o["seed"], record_path=True)
+    ok = ep["reason"] == "goal"
+    nt = task.with_dense(dense_from_path(ep["path"], task.goal, o["spacing_m"]), o["planner"]) if ok else \
+        task.with_dense(task.dense, FAILED_SOURCE)
+    row = {"task": task.id, "category": task.category, "reached": ok, "reason": ep["reason"], "cp": ep["cp"],
+           "ms": ep["ms"], "collisions": ep["collisions"], "steps": ep["length"], "path_m": ep["path_m"],
+           "dense": len(nt.dense), "wall_s": time.perf_counter() - t0, "plan_ms": ep["ti"] * 1e3}
+    return nt, row, {k: v for k, v in ep.items() if k != "path"}
 
 
 def report(rows: list[dict], spacing_m: float, planner: str, budget: str) -> dict:

@@ -30,7 +30,7 @@ def test_the_cli_names_the_sim_s_splits_and_builds_the_teacher_s_extra_worlds(tm
     from deploy.common import SPLITS
     from sim.tasks import SPLIT_SIZES, split_seeds
 
-    assert SPLITS == tuple(SPLIT_SIZES)
+    assert tuple(SPLIT_SIZES) == SPLITS
     out = tmp_path / "extra"
     assert main(["tasks", "build", "--split", "extra", "--categories", "slopes", "--out", str(out)]) == 0
     index = json.loads((out / "index.json").read_text())

@@ -1,0 +1,35 @@
+"""Dense waypoints (teacher/dense.py): the resampled path, and drives that do not depend on the worker count."""
+
+import numpy as np
+import pytest
+
+from sim.config import WorldConfig
+from sim.env import split_tasks
+from teacher.dense import FAILED_SOURCE, dense_from_path, densify
+
+# 10-step episodes (ended by the minimum-speed rule after 1 s): the planner makes ten real-time plans per task
+SHORT = {"episode": {"min_time_s": 1.0, "min_avg_speed_ms": 1000.0}}
+
+
+def test_dense_from_path_is_evenly_spaced_and_ends_at_the_goal():
+    path = np.array([[0.0, 0.0], [0.0, 0.0], [10.0, 0.0], [20.0, 0.0]])  # a repeated point is dropped
+    pts = dense_from_path(path, (20.0, 5.0), spacing_m=6.0)
+    # 25 m of path (20 driven + 5 to the goal) in 4 equal arcs of 6.25 m, the start dropped, the goal last
+    np.testing.assert_allclose(pts, [[6.25, 0.0], [12.5, 0.0], [18.75, 0.0], [20.0, 5.0]])
+
+
+def test_a_task_drives_the_same_alone_in_order_or_in_a_pool_of_two():
+    cfg = WorldConfig.from_dict(SHORT)
+    tasks = split_tasks("test", ("obstacles", "slopes"), cfg)
+    chosen = [tasks[0], tasks[9]]  # obstacles-test-000, slopes-test-001
+    serial, rep1 = densify(chosen, budget="rt", config=SHORT)
+    ended = []
+    pooled, rep2 = densify(chosen, budget="rt", config=SHORT, workers=2, on_task=lambda t, r, e: ended.append(t.id))
+    alone, _ = densify([chosen[1]], budget="rt", config=SHORT)  # without the task driven before it
+    assert sorted(ended) == sorted(t.id for t in chosen)
+    assert [t.id for t in pooled] == [t.id for t in chosen]  # in the tasks' order, whatever order they ended in
+    for a, b in zip(rep1["tasks"], rep2["tasks"]):
+        assert a["task"] == b["task"] and a["steps"] == b["steps"] == 10
+        assert a["cp"] == pytest.approx(b["cp"], abs=1e-3) and a["ms"] == pytest.approx(b["ms"], abs=1e-3)
+    assert alone[0].dense_source == pooled[1].dense_source == FAILED_SOURCE  # 10 steps do not reach a goal
+    assert [e["cp"] for e in rep2["episodes"]] == pytest.approx([e["cp"] for e in rep1["episodes"]], abs=1e-3)
