@@ -54,6 +54,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-preload", action="store_true", help="actors build a task's world at its first episode "
                    "(their memory then grows by about 6 MB per task first seen, up to the split's 50 tasks: a teacher "
                    "with long episodes is still filling its cache after the warm-up); default: --preload-worlds")
+    p.add_argument("--trace", metavar="DIR", help="run every learner and actor under tracemalloc, snapshots in DIR, "
+                   "and report per process the allocation sites that grew most after the warm-up (a diagnosis: "
+                   "tracing slows the fleet down about 2x; deploy/memtrace.py)")
+    p.add_argument("--trace-every-min", type=float, default=5.0, help="minutes between snapshots (default 5)")
     p.add_argument("--plot", metavar="PNG", help="draw every process's RSS against time (needs matplotlib)")
 
 
@@ -191,6 +195,10 @@ def soak(args: argparse.Namespace, run_dir: str) -> tuple[list[dict[str, Any]], 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
+    if args.trace:
+        from deploy.memtrace import DIR_ENV, EVERY_ENV
+
+        env.update({DIR_ENV: str(Path(args.trace).resolve()), EVERY_ENV: str(args.trace_every_min * 60.0)})
     with open(Path(run_dir) / "fleet.log", "ab") as log:
         fleet = subprocess.Popen(fleet_argv(args, endpoint, run_dir), stdout=log, stderr=subprocess.STDOUT,
                                  env=env, start_new_session=True)
@@ -212,6 +220,23 @@ def soak(args: argparse.Namespace, run_dir: str) -> tuple[list[dict[str, Any]], 
     finally:
         code = stop_fleet(fleet)
     return rows, code
+
+
+#: the soak's process names and the names their command lines trace under (deploy/process.py)
+TRACED = {"learner": "learner/0", "student-0": "student/student-0", "student-1": "student/student-1",
+          "teacher-0": "teacher/teacher-0"}
+
+
+def traced_growth(directory: str, warm_min: float) -> dict[str, Any]:
+    """Per process: the allocation sites that grew most from the first snapshot after the warm-up to the last."""
+    from deploy.memtrace import growth, snapshots
+
+    out: dict[str, Any] = {}
+    for name, traced in TRACED.items():
+        snaps = [(m, p) for m, p in snapshots(directory, traced) if m >= warm_min]
+        if len(snaps) >= 2:
+            out[name] = {"from_min": snaps[0][0], "to_min": snaps[-1][0], "sites": growth(snaps[0][1], snaps[-1][1])}
+    return out
 
 
 def stop_fleet(fleet: subprocess.Popen, timeout: float = 120.0) -> int:
@@ -251,6 +276,8 @@ def main(args: argparse.Namespace) -> int:
     report = summarise(rows, args.minutes, warm_min * 60.0, args.max_slope_pct)
     report["fleet_exit_code"] = code
     report["preload_worlds"] = not args.no_preload
+    if args.trace:
+        report["growth"] = traced_growth(args.trace, warm_min)
     if code != 0:
         report["failures"].append(f"tadpo run exited with code {code}")
         report["ok"] = False

@@ -30,9 +30,11 @@ def process_hooks(name: str, heartbeat: str | None = None) -> ProcessHooks:
     """Signals to a stop flag (from the main thread only, where Python delivers them) and the memory probe, which
     also touches the ``heartbeat`` file where one is given (deploy/health.py: a liveness probe reads its age)."""
     from deploy.health import heartbeat_probe
+    from deploy.memtrace import trace_probe
 
     touch = heartbeat_probe(heartbeat)
-    hooks = ProcessHooks(probe=lambda: {"rss_mb": rss_mb(), **(touch() if touch else {})})
+    trace = trace_probe(name)  # TADPO_TRACEMALLOC=DIR: allocation snapshots for hunting growth (deploy/memtrace.py)
+    hooks = ProcessHooks(probe=lambda: {"rss_mb": rss_mb(), **(touch() if touch else {}), **(trace() if trace else {})})
 
     def on_signal(signum: int, frame: Any) -> None:
         if hooks.stop.is_set():  # second signal: leave now

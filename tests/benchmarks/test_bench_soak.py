@@ -49,7 +49,8 @@ def test_summarise_passes_a_flat_fleet_and_fails_a_restarted_process():
 def test_a_short_soak_of_the_off_road_fleet_reports_every_process(tmp_path):
     out = tmp_path / "soak.json"
     proc = subprocess.run([sys.executable, "-m", "deploy.cli", "bench", "soak", "--minutes", "1.5", "--sample-s", "3",
-                           "--json", str(out), "--dir", str(tmp_path / "run")], cwd=ROOT, capture_output=True,
+                           "--json", str(out), "--dir", str(tmp_path / "run"), "--trace", str(tmp_path / "trace"),
+                           "--trace-every-min", "0.25"], cwd=ROOT, capture_output=True,
                           text=True, timeout=600)
     r = json.loads(out.read_text())
     assert r["minutes"] == 1.5 and r["warmup_minutes"] == 0.5
@@ -60,6 +61,9 @@ def test_a_short_soak_of_the_off_road_fleet_reports_every_process(tmp_path):
     assert set(COUNTERS) <= set(r["counters"]) and r["counters"]["update_errors"] == 0
     assert r["counters"]["student_chunks"] > 0 and r["counters"]["teacher_chunks"] > 0
     assert r["versions_s"] > 0 and r["fleet_exit_code"] == 0, proc.stdout[-2000:]
+    # traced: every learner and actor process names where its Python allocations grew after the warm-up
+    assert set(r["growth"]) == {"learner", "student-0", "student-1", "teacher-0"}, r.get("growth")
+    assert all(g["to_min"] > g["from_min"] >= 0.5 and isinstance(g["sites"], list) for g in r["growth"].values())
     # a minute and a half cannot tell a leak from a cache filling: only that the verdict follows the slopes
     over = [n for n, p in r["processes"].items() if p["rss_slope_pct_per_h"] > 5.0]
     assert r["ok"] == (not over) == (proc.returncode == 0)
