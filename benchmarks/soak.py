@@ -54,9 +54,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-preload", action="store_true", help="actors build a task's world at its first episode "
                    "(their memory then grows by about 6 MB per task first seen, up to the split's 50 tasks: a teacher "
                    "with long episodes is still filling its cache after the warm-up); default: --preload-worlds")
-    p.add_argument("--trace", metavar="DIR", help="run every learner and actor under tracemalloc, snapshots in DIR, "
-                   "and report per process the allocation sites that grew most after the warm-up (a diagnosis: "
-                   "tracing slows the fleet down about 2x; deploy/memtrace.py)")
+    p.add_argument("--trace", metavar="DIR", help="run the actors under tracemalloc, snapshots in DIR, and report per "
+                   "actor the allocation sites that grew most after the warm-up (a diagnosis: tracing slows an actor "
+                   "down about 2x; deploy/memtrace.py)")
     p.add_argument("--trace-every-min", type=float, default=5.0, help="minutes between snapshots (default 5)")
     p.add_argument("--plot", metavar="PNG", help="draw every process's RSS against time (needs matplotlib)")
 
@@ -196,9 +196,10 @@ def soak(args: argparse.Namespace, run_dir: str) -> tuple[list[dict[str, Any]], 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
     if args.trace:
-        from deploy.memtrace import DIR_ENV, EVERY_ENV
+        from deploy.memtrace import DIR_ENV, EVERY_ENV, ROLES_ENV
 
-        env.update({DIR_ENV: str(Path(args.trace).resolve()), EVERY_ENV: str(args.trace_every_min * 60.0)})
+        env.update({DIR_ENV: str(Path(args.trace).resolve()), EVERY_ENV: str(args.trace_every_min * 60.0),
+                    ROLES_ENV: "student,teacher"})
     with open(Path(run_dir) / "fleet.log", "ab") as log:
         fleet = subprocess.Popen(fleet_argv(args, endpoint, run_dir), stdout=log, stderr=subprocess.STDOUT,
                                  env=env, start_new_session=True)
@@ -223,7 +224,7 @@ def soak(args: argparse.Namespace, run_dir: str) -> tuple[list[dict[str, Any]], 
 
 
 #: the soak's process names and the names their command lines trace under (deploy/process.py)
-TRACED = {"learner": "learner/0", "student-0": "student/student-0", "student-1": "student/student-1",
+TRACED = {"student-0": "student/student-0", "student-1": "student/student-1",
           "teacher-0": "teacher/teacher-0"}
 
 

@@ -3,8 +3,11 @@
 With ``TADPO_TRACEMALLOC=DIR`` in its environment, a learner or actor started from the command line
 (deploy/process.py) traces its Python allocations (10 frames each) from start-up and dumps
 ``DIR/<name>-<seconds>s.snap`` every ``TADPO_TRACEMALLOC_EVERY_S`` seconds (default 300); its stats carry
-``traced_mb``. ``tadpo bench soak --trace DIR`` sets both for the whole fleet and reports, per process, the
-allocation sites that grew most between the first snapshot after the warm-up and the last (``growth``).
+``traced_mb``; ``TADPO_TRACEMALLOC_ROLES=student,teacher`` limits it to those roles (the part of a name before
+"/"). ``tadpo bench soak --trace DIR`` sets them for its actors and reports, per process, the allocation sites that
+grew most between the first snapshot after the warm-up and the last (``growth``). Not the learner by default: a
+traced update outlasts the supervisor's 60 s hang timeout, and its tensors are torch's, which tracemalloc does not
+see.
 
 Tracing slows a process down (about 2x for an off-road actor): it is a diagnosis, not a measurement. Growth that
 RSS shows and tracemalloc does not is outside Python's allocator: native libraries, or the heap's fragmentation.
@@ -20,7 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-DIR_ENV, EVERY_ENV = "TADPO_TRACEMALLOC", "TADPO_TRACEMALLOC_EVERY_S"
+DIR_ENV, EVERY_ENV, ROLES_ENV = "TADPO_TRACEMALLOC", "TADPO_TRACEMALLOC_EVERY_S", "TADPO_TRACEMALLOC_ROLES"
 FRAMES = 10
 
 
@@ -28,7 +31,8 @@ def trace_probe(name: str) -> Callable[[], dict[str, float]] | None:
     """Start tracing if the environment asks for it; the probe (called with every stats message) dumps on its
     clock and returns ``{"traced_mb": ...}``. None when tracing is off."""
     out = os.environ.get(DIR_ENV)
-    if not out:
+    roles = [r for r in os.environ.get(ROLES_ENV, "").split(",") if r]
+    if not out or (roles and name.split("/")[0] not in roles):
         return None
     every = float(os.environ.get(EVERY_ENV, "300"))
     if every <= 0:

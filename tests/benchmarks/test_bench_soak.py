@@ -61,8 +61,8 @@ def test_a_short_soak_of_the_off_road_fleet_reports_every_process(tmp_path):
     assert set(COUNTERS) <= set(r["counters"]) and r["counters"]["update_errors"] == 0
     assert r["counters"]["student_chunks"] > 0 and r["counters"]["teacher_chunks"] > 0
     assert r["versions_s"] > 0 and r["fleet_exit_code"] == 0, proc.stdout[-2000:]
-    # traced: every learner and actor process names where its Python allocations grew after the warm-up
-    assert set(r["growth"]) == {"learner", "student-0", "student-1", "teacher-0"}, r.get("growth")
+    # traced: every actor names where its Python allocations grew after the warm-up
+    assert set(r["growth"]) == {"student-0", "student-1", "teacher-0"}, r.get("growth")
     assert all(g["to_min"] > g["from_min"] >= 0.5 and isinstance(g["sites"], list) for g in r["growth"].values())
     # a minute and a half cannot tell a leak from a cache filling: only that the verdict follows the slopes
     over = [n for n, p in r["processes"].items() if p["rss_slope_pct_per_h"] > 5.0]

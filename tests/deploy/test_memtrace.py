@@ -5,7 +5,7 @@ import tracemalloc
 
 import pytest
 
-from deploy.memtrace import DIR_ENV, EVERY_ENV, growth, snapshots, trace_probe
+from deploy.memtrace import DIR_ENV, EVERY_ENV, ROLES_ENV, growth, snapshots, trace_probe
 
 
 @pytest.fixture
@@ -39,6 +39,8 @@ def test_tracing_is_off_without_its_variable_and_refuses_a_bad_period(monkeypatc
     monkeypatch.delenv(DIR_ENV, raising=False)
     assert trace_probe("learner/0") is None and not tracemalloc.is_tracing()
     monkeypatch.setenv(DIR_ENV, str(tmp_path))
+    monkeypatch.setenv(ROLES_ENV, "student,teacher")
+    assert trace_probe("learner/0") is None and not tracemalloc.is_tracing()  # not one of the traced roles
     monkeypatch.setenv(EVERY_ENV, "0")
     with pytest.raises(ValueError, match="TADPO_TRACEMALLOC_EVERY_S must be > 0"):
-        trace_probe("learner/0")
+        trace_probe("teacher/teacher-0")
