@@ -56,13 +56,14 @@ def cmd_dense(args) -> int:
     return 0
 
 
-def _chosen_tasks(args, tasks: list) -> list:
-    """The tasks `dense` drives: the chosen categories and ids, not yet done if --skip-done, --max-tasks each."""
+def _chosen_tasks(args, tasks: list, driven: set[str]) -> list:
+    """The tasks `dense` drives: the chosen categories and ids, not yet done if --skip-done (dense waypoints from the
+    planner, or a row in OUT's report: a failed drive is redone with --ids), --max-tasks each."""
     chosen, per_cat = [], {}
     for t in tasks:
         if t.category not in args.categories or (args.ids and t.id not in args.ids):
             continue
-        if args.skip_done and t.dense_source == args.planner:
+        if args.skip_done and (t.dense_source == args.planner or t.id in driven):
             continue
         per_cat[t.category] = per_cat.get(t.category, 0) + 1
         if args.max_tasks is None or per_cat[t.category] <= args.max_tasks:
@@ -88,12 +89,11 @@ def _dense_split(args, split: str, cfg) -> int:
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
-    chosen = _chosen_tasks(args, tasks)
-    print(f"{split}: {len(chosen)} of {len(tasks)} tasks to drive with {args.planner} ({args.budget})", flush=True)
-
     rpath = out / "dense_report.json"
     old = json.loads(rpath.read_text())["tasks"] if rpath.exists() else []
     rows = {r["task"]: r for r in old}
+    chosen = _chosen_tasks(args, tasks, set(rows))
+    print(f"{split}: {len(chosen)} of {len(tasks)} tasks to drive with {args.planner} ({args.budget})", flush=True)
     current = {t.id: t for t in tasks}
 
     def write() -> dict:
@@ -312,7 +312,8 @@ def _register_dense(tsub) -> None:
     d.add_argument("--tasks-dir", metavar="DIR", help="read the split from DIR when OUT has none (default: generate)")
     _task_options(d, max_tasks_help="at most this many tasks per category in this run")
     d.add_argument("--skip-done", action="store_true", help="skip tasks whose dense waypoints already come from "
-                   "the planner")
+                   "the planner or that OUT's report has driven (resume an interrupted run; redo a failed task with "
+                   "--ids)")
     d.add_argument("--spacing", type=float, default=6.0, help="metres between dense waypoints (default 6)")
     d.add_argument("--planner", choices=("mppi", "cem"), default="mppi", help="default mppi")
     d.add_argument("--budget", choices=("rt", "nrt"), default="nrt", help="default nrt (non-real-time)")

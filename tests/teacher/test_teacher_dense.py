@@ -33,3 +33,20 @@ def test_a_task_drives_the_same_alone_in_order_or_in_a_pool_of_two():
         assert a["cp"] == pytest.approx(b["cp"], abs=1e-3) and a["ms"] == pytest.approx(b["ms"], abs=1e-3)
     assert alone[0].dense_source == pooled[1].dense_source == FAILED_SOURCE  # 10 steps do not reach a goal
     assert [e["cp"] for e in rep2["episodes"]] == pytest.approx([e["cp"] for e in rep1["episodes"]], abs=1e-3)
+
+
+def test_skip_done_resumes_past_the_tasks_the_report_has_driven_failed_ones_too(tmp_path, capsys):
+    import json
+
+    from deploy.cli import main
+
+    cfg = tmp_path / "world.json"
+    cfg.write_text(json.dumps(SHORT))
+    argv = ["teacher", "dense", "--split", "test", "--budget", "rt", "--config", str(cfg), "--categories",
+            "obstacles", "--max-tasks", "1", "--out", str(tmp_path / "dense")]
+    assert main(argv) == 0 and main([*argv, "--skip-done"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("test: 1 of 31 tasks to drive") == 2 and out.count("obstacles-test-000 ") == 1  # not redone
+    report = json.loads((tmp_path / "dense" / "dense_report.json").read_text())
+    assert [r["task"] for r in report["tasks"]] == ["obstacles-test-000", "obstacles-test-001"]
+    assert not any(r["reached"] for r in report["tasks"])  # 10-step drives: both failed, both kept in the report
