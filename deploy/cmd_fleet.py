@@ -214,8 +214,9 @@ def cmd_actor(args: argparse.Namespace) -> int:
     apply_config_file(args)
     setup_logging(args.log_level)
     from actors.worker import run_actor
-    from deploy.process import process_hooks
+    from deploy.process import fix_mmap_threshold, process_hooks
 
+    fix_mmap_threshold()  # an actor runs for hours: its heap must not fragment (deploy/process.py)
     cfg = actor_config_from_args(args)
     name = f"{cfg.role}/{cfg.actor_id}"
     if cfg.role == "teacher" and cfg.teacher.startswith("demos:"):  # recorded drives: no env, no policy

@@ -26,6 +26,24 @@ def rss_mb() -> float:
         return -1.0
 
 
+M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number
+
+
+def fix_mmap_threshold(nbytes: int = 128 * 1024) -> bool:
+    """Serve every block above ``nbytes`` with its own mmap, returned to the system when freed (glibc; False
+    elsewhere). glibc's default raises this threshold to the largest block freed so far (up to 32 MB), after which an
+    actor's 0.1-3 MB buffers (chunk arrays, decoded weights, MuJoCo data) come from the heap and fragment it: in the
+    soak the teacher actor grew 6.2 %/h with the default and 1.6 %/h with 128 KB fixed (docs/BENCHMARKS.md ## Soak).
+    For actors only: the learner's torch tensors would pay an mmap and its page faults per allocation (35 % fewer
+    versions/s when the whole fleet ran with it)."""
+    try:
+        import ctypes
+
+        return bool(ctypes.CDLL("libc.so.6").mallopt(M_MMAP_THRESHOLD, int(nbytes)))
+    except (OSError, AttributeError):
+        return False
+
+
 def process_hooks(name: str, heartbeat: str | None = None) -> ProcessHooks:
     """Signals to a stop flag (from the main thread only, where Python delivers them) and the memory probe, which
     also touches the ``heartbeat`` file where one is given (deploy/health.py: a liveness probe reads its age)."""
