@@ -223,18 +223,17 @@ def soak(args: argparse.Namespace, run_dir: str) -> tuple[list[dict[str, Any]], 
     return rows, code
 
 
-#: the soak's process names and the names their command lines trace under (deploy/process.py)
-TRACED = {"student-0": "student/student-0", "student-1": "student/student-1",
-          "teacher-0": "teacher/teacher-0"}
-
-
-def traced_growth(directory: str, warm_min: float) -> dict[str, Any]:
-    """Per process: the allocation sites that grew most from the first snapshot after the warm-up to the last."""
+def traced_growth(directory: str, names, warm_min: float) -> dict[str, Any]:
+    """Per actor: the allocation sites that grew most from the first snapshot after the warm-up to the last. An
+    actor traces under ROLE/ID (deploy/cmd_fleet.py), its id being ROLE-K."""
     from deploy.memtrace import growth, snapshots
 
     out: dict[str, Any] = {}
-    for name, traced in TRACED.items():
-        snaps = [(m, p) for m, p in snapshots(directory, traced) if m >= warm_min]
+    for name in names:
+        role = name.rsplit("-", 1)[0]
+        if role not in ("student", "teacher"):
+            continue
+        snaps = [(m, p) for m, p in snapshots(directory, f"{role}/{name}") if m >= warm_min]
         if len(snaps) >= 2:
             out[name] = {"from_min": snaps[0][0], "to_min": snaps[-1][0], "sites": growth(snaps[0][1], snaps[-1][1])}
     return out
@@ -278,7 +277,7 @@ def main(args: argparse.Namespace) -> int:
     report["fleet_exit_code"] = code
     report["preload_worlds"] = not args.no_preload
     if args.trace:
-        report["growth"] = traced_growth(args.trace, warm_min)
+        report["growth"] = traced_growth(args.trace, report["processes"], warm_min)
     if code != 0:
         report["failures"].append(f"tadpo run exited with code {code}")
         report["ok"] = False

@@ -41,7 +41,7 @@ def trace_probe(name: str) -> Callable[[], dict[str, float]] | None:
     tracemalloc.start(FRAMES)
     t0 = time.monotonic()
     due = [t0 + every]
-    stem = re.sub(r"[^A-Za-z0-9_.-]", "-", name)
+    stem = _stem(name)
 
     def probe() -> dict[str, float]:
         now = time.monotonic()
@@ -51,6 +51,11 @@ def trace_probe(name: str) -> Callable[[], dict[str, float]] | None:
         return {"traced_mb": tracemalloc.get_traced_memory()[0] / 2**20}
 
     return probe
+
+
+def _stem(name: str) -> str:
+    """A process name ("teacher/teacher-0") as a file-name stem ("teacher-teacher-0")."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "-", name)
 
 
 def snapshot_to(path: Path) -> None:
@@ -63,7 +68,7 @@ def snapshot_to(path: Path) -> None:
 
 def snapshots(directory: str | Path, name: str) -> list[tuple[float, Path]]:
     """(minutes since start, path) of one process's snapshots, in time order."""
-    stem = re.sub(r"[^A-Za-z0-9_.-]", "-", name)
+    stem = _stem(name)
     found = []
     for p in Path(directory).glob(f"{stem}-*s.snap"):
         m = re.fullmatch(re.escape(stem) + r"-([0-9.]+)s\.snap", p.name)

@@ -39,31 +39,23 @@ def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", bu
     row too). Each drive's planner is seeded from (``seed``, the task's seed), so a task's drive is the same whatever
     the order, the ``workers`` (processes, one per core) or the subset driven. ``on_task`` hears each task as it ends
     (in the order they end)."""
-    import multiprocessing as mp
+    from functools import partial
+
+    from teacher.workers import job_results
 
     opts = {"tasks": tasks, "spacing_m": spacing_m, "planner": planner, "budget": budget, "seed": seed,
             "config": config}
-    ids = [t.id for t in tasks]
-    pool = None
-    if workers <= 1:
-        _init_worker(opts)
-        results = map(_drive_task, ids)
-    else:
-        pool = mp.get_context("spawn").Pool(min(workers, len(ids)) or 1, initializer=_init_worker,
-                                            initargs=(opts, True))
-        results = pool.imap_unordered(_drive_task, ids)
     out, rows, episodes = [], [], []
     try:
-        for nt, row, episode in results:
-            out.append(nt)
-            rows.append(row)
-            episodes.append(episode)
-            if on_task:
-                on_task(nt, row, episode)
+        with job_results(_drive_task, [t.id for t in tasks], workers, partial(_init_worker, opts)) as results:
+            for nt, row, episode in results:
+                out.append(nt)
+                rows.append(row)
+                episodes.append(episode)
+                if on_task:
+                    on_task(nt, row, episode)
     finally:
-        if pool is not None:
-            pool.terminate()
-        _WORKER.clear()
+        _close_worker()
     order = {t.id: i for i, t in enumerate(tasks)}
     out.sort(key=lambda t: order[t.id])
     rows.sort(key=lambda r: order[r["task"]])
@@ -76,13 +68,20 @@ def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", bu
 _WORKER: dict = {}  # this process's densify options, and an env + planner controller per category
 
 
-def _init_worker(opts: dict, pool_process: bool = False) -> None:
+def _init_worker(opts: dict, pool_process: bool) -> None:
     if pool_process:  # one core each
         import torch
 
         torch.set_num_threads(1)
-    _WORKER.clear()
+    _close_worker()
     _WORKER["opts"] = opts
+
+
+def _close_worker() -> None:
+    for key, value in _WORKER.items():
+        if key != "opts":
+            value[0].close()  # the category's env
+    _WORKER.clear()
 
 
 def _drive_task(task_id: str) -> tuple[Task, dict, dict]:

@@ -177,7 +177,7 @@ def jobs(cfg: RecordConfig, index: DemoIndex) -> list[tuple[str, int]]:
 def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None, on_start=None) -> DemoIndex:
     """Record every missing drive into ``root`` with ``workers`` processes; index.json is rewritten after each.
     ``on_start(n)`` hears how many drives are to be recorded, ``progress(entry, n)`` each one as it finishes."""
-    import multiprocessing as mp
+    from teacher.workers import job_results
 
     index = DemoIndex.create(root, cfg.to_dict())
     lock = _lock(Path(root))
@@ -185,20 +185,13 @@ def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None,
     if on_start:
         on_start(len(todo))
     args = [(cfg.to_dict(), str(root), t, k) for t, k in todo]
-    if workers <= 1:
-        results = map(_worker_drive, args)
-        pool = None
-    else:
-        pool = mp.get_context("spawn").Pool(workers)
-        results = pool.imap_unordered(_worker_drive, args)
     try:
-        for entry in results:
-            index.add(entry)
-            if progress:
-                progress(entry, len(todo))
+        with job_results(_worker_drive, args, workers) as results:
+            for entry in results:
+                index.add(entry)
+                if progress:
+                    progress(entry, len(todo))
     finally:
-        if pool is not None:
-            pool.terminate()
         lock.close()
     return index
 
