@@ -82,7 +82,7 @@ def test_a_recipe_s_children_parse_back_to_the_configs_the_supervisor_was_given(
     # seeds: base + 1000 (index + 1), + 500000 for teachers, + 100000 per restart
     assert (student.seed, student.num_envs, student.teacher, student.pinned) == (2003, 8, None, ())
     assert (teacher.seed, teacher.env_id, teacher.num_envs) == (601003, "Teach-v0", 8)
-    assert teacher.teacher == "teacher/checkpoints/teacher.pt" and teacher.wait_for_weights
+    assert teacher.teacher == "teacher/checkpoints/teacher_train50.pt" and teacher.wait_for_weights
     assert teacher.pinned == ("gamma",) and teacher.gamma == 0.95  # the deprecated flag, kept over the learner's
     assert student.env_kwargs == {"label": "7"}  # the flag's list replaced the recipe's; "7" stays a string
 
