@@ -266,7 +266,8 @@ def category_cells(res: dict[str, Any]) -> tuple[dict[str, dict[str, float]], fl
 REFERENCES = (  # method, eval JSON (test split) in docs/figures, what it is
     ("mppi-pid-rt", "planners_mppi_rt.json"), ("mppi-pid-nrt", "planners_mppi_nrt.json"),
     ("cem-pid-rt", "planners_cem_rt.json"), ("cem-pid-nrt", "planners_cem_nrt.json"),
-    ("mppi-teacher", "teacher_eval_test.json"),
+    ("mppi-teacher", "teacher_eval_test.json"),  # the default teacher, teacher/checkpoints/teacher.pt
+    ("mppi-teacher-train50", "teacher_train50_eval_test.json"),  # the seed-0 arms' teacher (BC on the train worlds)
 )
 
 
