@@ -26,6 +26,7 @@ FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
 # learners beside TADPO, then the teacher it follows; the names Table 6.1 gives them
 SHOWN = {"tadpo": "TADPO", "ppo": "PPO", "ppo-bc": "PPO+BC", "dagger": "DAgger",
          "mppi-teacher-train50": "MPPI + their teacher", "mppi-teacher": "MPPI + Teacher"}
+METHOD_WIDTH = max(map(len, SHOWN.values()))  # the method column fits the longest name
 TABLE_CATEGORIES = ("slopes", "obstacles", "hybrid")  # Table 6.1's column order
 PNG_PX = 640  # the path PNG, small enough to commit (docs/img)
 # the driven path: orange (as in every task picture) when it reached the goal, red when it ended anywhere else
@@ -95,14 +96,15 @@ def shown_rows(table: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
-    head = f"  {'method':22s} {'seeds':>5s}" + "".join(f"  {c + ' sr / cp':>20s}" for c in TABLE_CATEGORIES)
+    head = f"  {'method':{METHOD_WIDTH}s} {'seeds':>5s}" + "".join(f"  {c + ' sr / cp':>20s}" for c in TABLE_CATEGORIES)
     lines = [head]
     for r in rows:
         cells = []
         for c in TABLE_CATEGORIES:
             m = r["categories"].get(c) or {}
             cells.append(f"{m['sr']:.2f} / {m['cp']:.2f}" if "sr" in m else "-")
-        lines.append(f"  {SHOWN[r['method']]:22s} {r['seeds']:5d}" + "".join(f"  {cell:>20s}" for cell in cells))
+        name = SHOWN[r["method"]]
+        lines.append(f"  {name:{METHOD_WIDTH}s} {r['seeds']:5d}" + "".join(f"  {cell:>20s}" for cell in cells))
     return "\n".join(lines)
 
 
