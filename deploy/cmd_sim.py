@@ -27,7 +27,7 @@ def _config(args) -> dict | None:
 def _add_world_args(p: argparse.ArgumentParser, split_default: str = "test") -> None:
     p.add_argument("--split", choices=SPLITS, default=split_default,
                    help=f"task split (default {split_default}); the splits' seeds are disjoint (extra: the teacher's "
-                        "additional worlds)")
+                        "additional worlds, extra2 a second batch of them)")
     p.add_argument("--tasks-dir", metavar="DIR",
                    help="read tasks from DIR (written by `tadpo tasks build`); default: generate the split in memory")
     p.add_argument("--config", metavar="JSON", help="world config overrides as a JSON file of WorldConfig fields, "
@@ -186,8 +186,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         description="Generate the tasks of a split deterministically from its seeds and write them "
                                     "as a task directory. Train: 15/15/20, test: 8/8/15 (obstacles/slopes/hybrid).")
     b.add_argument("--split", choices=(*SPLITS, "all"), default="all",
-                   help="which split (default all: writes OUT/train and OUT/test; extra, the teacher's 100 additional "
-                        "worlds, only when named)")
+                   help="which split (default all: writes OUT/train and OUT/test; extra and extra2, the teacher's "
+                        "100 + 100 additional worlds, only when named)")
     b.add_argument("--out", default="tasks", help="output directory (default ./tasks)")
     b.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
     b.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")

@@ -46,6 +46,10 @@ def cmd_calibrate(args) -> int:
 
 def cmd_dense(args) -> int:
     _threads()
+    if args.retries < 0 or (args.retries and args.eval_json):
+        print("tadpo: --retries must be >= 0, and with --eval-json it must be 0 (the eval row is one drive per task)",
+              file=sys.stderr)
+        return 2
     from sim.config import WorldConfig
 
     cfg = WorldConfig.from_dict(_config(args))
@@ -128,7 +132,7 @@ def _dense_split(args, split: str, cfg) -> int:
 
     with progress_bar(len(chosen), f"dense {split}", unit="task") as bar:  # minutes a task: time left matters
         densify(chosen, spacing_m=args.spacing, planner=args.planner, budget=args.budget, seed=args.seed,
-                config=cfg, on_task=task_done, workers=args.workers)
+                config=cfg, on_task=task_done, workers=args.workers, retries=args.retries)
     full = write()
     for c, m in full["categories"].items():
         print(f"{split} {c:9s}: reached {m['reached']}/{m['tasks']} ({m['reach_rate']:.2f}); failed: "
@@ -321,6 +325,9 @@ def _register_dense(tsub) -> None:
                    "seeded from it and the task's seed, so a task drives the same with any --workers or --ids)")
     d.add_argument("--workers", type=int, default=1, help="processes, one per core (default 1); OUT is written by "
                    "this process after every task")
+    d.add_argument("--retries", type=int, default=0, help="drive a failed task again with the next seeds, up to this "
+                   "many times (default 0); the report row names the seed that drove it. Not with --eval-json: a "
+                   "best-of-several drive is not the planner's row")
     d.add_argument("--eval-json", metavar="FILE", help="also write this run's episodes as a `tadpo teacher eval` "
                    "result (the drive is the planner's eval episode: same controller, seed and tasks)")
     d.set_defaults(func=cmd_dense)

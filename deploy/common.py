@@ -10,7 +10,7 @@ import sys
 from typing import Any
 
 #: the task splits of sim.tasks.SPLIT_SIZES, named here so that building the CLI does not import the sim
-SPLITS = ("train", "test", "extra")
+SPLITS = ("train", "test", "extra", "extra2")
 
 GIVEN = "_given"  # namespace attribute: the dests of the options the command line gave
 VALUE_ACTIONS = ("store", "store_const", "store_true", "store_false", "append", "append_const", "count", "extend")

@@ -11,10 +11,12 @@ Task directory (format ``tadpo-tasks``, version 1)::
                          "goal": [x, y], "sparse": [[x, y], ...], "dense": [[x, y], ...], "dense_source": "astar"|...,
                          "route_m", "terrain": {TerrainConfig fields}, "checksum"}
 
-Splits (thesis 5.3): train 15 / 15 / 20 and test 8 / 8 / 15 tasks for obstacles / slopes / hybrid. ``extra``
-(30 / 30 / 40) is ours: more worlds for the TEACHER's demonstrations (50 train tasks are too few for a policy that
-generalises to unseen ones), never a student's and never evaluated as a result. Seeds are ``base + 1000 * (category
-index + 1) + i`` with base 0 (train), 100000 (test), 200000 (extra): disjoint by construction.
+Splits (thesis 5.3): train 15 / 15 / 20 and test 8 / 8 / 15 tasks for obstacles / slopes / hybrid. ``extra`` and
+``extra2`` (30 / 30 / 40 each) are ours: more worlds for the TEACHER's demonstrations (50 train tasks are too few for a
+policy that generalises to unseen ones), never a student's and never evaluated as a result; ``extra2`` is a second
+batch, its own split so that the first batch's files and recordings stay as they are. Seeds are ``base + 1000 *
+(category index + 1) + i`` with base 0 (train), 100000 (test), 200000 (extra), 300000 (extra2): disjoint by
+construction.
 """
 
 from __future__ import annotations
@@ -35,8 +37,9 @@ from sim.terrain import Terrain, generate_ground, place_obstacles
 FORMAT_VERSION = 1
 SPLIT_SIZES = {"train": {"obstacles": 15, "slopes": 15, "hybrid": 20},
                "test": {"obstacles": 8, "slopes": 8, "hybrid": 15},
-               "extra": {"obstacles": 30, "slopes": 30, "hybrid": 40}}
-SPLIT_SEED_BASE = {"train": 0, "test": 100000, "extra": 200000}
+               "extra": {"obstacles": 30, "slopes": 30, "hybrid": 40},
+               "extra2": {"obstacles": 30, "slopes": 30, "hybrid": 40}}
+SPLIT_SEED_BASE = {"train": 0, "test": 100000, "extra": 200000, "extra2": 300000}
 CLEAR_RADIUS_M = 10.0  # no obstacle within this of the start or the goal
 
 

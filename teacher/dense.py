@@ -33,18 +33,22 @@ def dense_from_path(path_xy: np.ndarray, goal_xy, spacing_m: float = 6.0) -> np.
 
 def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", budget: str = "nrt", seed: int = 0,
             config=None, on_task: Callable[[Task, dict, dict], None] | None = None,
-            workers: int = 1) -> tuple[list[Task], dict]:
+            workers: int = 1, retries: int = 0) -> tuple[list[Task], dict]:
     """Drive each task once and return the tasks with dense waypoints and a report (with the episodes in
     sim.evaluate's format: the same closed loop as `tadpo teacher eval --budget nrt`, so on the test split it is that
     row too). Each drive's planner is seeded from (``seed``, the task's seed), so a task's drive is the same whatever
-    the order, the ``workers`` (processes, one per core) or the subset driven. ``on_task`` hears each task as it ends
-    (in the order they end)."""
+    the order, the ``workers`` (processes, one per core) or the subset driven. A drive that fails is driven again
+    with seed + 1, seed + 2, ... up to ``retries`` times (restarts: the dense waypoints are made offline, so a planner
+    may try again; its eval episodes are then no longer a single-drive planner row). ``on_task`` hears each task as
+    it ends (in the order they end)."""
+    if retries < 0:
+        raise ValueError(f"retries must be >= 0, got {retries}")
     from functools import partial
 
     from teacher.workers import job_results
 
     opts = {"tasks": tasks, "spacing_m": spacing_m, "planner": planner, "budget": budget, "seed": seed,
-            "config": config}
+            "config": config, "retries": retries}
     out, rows, episodes = [], [], []
     try:
         with job_results(_drive_task, [t.id for t in tasks], workers, partial(_init_worker, opts)) as results:
@@ -85,10 +89,10 @@ def _close_worker() -> None:
 
 
 def _drive_task(task_id: str) -> tuple[Task, dict, dict]:
-    """Drive one task closed loop with the worker's planner; the task with its dense waypoints, its report row and
-    its sim.evaluate episode."""
+    """Drive one task closed loop with the worker's planner, again with the next seed after a failure (up to
+    ``retries`` times); the task with its dense waypoints, its report row (with the seed that drove it and the
+    attempts) and its sim.evaluate episode (of the last attempt)."""
     from sim.env import OffRoadEnv
-    from sim.evaluate import run_episode
     from teacher.controllers import make_controller
 
     o = _WORKER["opts"]
@@ -98,16 +102,29 @@ def _drive_task(task_id: str) -> tuple[Task, dict, dict]:
                          config=o["config"])
         _WORKER[task.category] = (env, make_controller(o["planner"], o["budget"], env, seed=o["seed"]))
     env, ctrl = _WORKER[task.category]
-    ctrl.planner.gen.manual_seed(int(np.random.default_rng([o["seed"], task.seed]).integers(2 ** 31)))
     t0 = time.perf_counter()
-    ep = run_episode(env, ctrl, task.id, seed=o["seed"], record_path=True)
+    for attempt in range(1 + o.get("retries", 0)):
+        seed = o["seed"] + attempt
+        ep = _drive_once(env, ctrl, task, seed)
+        if ep["reason"] == "goal":
+            break
     ok = ep["reason"] == "goal"
     nt = task.with_dense(dense_from_path(ep["path"], task.goal, o["spacing_m"]), o["planner"]) if ok else \
         task.with_dense(task.dense, FAILED_SOURCE)
     row = {"task": task.id, "category": task.category, "reached": ok, "reason": ep["reason"], "cp": ep["cp"],
            "ms": ep["ms"], "collisions": ep["collisions"], "steps": ep["length"], "path_m": ep["path_m"],
-           "dense": len(nt.dense), "wall_s": time.perf_counter() - t0, "plan_ms": ep["ti"] * 1e3}
+           "dense": len(nt.dense), "wall_s": time.perf_counter() - t0, "plan_ms": ep["ti"] * 1e3,
+           "seed": seed, "attempts": attempt + 1}
     return nt, row, {k: v for k, v in ep.items() if k != "path"}
+
+
+def _drive_once(env, ctrl, task: Task, seed: int) -> dict:
+    """One closed-loop drive, its planner seeded from (seed, the task's seed): the same drive as `dense --seed
+    seed` gives, whatever the order or the worker."""
+    from sim.evaluate import run_episode
+
+    ctrl.planner.gen.manual_seed(int(np.random.default_rng([seed, task.seed]).integers(2 ** 31)))
+    return run_episode(env, ctrl, task.id, seed=seed, record_path=True)
 
 
 def report(rows: list[dict], spacing_m: float, planner: str, budget: str) -> dict:

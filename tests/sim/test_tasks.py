@@ -12,8 +12,10 @@ def test_split_sizes_and_disjoint_seeds():
     train = {s for c in ("obstacles", "slopes", "hybrid") for s in split_seeds("train", c)}
     test = {s for c in ("obstacles", "slopes", "hybrid") for s in split_seeds("test", c)}
     extra = {s for c in ("obstacles", "slopes", "hybrid") for s in split_seeds("extra", c)}
-    assert len(train) == 50 and len(test) == 31 and len(extra) == 100
-    assert not train & test and not extra & (train | test)  # the teacher's extra worlds are never a test world
+    extra2 = {s for c in ("obstacles", "slopes", "hybrid") for s in split_seeds("extra2", c)}
+    assert len(train) == 50 and len(test) == 31 and len(extra) == len(extra2) == 100
+    assert not train & test and not (extra | extra2) & (train | test)  # the teacher's worlds are never a test world
+    assert not extra & extra2
     with pytest.raises(ValueError, match="unknown split 'val'"):
         split_seeds("val", "slopes")
 

@@ -50,3 +50,25 @@ def test_skip_done_resumes_past_the_tasks_the_report_has_driven_failed_ones_too(
     report = json.loads((tmp_path / "dense" / "dense_report.json").read_text())
     assert [r["task"] for r in report["tasks"]] == ["obstacles-test-000", "obstacles-test-001"]
     assert not any(r["reached"] for r in report["tasks"])  # 10-step drives: both failed, both kept in the report
+
+
+def test_a_failed_drive_is_retried_with_the_next_seed_as_that_seed_alone_drives_it():
+    cfg = WorldConfig.from_dict(SHORT)
+    task = split_tasks("test", ("obstacles",), cfg)[0]
+    _, retried = densify([task], budget="rt", config=SHORT, retries=1)
+    _, second = densify([task], budget="rt", config=SHORT, seed=1)
+    row = retried["tasks"][0]
+    assert (row["attempts"], row["seed"], row["reached"]) == (2, 1, False)  # 10-step drives never reach the goal
+    assert second["tasks"][0]["attempts"] == 1 and second["tasks"][0]["seed"] == 1
+    assert row["cp"] == pytest.approx(second["tasks"][0]["cp"], abs=1e-3)  # the retry is the seed-1 drive
+    with pytest.raises(ValueError, match="retries must be >= 0"):
+        densify([task], retries=-1)
+
+
+def test_the_cli_refuses_retries_with_an_eval_json(tmp_path, capsys):
+    from deploy.cli import main
+
+    argv = ["teacher", "dense", "--split", "test", "--out", str(tmp_path / "d"), "--retries", "2",
+            "--eval-json", str(tmp_path / "e.json")]
+    assert main(argv) == 2
+    assert "--eval-json it must be 0" in capsys.readouterr().err and not (tmp_path / "d").exists()
