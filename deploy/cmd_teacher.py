@@ -175,7 +175,7 @@ def cmd_record(args) -> int:
     from teacher.record import RecordConfig, record
 
     cfg = RecordConfig(tasks_dir=args.tasks_dir, categories=tuple(args.categories), drives=args.drives,
-                       budget=args.budget, noise_std=tuple(args.noise_std), seed=args.seed)
+                       budget=args.budget, noise_std=tuple(args.noise_std), seed=args.seed, ids=tuple(args.ids))
     bar = progress_bar(None, f"record -> {args.out}", unit="drive")  # its total comes with on_start
 
     def progress(entry, _total):
@@ -187,7 +187,7 @@ def cmd_record(args) -> int:
     try:
         index = record(cfg, args.out, workers=args.workers, progress=progress,
                        on_start=lambda todo: bar.reset(total=todo))
-    except DemoFormatError as err:
+    except (DemoFormatError, ValueError) as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
     finally:
@@ -366,6 +366,8 @@ def _register_record(tsub) -> None:
     r.add_argument("--tasks-dir", default="teacher/tasks/train", help="tasks with dense waypoints "
                    "(default teacher/tasks/train)")
     r.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    r.add_argument("--ids", nargs="+", metavar="TASK", default=[], help="only these tasks (default all; e.g. the ones "
+                   "`teacher dense --retries` newly reached)")
     r.add_argument("--drives", type=int, default=4, help="drives per task (default 4: one clean, three noisy)")
     r.add_argument("--budget", choices=("rt", "nrt"), default="rt", help="planner budget (default rt: 3x cheaper; "
                    "it tracks the dense path, which non-RT MPPI already found)")

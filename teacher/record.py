@@ -39,10 +39,13 @@ class RecordConfig:
     start_yaw_rad: float = 0.3  # ... and turned up to this much
     max_steps: int = 0  # end a drive after this many steps, marked truncated (0: the episode's own end; tests)
     seed: int = 0
+    ids: tuple[str, ...] = ()  # only these tasks of tasks_dir (empty: all of the chosen categories)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        d["categories"], d["noise_std"] = list(self.categories), list(self.noise_std)
+        d["categories"], d["noise_std"], d["ids"] = list(self.categories), list(self.noise_std), list(self.ids)
+        if not self.ids:  # recordings made before --ids have no such key: they resume and compare as before
+            del d["ids"]
         return d
 
 
@@ -142,7 +145,8 @@ _WORKER: dict = {}
 def _worker_drive(job: tuple[dict, str, str, int]) -> dict[str, Any]:
     """Pool job: drive (task, drive) and write its file; envs and planners are built once per worker process."""
     cfg_d, root, task_id, drive_no = job
-    cfg = RecordConfig(**{**cfg_d, "categories": tuple(cfg_d["categories"]), "noise_std": tuple(cfg_d["noise_std"])})
+    cfg = RecordConfig(**{**cfg_d, "categories": tuple(cfg_d["categories"]), "noise_std": tuple(cfg_d["noise_std"]),
+                          "ids": tuple(cfg_d.get("ids", ()))})
     if not _WORKER:
         import torch
 
@@ -171,7 +175,11 @@ def jobs(cfg: RecordConfig, index: DemoIndex) -> list[tuple[str, int]]:
 
     done = index.done()
     tasks = load_tasks(cfg.tasks_dir, cfg.categories)
-    return [(t.id, k) for t in tasks for k in range(cfg.drives) if (t.id, k) not in done]
+    unknown = set(cfg.ids) - {t.id for t in tasks}
+    if unknown:
+        raise ValueError(f"no such task in {cfg.tasks_dir} ({', '.join(cfg.categories)}): {', '.join(sorted(unknown))}")
+    chosen = [t for t in tasks if not cfg.ids or t.id in cfg.ids]
+    return [(t.id, k) for t in chosen for k in range(cfg.drives) if (t.id, k) not in done]
 
 
 def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None, on_start=None) -> DemoIndex:

@@ -18,20 +18,24 @@ TASKS = str(ROOT / "teacher" / "tasks" / "train")
 
 
 def _cfg(**kw) -> RecordConfig:
-    base = dict(tasks_dir=TASKS, categories=("obstacles",), drives=2, max_steps=12)
+    base = dict(tasks_dir=TASKS, categories=("obstacles",), drives=2, max_steps=12, ids=("obstacles-train-000",))
     return RecordConfig(**{**base, **kw})
 
 
 def _record_first_task(root: Path, progress=None) -> None:
     """Record the drives of the first obstacles task only (the others would cost a minute)."""
-    import teacher.record as rec
+    record(_cfg(), root, workers=1, progress=progress)
 
-    jobs = rec.jobs
-    rec.jobs = lambda cfg, index: [j for j in jobs(cfg, index) if j[0] == "obstacles-train-000"]
-    try:
-        record(_cfg(), root, workers=1, progress=progress)
-    finally:
-        rec.jobs = jobs
+
+def test_ids_choose_the_tasks_and_an_unknown_id_is_named(tmp_path):
+    from teacher.record import jobs
+
+    index = DemoIndex.create(tmp_path / "d", _cfg(ids=("obstacles-train-003", "obstacles-train-001")).to_dict())
+    assert jobs(_cfg(ids=("obstacles-train-003", "obstacles-train-001")), index) == [
+        ("obstacles-train-001", 0), ("obstacles-train-001", 1), ("obstacles-train-003", 0), ("obstacles-train-003", 1)]
+    assert "ids" not in _cfg(ids=()).to_dict()  # recordings from before --ids compare as they did
+    with pytest.raises(ValueError, match="no such task .*: slopes-train-000"):
+        jobs(_cfg(ids=("slopes-train-000",)), index)  # another category than the recording's
 
 
 @pytest.fixture(scope="module")

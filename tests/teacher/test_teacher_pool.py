@@ -26,15 +26,9 @@ TASKS = str(ROOT / "teacher" / "tasks" / "train")
 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory) -> Path:
-    import teacher.record as rec
-
     root = tmp_path_factory.mktemp("pool")
-    jobs = rec.jobs
-    rec.jobs = lambda cfg, index: [j for j in jobs(cfg, index) if j[0] == "obstacles-train-001"]
-    try:
-        record(RecordConfig(tasks_dir=TASKS, categories=("obstacles",), drives=2, max_steps=20), root)
-    finally:
-        rec.jobs = jobs
+    record(RecordConfig(tasks_dir=TASKS, categories=("obstacles",), drives=2, max_steps=20,
+                        ids=("obstacles-train-001",)), root)
     return root
 
 
