@@ -25,7 +25,8 @@ TABLE = ROOT / "docs/figures/table61.json"
 FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
 # learners beside TADPO, then the teacher it follows; the names Table 6.1 gives them
 SHOWN = {"tadpo": "TADPO", "ppo": "PPO", "ppo-bc": "PPO+BC", "dagger": "DAgger",
-         "mppi-teacher-train50": "MPPI + their teacher", "mppi-teacher": "MPPI + Teacher"}
+         "mppi-teacher-train50": "MPPI + their teacher", "tadpo-t150": "TADPO on teacher.pt",
+         "mppi-teacher": "MPPI + Teacher"}
 METHOD_WIDTH = max(map(len, SHOWN.values()))  # the method column fits the longest name
 TABLE_CATEGORIES = ("slopes", "obstacles", "hybrid")  # Table 6.1's column order
 PNG_PX = 640  # the path PNG, small enough to commit (docs/img)
