@@ -175,7 +175,8 @@ def cmd_record(args) -> int:
     from teacher.record import RecordConfig, record
 
     cfg = RecordConfig(tasks_dir=args.tasks_dir, categories=tuple(args.categories), drives=args.drives,
-                       budget=args.budget, noise_std=tuple(args.noise_std), seed=args.seed, ids=tuple(args.ids))
+                       budget=args.budget, noise_std=tuple(args.noise_std), seed=args.seed, ids=tuple(args.ids),
+                       driver=args.driver)
     bar = progress_bar(None, f"record -> {args.out}", unit="drive")  # its total comes with on_start
 
     def progress(entry, _total):
@@ -228,7 +229,8 @@ def cmd_fit(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
-        parts = [DemoIndex.load(d).stack("teacher", only_goal=args.only_goal) for d in args.demos]
+        parts = [DemoIndex.load(d).stack("teacher", only_goal=args.only_goal) for d in args.demos] + \
+            [DemoIndex.load(d).stack("teacher") for d in args.dagger]
     except DemoFormatError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
@@ -244,8 +246,8 @@ def cmd_fit(args) -> int:
 
         model = ActorCritic(spec, NetConfig.from_dict(parse_kv(args.net, "--net")))
     cfg = BCConfig(lr=args.lr, epochs=args.epochs, batch_size=args.batch_size, loss=args.loss, seed=args.seed)
-    print(f"behaviour cloning on {len(data)} states of {len(np.unique(data.group))} drives from {args.demos}",
-          flush=True)
+    print(f"behaviour cloning on {len(data)} states of {len(np.unique(data.group))} drives from "
+          f"{args.demos + args.dagger}", flush=True)
     t0 = time.perf_counter()
 
     def show(row):
@@ -262,8 +264,8 @@ def cmd_fit(args) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     torch.save(policy_payload(model, "bc", 0, TEACHER_ENV), args.out)
     Path(args.out).with_suffix(".fit.json").write_text(json.dumps(
-        {"demos": args.demos, "states": len(data), "config": vars(cfg), "wall_s": time.perf_counter() - t0,
-         "history": history}, indent=1) + "\n")
+        {"demos": args.demos, "dagger": args.dagger, "states": len(data), "config": vars(cfg),
+         "wall_s": time.perf_counter() - t0, "history": history}, indent=1) + "\n")
     print(f"policy -> {args.out} ({time.perf_counter() - t0:.0f} s)")
     return 0
 
@@ -368,6 +370,9 @@ def _register_record(tsub) -> None:
     r.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
     r.add_argument("--ids", nargs="+", metavar="TASK", default=[], help="only these tasks (default all; e.g. the ones "
                    "`teacher dense --retries` newly reached)")
+    r.add_argument("--driver", metavar="CKPT", default="", help="a teacher-view policy drives instead of the planner, "
+                   "which still labels every state it visits (DAgger's data: the states the policy gets itself "
+                   "into, stuck ones included; fit them with `teacher fit --dagger DIR`)")
     r.add_argument("--drives", type=int, default=4, help="drives per task (default 4: one clean, three noisy)")
     r.add_argument("--budget", choices=("rt", "nrt"), default="rt", help="planner budget (default rt: 3x cheaper; "
                    "it tracks the dense path, which non-RT MPPI already found)")
@@ -393,7 +398,9 @@ def _register_fit(tsub) -> None:
     f.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
     f.add_argument("--loss", choices=("mse", "kl"), default="mse", help="mse: mean + log-std regression; kl: "
                    "KL(label || policy) (default mse)")
-    f.add_argument("--only-goal", action="store_true", help="only drives that reached the goal")
+    f.add_argument("--only-goal", action="store_true", help="only drives that reached the goal (of --demos)")
+    f.add_argument("--dagger", nargs="+", default=[], metavar="DIR", help="recordings a policy drove (`teacher "
+                   "record --driver`): every drive, also with --only-goal (its failures are the states to label)")
     f.add_argument("--net", action="append", metavar="KEY=VALUE", help="network option of a fresh network, as for "
                    "the learner (e.g. cnn_channels=[16,32,32] alone: the network of 2026-12-15)")
     f.add_argument("--std", type=float, default=0.0, help="set the policy's (state-independent) std to this after "

@@ -12,6 +12,7 @@ while teaching what the planner would do there. Everything is deterministic in (
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,12 +41,16 @@ class RecordConfig:
     max_steps: int = 0  # end a drive after this many steps, marked truncated (0: the episode's own end; tests)
     seed: int = 0
     ids: tuple[str, ...] = ()  # only these tasks of tasks_dir (empty: all of the chosen categories)
+    # a policy checkpoint (teacher view) that drives instead of the planner, which still labels every state it
+    # visits: DAgger's data, the states the policy gets itself into; noise on drives >= 1 as for the planner
+    driver: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["categories"], d["noise_std"], d["ids"] = list(self.categories), list(self.noise_std), list(self.ids)
-        if not self.ids:  # recordings made before --ids have no such key: they resume and compare as before
-            del d["ids"]
+        for key in ("ids", "driver"):  # recordings made before these options lack them: they resume as before
+            if not d[key]:
+                del d[key]
         return d
 
 
@@ -85,8 +90,11 @@ class _Steps:
         return {k: np.stack(v) for k, v in self.cols.items()}
 
 
-def drive(env, controller, cfg: RecordConfig, task, drive_no: int) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """One demonstration drive on ``env`` (a teacher-view OffRoadEnv holding ``task``): (arrays, entry fields)."""
+def drive(env, controller, cfg: RecordConfig, task, drive_no: int,
+          driver=None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """One demonstration drive on ``env`` (a teacher-view OffRoadEnv holding ``task``): (arrays, entry fields). The
+    planner ``controller`` labels every step (``mean``); ``driver`` (a policy controller on the teacher view), when
+    given, chooses what is executed instead of that label."""
     rng = drive_rng(cfg, task.id, drive_no)
     pose = start_pose(cfg, task, drive_no, rng)
     env.reset(seed=cfg.seed, options={"task": task.id, "start_pose": pose})
@@ -100,7 +108,8 @@ def drive(env, controller, cfg: RecordConfig, task, drive_no: int) -> tuple[dict
         clean = np.clip(controller.act(), -1.0, 1.0).astype(np.float32)
         std = controller.last_plan.std if controller.last_plan is not None else np.full(2, 0.05, np.float32)
         noise = (cfg.noise_corr * noise + innov * rng.standard_normal(2)).astype(np.float32)
-        action = np.clip(clean + noise, -1.0, 1.0).astype(np.float32)
+        executed = clean if driver is None else driver.act(views["teacher"])
+        action = np.clip(executed + noise, -1.0, 1.0).astype(np.float32)
         controller.u_prev = action  # the planner's smoothness cost sees what was executed
         _, _, terminated, truncated, info = env.step(action)
         if cfg.max_steps and len(steps) + 1 >= cfg.max_steps and not (terminated or truncated):
@@ -139,7 +148,27 @@ def replay(env, entry: dict[str, Any], arrays: dict[str, np.ndarray]) -> dict[st
     return worst
 
 
-_WORKER: dict = {}
+_WORKER: dict = {}  # this process's recording config, the driver policy, an env + planner controller per category
+
+
+def _worker_state(cfg: RecordConfig) -> dict:
+    """This process's envs and controllers for ``cfg``, built on first use and rebuilt when the config changes (an
+    in-process recording after another, with other tasks, planner or driver, must not drive the first one's)."""
+    key = json.dumps(cfg.to_dict(), sort_keys=True)
+    if _WORKER.get("key") != key:
+        for value in _WORKER.values():
+            if isinstance(value, tuple):
+                value[0].close()  # a category's env
+        _WORKER.clear()
+        import torch
+
+        torch.set_num_threads(1)
+        _WORKER["key"] = key
+        if cfg.driver:
+            from policy.eval_controller import load_controller
+
+            _WORKER["driver"] = load_controller(cfg.driver, view="teacher")
+    return _WORKER
 
 
 def _worker_drive(job: tuple[dict, str, str, int]) -> dict[str, Any]:
@@ -147,23 +176,20 @@ def _worker_drive(job: tuple[dict, str, str, int]) -> dict[str, Any]:
     cfg_d, root, task_id, drive_no = job
     cfg = RecordConfig(**{**cfg_d, "categories": tuple(cfg_d["categories"]), "noise_std": tuple(cfg_d["noise_std"]),
                           "ids": tuple(cfg_d.get("ids", ()))})
-    if not _WORKER:
-        import torch
-
-        torch.set_num_threads(1)
+    state = _worker_state(cfg)
     from sim.env import OffRoadEnv
     from teacher.controllers import PlannerController, make_planner
 
     cat = task_id.split("-")[0]
-    if cat not in _WORKER:
+    if cat not in state:
         env = OffRoadEnv(category=cat, view="teacher", tasks_dir=cfg.tasks_dir)
         planner = make_planner(cfg.planner, cfg.budget, seed=cfg.seed)
-        _WORKER[cat] = (env, PlannerController(env, planner, route="dense", track=cfg.track))
-    env, ctrl = _WORKER[cat]
+        state[cat] = (env, PlannerController(env, planner, route="dense", track=cfg.track))
+    env, ctrl = state[cat]
     ctrl.planner.gen.manual_seed(int(drive_rng(cfg, task_id, drive_no).integers(2 ** 31)))
     task = next(t for t in env.tasks if t.id == task_id)
     t0 = time.perf_counter()
-    arrays, entry = drive(env, ctrl, cfg, task, drive_no)
+    arrays, entry = drive(env, ctrl, cfg, task, drive_no, driver=state.get("driver"))
     entry["wall_s"] = round(time.perf_counter() - t0, 2)
     entry.update(write_drive(Path(root) / drive_name(task_id, drive_no), arrays))
     return entry
@@ -182,11 +208,33 @@ def jobs(cfg: RecordConfig, index: DemoIndex) -> list[tuple[str, int]]:
     return [(t.id, k) for t in chosen for k in range(cfg.drives) if (t.id, k) not in done]
 
 
+def check_driver(path: str) -> None:
+    """Refuse, before any drive, a --driver that is missing, unreadable or not a teacher-view policy (its
+    observation fields must be the teacher view's, with their shapes)."""
+    from policy.eval_controller import load_controller
+    from policy.spec import PolicySpec
+    from sim.spec import action_space, observation_space
+
+    if not Path(path).is_file():
+        raise ValueError(f"driver {path}: no such file")
+    try:
+        spec = load_controller(path, view="teacher").spec
+    except Exception as err:  # a corrupt or foreign file: say which and why
+        raise ValueError(f"driver {path}: not a policy checkpoint ({err})") from err
+    want = PolicySpec.from_spaces(observation_space("teacher"), action_space()).obs
+    if spec.obs != want:
+        raise ValueError(f"driver {path}: not a teacher-view policy (observation fields "
+                         f"{ {k: f.shape for k, f in spec.obs.items()} }, the teacher view has "
+                         f"{ {k: f.shape for k, f in want.items()} })")
+
+
 def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None, on_start=None) -> DemoIndex:
     """Record every missing drive into ``root`` with ``workers`` processes; index.json is rewritten after each.
     ``on_start(n)`` hears how many drives are to be recorded, ``progress(entry, n)`` each one as it finishes."""
     from teacher.workers import job_results
 
+    if cfg.driver:
+        check_driver(cfg.driver)
     index = DemoIndex.create(root, cfg.to_dict())
     lock = _lock(Path(root))
     todo = jobs(cfg, index)

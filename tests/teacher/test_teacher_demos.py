@@ -173,3 +173,51 @@ def test_tadpo_teacher_fit_writes_a_teacher_checkpoint(recorded, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "deploy", "teacher", "fit", "--demos", str(tmp_path)],
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert bad.returncode == 1 and "no index.json" in bad.stderr
+
+
+TEACHER_CKPT = str(ROOT / "teacher" / "checkpoints" / "teacher.pt")
+
+
+@pytest.fixture(scope="module")
+def driven(tmp_path_factory) -> Path:
+    """DAgger's data: the committed teacher policy drives two 12-step drives, the planner labels each state."""
+    root = tmp_path_factory.mktemp("driven")
+    record(_cfg(driver=TEACHER_CKPT), root, workers=1)
+    return root
+
+
+def test_a_policy_drives_and_the_planner_labels_every_state(driven):
+    from policy.eval_controller import load_controller
+    from teacher.demos import VIEW_FIELDS
+
+    idx = DemoIndex.load(driven)
+    assert idx.config["driver"] == TEACHER_CKPT
+    clean, noisy = (idx.read(d) for d in idx.drives)
+    policy = load_controller(TEACHER_CKPT, view="teacher")
+    acts = np.stack([policy.act({f: clean[f"teacher.{f}"][t] for f in VIEW_FIELDS}) for t in range(12)])
+    np.testing.assert_allclose(clean["action"], np.clip(acts, -1, 1), atol=1e-6)  # drive 0: the policy, no noise
+    assert not np.allclose(clean["action"], clean["mean"], atol=1e-3)  # the label is the planner's, not the policy's
+    assert not np.allclose(noisy["action"][1:], noisy["mean"][1:], atol=1e-3)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda d: d / "absent.pt", "no such file"),
+    (lambda d: (d / "junk.pt").write_bytes(b"not torch") and d / "junk.pt", "not a policy checkpoint"),
+    (lambda d: ROOT / "benchmarks" / "records" / "table61" / "tadpo_s0.pt", "not a teacher-view policy"),
+])
+def test_a_bad_driver_is_refused_before_any_drive(tmp_path, make, message):
+    with pytest.raises(ValueError, match=message):
+        record(_cfg(driver=str(make(tmp_path))), tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_fit_takes_dagger_recordings_beside_demonstrations(recorded, driven, tmp_path, capsys):
+    from deploy.cli import main
+
+    out = tmp_path / "dagger.pt"
+    assert main(["teacher", "fit", "--demos", str(recorded), "--dagger", str(driven), "--out", str(out),
+                 "--epochs", "1", "--threads", "1"]) == 0
+    assert "48 states of 4 drives" in capsys.readouterr().out
+    assert json.loads(out.with_suffix(".fit.json").read_text())["dagger"] == [str(driven)]
+    assert main(["teacher", "fit", "--demos", str(recorded), "--only-goal", "--out", str(out)]) == 1
+    assert "reached the goal" in capsys.readouterr().err  # 12-step drives never do
