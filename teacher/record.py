@@ -7,6 +7,9 @@ Drive 0 of a task starts at the task's start and executes the planner's clean ac
 perturbed pose and execute the clean action plus temporally correlated Gaussian noise (AR(1)); the label stored is
 always the clean action, so the data covers the recovery states a learner will drift into (Laskey et al., DART 2017)
 while teaching what the planner would do there. Everything is deterministic in (seed, task, drive).
+
+With ``driver`` (a teacher-view policy checkpoint) the policy drives instead and the planner only labels the states
+it visits, stuck ones included: one offline DAgger round (Ross et al. 2011) in the same file format.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from sim import EPISODE_INFO
-from teacher.demos import VIEW_FIELDS, DemoFormatError, DemoIndex, drive_name, write_drive
+from teacher.demos import VIEW_FIELDS, DemoFormatError, DemoIndex, drive_name, sha256, write_drive
 
 
 @dataclass(frozen=True)
@@ -233,9 +236,11 @@ def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None,
     ``on_start(n)`` hears how many drives are to be recorded, ``progress(entry, n)`` each one as it finishes."""
     from teacher.workers import job_results
 
-    if cfg.driver:
+    config = cfg.to_dict()
+    if cfg.driver:  # the driver's bytes are part of the config: resuming with another policy file is refused
         check_driver(cfg.driver)
-    index = DemoIndex.create(root, cfg.to_dict())
+        config["driver_sha256"] = sha256(Path(cfg.driver))
+    index = DemoIndex.create(root, config)
     lock = _lock(Path(root))
     todo = jobs(cfg, index)
     if on_start:

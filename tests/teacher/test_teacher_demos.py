@@ -221,3 +221,16 @@ def test_fit_takes_dagger_recordings_beside_demonstrations(recorded, driven, tmp
     assert json.loads(out.with_suffix(".fit.json").read_text())["dagger"] == [str(driven)]
     assert main(["teacher", "fit", "--demos", str(recorded), "--only-goal", "--out", str(out)]) == 1
     assert "reached the goal" in capsys.readouterr().err  # 12-step drives never do
+
+
+def test_resuming_with_another_policy_in_the_driver_file_is_refused(tmp_path):
+    import shutil
+
+    driver = tmp_path / "driver.pt"
+    shutil.copy(TEACHER_CKPT, driver)
+    cfg = _cfg(driver=str(driver), drives=1, max_steps=3)
+    record(cfg, tmp_path / "d", workers=1)
+    record(cfg, tmp_path / "d", workers=1)  # the same file again: resumes (nothing left to drive)
+    shutil.copy(ROOT / "teacher" / "checkpoints" / "teacher_train50.pt", driver)  # same path, another policy
+    with pytest.raises(DemoFormatError, match="another config"):
+        record(cfg, tmp_path / "d", workers=1)
