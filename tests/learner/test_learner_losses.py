@@ -142,7 +142,7 @@ def test_tadpo_loss_hand_values():
     returns, v_old = t([3.0, 1.0, 0.0, 4.0]), t([1.0, 0.0, 1.0, 0.0])
     loss, m = tadpo_loss(logp_pi, torch.zeros(4), returns, v_old, torch.zeros(4), eps_mu=0.5, ent_coef=0.0,
                          delta_norm="none")
-    assert float(loss) == pytest.approx(-1.375)
+    assert float(loss.detach()) == pytest.approx(-1.375)
     assert float(m["losses/l_mu"]) == pytest.approx(1.375)
     assert float(m["tadpo/delta_pos_frac"]) == 0.75
     assert float(m["tadpo/rho_clip_frac"]) == 0.25
@@ -154,7 +154,7 @@ def test_tadpo_entropy_and_coefficient():
     # one sample, rho = 1, Delta = 2, tad_coef .4, entropy 3 with c_2 .1: loss = -(.4 * 2 + .1 * 3) = -1.1
     loss, _ = tadpo_loss(t([0.0]), t([0.0]), t([2.0]), t([0.0]), t([3.0]), tad_coef=0.4, ent_coef=0.1,
                          delta_norm="none")
-    assert float(loss) == pytest.approx(-1.1)
+    assert float(loss.detach()) == pytest.approx(-1.1)
 
 
 def test_tadpo_rms_normalisation_keeps_sign():
@@ -191,7 +191,7 @@ def test_tadpo_no_overflow_when_rho_is_huge():
     logp_pi = t([1000.0], requires_grad=True)
     loss, m = tadpo_loss(logp_pi, t([0.0]), t([1.0]), t([0.0]), t([0.0]), ent_coef=0.0, delta_norm="none")
     loss.backward()
-    assert float(loss) == pytest.approx(-1.5)
+    assert float(loss.detach()) == pytest.approx(-1.5)
     assert float(m["tadpo/rho_clip_frac"]) == 1.0
     assert logp_pi.grad is not None and float(logp_pi.grad[0]) == 0.0
 
@@ -201,7 +201,7 @@ def test_tadpo_negative_delta_contributes_nothing():
     loss, _ = tadpo_loss(logp_pi, torch.zeros(3), t([-1.0, -2.0, -0.5]), torch.zeros(3), torch.zeros(3),
                          ent_coef=0.0)
     loss.backward()
-    assert float(loss) == 0.0
+    assert float(loss.detach()) == 0.0
     torch.testing.assert_close(logp_pi.grad, torch.zeros(3))
 
 
@@ -225,7 +225,7 @@ def test_gaussian_kl_matches_torch_distributions():
 def test_bc_kl_loss_scales_by_beta():
     # KL as above = .88629; beta .5: loss = .44315
     loss, m = bc_kl_loss(torch.zeros(1, 2), torch.ones(1, 2), torch.ones(1, 2), torch.full((1, 2), 2.0), bc_coef=0.5)
-    assert float(loss) == pytest.approx(0.44315, abs=1e-5)
+    assert float(loss.detach()) == pytest.approx(0.44315, abs=1e-5)
     assert float(m["losses/bc_kl"]) == pytest.approx(0.88629, abs=1e-5)
 
 
@@ -234,11 +234,11 @@ def test_dagger_loss_hand_values():
     # mse loss = 5 + .5 * 2 = 6
     mean = torch.zeros(1, 2)
     loss, m = dagger_loss(mean, torch.ones(1, 2), t([[1.0, -2.0]]), torch.full((1, 2), math.e), std_coef=0.5)
-    assert float(loss) == pytest.approx(6.0, abs=1e-5)
+    assert float(loss.detach()) == pytest.approx(6.0, abs=1e-5)
     assert float(m["losses/dagger_mean_mse"]) == pytest.approx(5.0)
     # without std labels only the mean counts
     loss, _ = dagger_loss(mean, torch.ones(1, 2), t([[1.0, -2.0]]), None)
-    assert float(loss) == pytest.approx(5.0)
+    assert float(loss.detach()) == pytest.approx(5.0)
     # kl: KL(N(1, 2) || N(0, 1)) per dim = log(1/2) + (4 + 1)/2 - .5 = 1.30685, x2 dims (equal mean error of 1)
     loss, _ = dagger_loss(torch.zeros(1, 2), torch.ones(1, 2), t([[1.0, 1.0]]), torch.full((1, 2), 2.0), loss="kl")
-    assert float(loss) == pytest.approx(2 * 1.30685, abs=1e-4)
+    assert float(loss.detach()) == pytest.approx(2 * 1.30685, abs=1e-4)
