@@ -103,7 +103,7 @@ def _drive_task(task_id: str) -> tuple[Task, dict, dict]:
         _WORKER[task.category] = (env, make_controller(o["planner"], o["budget"], env, seed=o["seed"]))
     env, ctrl = _WORKER[task.category]
     t0 = time.perf_counter()
-    for attempt in range(1 + o.get("retries", 0)):
+    for attempt in range(1 + o["retries"]):
         seed = o["seed"] + attempt
         ep = _drive_once(env, ctrl, task, seed)
         if ep["reason"] == "goal":

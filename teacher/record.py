@@ -48,6 +48,11 @@ class RecordConfig:
     # visits: DAgger's data, the states the policy gets itself into; noise on drives >= 1 as for the planner
     driver: str = ""
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RecordConfig:
+        """The inverse of ``to_dict`` (lists back to tuples; keys it left out take their defaults)."""
+        return cls(**{**d, **{k: tuple(d[k]) for k in ("categories", "noise_std", "ids") if k in d}})
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["categories"], d["noise_std"], d["ids"] = list(self.categories), list(self.noise_std), list(self.ids)
@@ -177,8 +182,7 @@ def _worker_state(cfg: RecordConfig) -> dict:
 def _worker_drive(job: tuple[dict, str, str, int]) -> dict[str, Any]:
     """Pool job: drive (task, drive) and write its file; envs and planners are built once per worker process."""
     cfg_d, root, task_id, drive_no = job
-    cfg = RecordConfig(**{**cfg_d, "categories": tuple(cfg_d["categories"]), "noise_std": tuple(cfg_d["noise_std"]),
-                          "ids": tuple(cfg_d.get("ids", ()))})
+    cfg = RecordConfig.from_dict(cfg_d)
     state = _worker_state(cfg)
     from sim.env import OffRoadEnv
     from teacher.controllers import PlannerController, make_planner
