@@ -214,6 +214,20 @@ def _concat_stacks(parts: list[dict]) -> dict:
             "group": np.concatenate([p["group"] + o for p, o in zip(parts, offsets)])}
 
 
+def _dagger_states(root: str, before_stalls: bool) -> dict:
+    """A driven recording's stacked teacher-view states: all of them, or each drive's before it stalls."""
+    from sim.config import WorldConfig
+    from teacher.demos import DemoIndex
+    from teacher.stalls import before_stalls as cut
+
+    index = DemoIndex.load(root)
+    stacked = index.stack("teacher")
+    if not before_stalls:
+        return stacked
+    world = WorldConfig()
+    return cut(stacked, index.drives, int(round(world.episode.stuck_s / world.control_dt)))
+
+
 def cmd_fit(args) -> int:
     import numpy as np
     import torch
@@ -230,7 +244,7 @@ def cmd_fit(args) -> int:
         torch.set_num_threads(args.threads)
     try:
         parts = [DemoIndex.load(d).stack("teacher", only_goal=args.only_goal) for d in args.demos] + \
-            [DemoIndex.load(d).stack("teacher") for d in args.dagger]
+            [_dagger_states(d, args.dagger_before_stalls) for d in args.dagger]
     except DemoFormatError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
@@ -264,7 +278,8 @@ def cmd_fit(args) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     torch.save(policy_payload(model, "bc", 0, TEACHER_ENV), args.out)
     Path(args.out).with_suffix(".fit.json").write_text(json.dumps(
-        {"demos": args.demos, "dagger": args.dagger, "states": len(data), "config": vars(cfg),
+        {"demos": args.demos, "dagger": args.dagger, "dagger_before_stalls": args.dagger_before_stalls,
+         "states": len(data), "config": vars(cfg),
          "wall_s": time.perf_counter() - t0, "history": history}, indent=1) + "\n")
     print(f"policy -> {args.out} ({time.perf_counter() - t0:.0f} s)")
     return 0
@@ -401,6 +416,9 @@ def _register_fit(tsub) -> None:
     f.add_argument("--only-goal", action="store_true", help="only drives that reached the goal (of --demos)")
     f.add_argument("--dagger", nargs="+", default=[], metavar="DIR", help="recordings a policy drove (`teacher "
                    "record --driver`): every drive, also with --only-goal (its failures are the states to label)")
+    f.add_argument("--dagger-before-stalls", action="store_true", help="of each --dagger drive, only the states "
+                   "before it stalls: before the pinned count of its first recovery, and before the stuck window of a "
+                   "drive that ended stuck (labels there follow the recovery's counter, not the view: teacher.stalls)")
     f.add_argument("--net", action="append", metavar="KEY=VALUE", help="network option of a fresh network, as for "
                    "the learner (e.g. cnn_channels=[16,32,32] alone: the network of 2026-12-15)")
     f.add_argument("--std", type=float, default=0.0, help="set the policy's (state-independent) std to this after "

@@ -223,6 +223,24 @@ def test_fit_takes_dagger_recordings_beside_demonstrations(recorded, driven, tmp
     assert "reached the goal" in capsys.readouterr().err  # 12-step drives never do
 
 
+def test_fit_can_keep_only_the_dagger_states_before_a_drive_stalls(recorded, driven, tmp_path, capsys):
+    """A drive that ended stuck loses its stuck window (150 steps: all 12 of this one); the other keeps all."""
+    import shutil
+
+    from deploy.cli import main
+
+    stuck = tmp_path / "stuck"
+    shutil.copytree(driven, stuck)
+    index = DemoIndex.load(stuck)
+    index.drives[0]["outcome"]["reason"] = "stuck"
+    index.save()
+    out = tmp_path / "cut.pt"
+    assert main(["teacher", "fit", "--demos", str(recorded), "--dagger", str(stuck), "--dagger-before-stalls",
+                 "--out", str(out), "--epochs", "1", "--threads", "1"]) == 0
+    assert "36 states of 3 drives" in capsys.readouterr().out
+    assert json.loads(out.with_suffix(".fit.json").read_text())["dagger_before_stalls"] is True
+
+
 def test_resuming_with_another_policy_in_the_driver_file_is_refused(tmp_path):
     import shutil
 
