@@ -37,6 +37,9 @@ class NetConfig:
     cnn_strides: tuple[int, ...] = (4, 2)  # stride per conv: a 4x4 patchify first layer, then one 3x3 stride 2
     channels_last: bool = True  # NHWC convolutions (mkldnn's fast path on CPU; weights and wire format unchanged)
     log_std_init: float = -0.5  # initial state-independent log-std
+    # a floor under the log-std (None: none). Imitation of a narrow teacher drives the std towards the teacher's
+    # (0.1); PPO's ratio clip then binds after a tiny move of the mean and its gradient vanishes (Table 6.1 diagnosis)
+    log_std_min: float | None = None
     critic_encoder: bool = False  # the critic gets an encoder of its own (then in the critic group); False = shared
 
     def __post_init__(self) -> None:
@@ -137,14 +140,17 @@ def _mlp(inp: int, hidden: int, out: int, out_gain: float) -> nn.Sequential:
 
 
 class ActorHead(nn.Module):
-    def __init__(self, feature_dim: int, hidden: int, action_dim: int, log_std_init: float):
+    def __init__(self, feature_dim: int, hidden: int, action_dim: int, log_std_init: float,
+                 log_std_min: float | None = None):
         super().__init__()
         self.mean = _mlp(feature_dim, hidden, action_dim, out_gain=0.01)
         self.log_std = nn.Parameter(torch.full((action_dim,), float(log_std_init)))
+        self.log_std_min = log_std_min
 
     def forward(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean = self.mean(feat)
-        return mean, self.log_std.expand_as(mean).exp()
+        log_std = self.log_std if self.log_std_min is None else self.log_std.clamp(min=self.log_std_min)
+        return mean, log_std.expand_as(mean).exp()
 
 
 class ActorCritic(nn.Module):
@@ -154,7 +160,8 @@ class ActorCritic(nn.Module):
         super().__init__()
         self.spec, self.cfg = spec, cfg or NetConfig()
         self.encoder = Encoder(spec, self.cfg)
-        self.actor = ActorHead(self.cfg.feature_dim, self.cfg.hidden, spec.action_dim, self.cfg.log_std_init)
+        self.actor = ActorHead(self.cfg.feature_dim, self.cfg.hidden, spec.action_dim, self.cfg.log_std_init,
+                               self.cfg.log_std_min)
         self.critic = _mlp(self.cfg.feature_dim, self.cfg.hidden, 1, out_gain=1.0)
         self.critic_encoder = Encoder(spec, self.cfg) if self.cfg.critic_encoder else None
         self.register_buffer("action_low", torch.tensor(spec.action_low, dtype=torch.float32))

@@ -83,3 +83,22 @@ def test_net_config_rejects_unknown_keys_and_roundtrips():
         NetConfig.from_dict({"hiden": 64})
     cfg = NetConfig.from_dict({"cnn_channels": [4, 8], "hidden": 64})
     assert cfg.cnn_channels == (4, 8) and NetConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_a_log_std_floor_holds_the_std_while_the_parameter_sinks():
+    spec = PolicySpec(obs={"obs": ObsField((2,), "float32")}, action_low=(-1.0,), action_high=(1.0,))
+    obs = {"obs": torch.zeros(4, 2)}
+    floored = ActorCritic(spec, NetConfig.from_dict({"log_std_init": -0.5, "log_std_min": -1.2}))
+    assert floored.cfg.to_dict()["log_std_min"] == -1.2  # travels with the weights and checkpoints
+    opt = torch.optim.SGD([floored.actor.log_std], lr=1.0)
+    for _ in range(3):  # imitation of a narrow teacher: maximise the log-prob of its mean
+        opt.zero_grad()
+        mean, std, _ = floored(obs)
+        (-gaussian_log_prob(mean.detach(), mean, std).mean()).backward()
+        opt.step()
+    _, std, _ = floored(obs)
+    assert float(floored.actor.log_std.detach().min()) < -1.2  # the parameter went below the floor ...
+    assert torch.allclose(std, torch.full_like(std, math.exp(-1.2)))  # ... the std did not
+    assert NetConfig().log_std_min is None  # no floor unless asked: older checkpoints load as they were
+    _, std, _ = ActorCritic(spec, NetConfig(log_std_init=-3.0))(obs)
+    assert torch.allclose(std, torch.full_like(std, math.exp(-3.0)))
