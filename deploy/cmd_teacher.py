@@ -224,8 +224,7 @@ def _dagger_states(root: str, before_stalls: bool) -> dict:
     stacked = index.stack("teacher")
     if not before_stalls:
         return stacked
-    world = WorldConfig()
-    return cut(stacked, index.drives, int(round(world.episode.stuck_s / world.control_dt)))
+    return cut(stacked, index.drives, WorldConfig().stuck_steps)
 
 
 def cmd_fit(args) -> int:

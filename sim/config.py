@@ -168,6 +168,11 @@ class WorldConfig:
         return self.sim.timestep * self.sim.substeps
 
     @property
+    def stuck_steps(self) -> int:
+        """Control steps without progress after which an episode ends "stuck"."""
+        return int(round(self.episode.stuck_s / self.control_dt))
+
+    @property
     def map_size_m(self) -> float:
         return (self.terrain.samples - 1) * self.terrain.cell_m
 

@@ -189,7 +189,7 @@ class OffRoadEnv(gym.Env):
         self._goal = np.array(task.goal, dtype=np.float64)
         self._t = 0
         self._max_steps = int(math.ceil(max(e.min_time_s, task.route_m / e.min_avg_speed_ms) / self._dt))
-        self._stuck_steps = int(round(e.stuck_s / self._dt))
+        self._stuck_steps = self.cfg.stuck_steps
         self._prev_action = np.zeros(2, np.float32)
         self._update_pose()
         self._d0 = max(float(np.linalg.norm(self._xy - self._goal)), 1e-6)

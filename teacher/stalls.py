@@ -47,9 +47,10 @@ def before_stalls(stacked: dict[str, Any], drives: list[dict[str, Any]], stuck_s
     steps before its ``stall_start``; drives that stall at once leave nothing."""
     group = stacked["group"]
     keep = np.zeros(len(group), bool)
-    for g in np.unique(group):
-        idx = np.flatnonzero(group == g)
-        n = stall_start(stacked["mean"][idx], drives[g]["outcome"]["reason"], stuck_steps, recovery)
-        keep[idx[:n]] = True
+    # a drive's steps are contiguous in a stack: one pass over (start, length) instead of a mask per drive
+    drive_ids, starts, lengths = np.unique(group, return_index=True, return_counts=True)
+    for g, a, n in zip(drive_ids, starts, lengths):
+        cut = stall_start(stacked["mean"][a:a + n], drives[g]["outcome"]["reason"], stuck_steps, recovery)
+        keep[a:a + cut] = True
     return {"obs": {f: v[keep] for f, v in stacked["obs"].items()},
             **{k: v[keep] for k, v in stacked.items() if k != "obs"}}
