@@ -95,6 +95,19 @@ def cmd_tasks_show(args) -> int:
     return 0
 
 
+def cmd_tasks_fingerprint(args) -> int:
+    from sim.tasks import TaskFileError, add_fingerprints
+
+    try:
+        written, differ = add_fingerprints(args.dir, trust_regenerated=args.trust_regenerated)
+    except TaskFileError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 1
+    say(f"{args.dir}: {written} fingerprints written; checksum differed here for {len(differ)}"
+        + (f" ({', '.join(differ)})" if differ else ""))
+    return 0
+
+
 def cmd_eval(args) -> int:
     import torch
 
@@ -197,6 +210,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("dir", help="task directory")
     s.add_argument("--no-verify", action="store_true", help="skip regenerating terrains")
     s.set_defaults(func=cmd_tasks_show)
+    f = tsub.add_parser("fingerprint", help="add CPU-tolerant terrain fingerprints to a task directory's files",
+                        description="Write each task file's terrain fingerprint (block means and spreads, sand share, "
+                                    "obstacle layout), which a machine whose bit checksum differs compares with a "
+                                    "tolerance instead: OpenCV's resize gives float32 heights one ulp apart on "
+                                    "different CPUs. Run it on the machine that wrote the files; a differing checksum "
+                                    "is refused unless --trust-regenerated.")
+    f.add_argument("dir", help="task directory")
+    f.add_argument("--trust-regenerated", action="store_true",
+                   help="also fingerprint tasks whose checksum differs here (say why in the commit: e.g. ulp-level)")
+    f.set_defaults(func=cmd_tasks_fingerprint)
     tasks.set_defaults(func=lambda a: (tasks.print_help(), 2)[1])
     _register_eval(sub)
     _register_render(sub)

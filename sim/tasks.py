@@ -32,7 +32,7 @@ import numpy as np
 
 from sim.config import CATEGORIES, TaskConfig, TerrainConfig, WorldConfig
 from sim.route import path_length, plan_route, resample
-from sim.terrain import Terrain, generate_ground, place_obstacles
+from sim.terrain import Terrain, fingerprint_mismatch, generate_ground, place_obstacles
 
 FORMAT_VERSION = 1
 SPLIT_SIZES = {"train": {"obstacles": 15, "slopes": 15, "hybrid": 20},
@@ -60,7 +60,8 @@ class Task:
     dense_source: str  # "astar" (resampled A* route) until a teacher writes "mppi"
     route_m: float  # length of the A* route
     terrain_cfg: TerrainConfig
-    checksum: str
+    checksum: str  # Terrain.checksum on the machine that wrote the file
+    fingerprint: dict | None = None  # Terrain.fingerprint: what a machine whose checksum differs compares instead
 
     def terrain(self) -> Terrain:
         """Regenerate this task's terrain (deterministic from the seed, start and goal)."""
@@ -76,7 +77,8 @@ class Task:
                 "split": self.split, "seed": self.seed, "start": list(self.start), "goal": list(self.goal),
                 "sparse": np.round(self.sparse, 4).tolist(), "dense": np.round(self.dense, 4).tolist(),
                 "dense_source": self.dense_source, "route_m": self.route_m,
-                "terrain": dataclasses.asdict(self.terrain_cfg), "checksum": self.checksum}
+                "terrain": dataclasses.asdict(self.terrain_cfg), "checksum": self.checksum,
+                **({"fingerprint": self.fingerprint} if self.fingerprint is not None else {})}
 
 
 def build_terrain(seed: int, category: str, cfg: TerrainConfig, start_xy, goal_xy) -> Terrain:
@@ -122,7 +124,7 @@ def generate_task(seed: int, category: str, split: str, index: int, cfg: WorldCo
         task = Task(id=f"{category}-{split}-{index:03d}", category=category, split=split, seed=int(seed),
                     start=(float(sx), float(sy), float(yaw)), goal=(float(gx), float(gy)), sparse=sparse,
                     dense=dense, dense_source="astar", route_m=path_length(route), terrain_cfg=cfg.terrain,
-                    checksum=terrain.checksum())
+                    checksum=terrain.checksum(), fingerprint=terrain.fingerprint())
         return task, terrain
     raise RuntimeError(f"no connected start/goal for {category} seed {seed} after {max_tries} tries")
 
@@ -205,17 +207,48 @@ def load_task(path: str | Path, verify: bool = True) -> Task:
         task = Task(id=str(data["id"]), category=data["category"], split=str(data["split"]), seed=int(data["seed"]),
                     start=start, goal=goal, sparse=_points(path, data, "sparse"), dense=_points(path, data, "dense"),
                     dense_source=str(data["dense_source"]), route_m=float(data["route_m"]), terrain_cfg=terrain_cfg,
-                    checksum=str(data["checksum"]))
+                    checksum=str(data["checksum"]), fingerprint=data.get("fingerprint"))
+        if task.fingerprint is not None and not isinstance(task.fingerprint, dict):
+            raise ValueError("fingerprint must be an object")
     except TaskFileError:
         raise
     except (KeyError, TypeError, ValueError) as err:
         raise TaskFileError(f"{path}: bad or missing field ({type(err).__name__}: {err})") from None
     if verify:
-        got = task.terrain().checksum()
-        if got != task.checksum:
-            raise TaskFileError(f"{path}: terrain checksum {got} != stored {task.checksum} (written by another "
-                                "terrain generator or edited)")
+        why = terrain_mismatch(task, task.terrain())
+        if why:
+            raise TaskFileError(f"{path}: {why} (written by another terrain generator or edited)")
     return task
+
+
+def terrain_mismatch(task: Task, terrain: Terrain) -> str | None:
+    """Why ``terrain`` (regenerated here) is not the world the task file was written for; None when it is.
+
+    The bit checksum first; where it differs (another CPU: see Terrain.fingerprint) the fingerprint, within its
+    tolerance. A file without a fingerprint and another checksum is refused."""
+    got = terrain.checksum()
+    if got == task.checksum:
+        return None
+    if task.fingerprint is None:
+        return f"terrain checksum {got} != stored {task.checksum} and the file has no fingerprint"
+    why = fingerprint_mismatch(terrain.fingerprint(), task.fingerprint)
+    return f"terrain checksum {got} != stored {task.checksum} and {why}" if why else None
+
+
+def add_fingerprints(directory: str | Path, trust_regenerated: bool = False) -> tuple[int, list[str]]:
+    """Write Terrain.fingerprint into every task file of a directory that lacks one: (files written, ids whose
+    checksum differed here). A differing checksum is refused unless ``trust_regenerated`` (the caller has reason to
+    take this machine's terrain as the writer's, e.g. ulp-level differences only); nothing is written then."""
+    d = Path(directory)
+    tasks = load_tasks(d, verify=False)
+    todo = [(t, t.terrain()) for t in tasks if t.fingerprint is None]
+    differ = [t.id for t, terrain in todo if terrain.checksum() != t.checksum]
+    if differ and not trust_regenerated:
+        raise TaskFileError(f"{d}: terrain checksum differs here for {len(differ)} tasks ({', '.join(differ[:5])}"
+                            f"{' ...' if len(differ) > 5 else ''}); nothing written")
+    for t, terrain in todo:
+        save_task(dataclasses.replace(t, fingerprint=terrain.fingerprint()), d / f"{t.id}.json")
+    return len(todo), differ
 
 
 def load_tasks(directory: str | Path, categories=CATEGORIES, verify: bool = True) -> list[Task]:

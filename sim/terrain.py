@@ -11,6 +11,7 @@ Categories (thesis 5.3.1):
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import cv2
@@ -92,8 +93,6 @@ class Terrain:
 
     def checksum(self) -> str:
         """Short digest of everything generated, to catch generator drift when a task file is loaded."""
-        import hashlib
-
         h = hashlib.sha256()
         h.update(np.ascontiguousarray(self.heights).tobytes())
         h.update(np.ascontiguousarray(self.friction).tobytes())
@@ -101,6 +100,59 @@ class Terrain:
             h.update(repr((o.kind, o.shape, round(o.x, 4), round(o.y, 4), round(o.z, 4),
                            tuple(round(s, 4) for s in o.size), round(o.yaw, 4))).encode())
         return h.hexdigest()[:16]
+
+    def fingerprint(self) -> dict:
+        """A summary that survives the CPU: block means and spreads of the ground, sand share, obstacle layout.
+
+        ``checksum`` hashes every bit, but OpenCV's bicubic resize (through Intel IPP) takes a different code path
+        per CPU, so the same seed gives heights one float32 ulp apart (measured: 1.9e-6 m at most on a 21 m map,
+        IPP on vs off) and another checksum on another machine. This fingerprint is compared with a tolerance
+        (``fingerprint_mismatch``): far above ulps, far below any change a generator edit makes."""
+        n, b = self.heights.shape[0], FINGERPRINT_BLOCKS
+        edges = np.linspace(0, n, b + 1).astype(int)
+        mean, std, sand = (np.zeros((b, b), np.int64) for _ in range(3))
+        for i in range(b):
+            for j in range(b):
+                h = self.heights[edges[i]:edges[i + 1], edges[j]:edges[j + 1]].astype(np.float64)
+                f = self.friction[edges[i]:edges[i + 1], edges[j]:edges[j + 1]].astype(np.float64)
+                mean[i, j], std[i, j] = round(1000 * h.mean()), round(1000 * h.std())
+                sand[i, j] = round(1000 * f.mean())
+        # obstacle heights follow the ground (ulps); where and what they are comes from the seed alone
+        placed = [(o.kind, o.shape, round(o.x, 4), round(o.y, 4), tuple(round(s, 4) for s in o.size), round(o.yaw, 4))
+                  for o in self.obstacles]
+        layout = hashlib.sha256(repr(placed).encode()).hexdigest()[:16]
+
+        def rows(a: np.ndarray) -> list[str]:  # one line per block row in the task file
+            return [" ".join(map(str, r)) for r in a.tolist()]
+
+        return {"blocks": b, "mean_mm": rows(mean), "std_mm": rows(std), "friction_milli": rows(sand),
+                "obstacles": layout}
+
+
+FINGERPRINT_BLOCKS = 16
+FINGERPRINT_TOL = {"mean_mm": 2, "std_mm": 2, "friction_milli": 5}  # per block; see Terrain.fingerprint
+
+
+def _grid(rows: list[str]) -> np.ndarray:
+    return np.array([[int(v) for v in r.split()] for r in rows], dtype=np.int64)
+
+
+def fingerprint_mismatch(got: dict, stored: dict) -> str | None:
+    """Why two fingerprints are not the same world (None when they are, within FINGERPRINT_TOL)."""
+    if got.get("blocks") != stored.get("blocks"):
+        return f"fingerprint of {stored.get('blocks')!r} blocks, this tadpo makes {got.get('blocks')}"
+    if got["obstacles"] != stored.get("obstacles"):
+        return "obstacle layout differs"
+    for key, tol in FINGERPRINT_TOL.items():
+        try:
+            diff = np.abs(_grid(got[key]) - _grid(stored[key]))
+        except (KeyError, TypeError, ValueError, AttributeError):
+            return f"fingerprint field {key!r} missing or malformed"
+        if diff.shape != (got["blocks"],) * 2:
+            return f"fingerprint field {key!r} has shape {diff.shape}"
+        if diff.max() > tol:
+            return f"{key} differs by up to {int(diff.max())} (tolerance {tol})"
+    return None
 
 
 def _noise(rng: np.random.Generator, n: int, scale_cells: float, amp: float) -> np.ndarray:

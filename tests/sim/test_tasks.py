@@ -1,9 +1,20 @@
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
-from sim.tasks import SPLIT_SIZES, TaskFileError, generate_task, load_task, load_tasks, save_tasks, split_seeds
+from sim.tasks import (
+    SPLIT_SIZES,
+    TaskFileError,
+    add_fingerprints,
+    generate_task,
+    load_task,
+    load_tasks,
+    save_tasks,
+    split_seeds,
+)
+from sim.terrain import fingerprint_mismatch
 
 
 def test_split_sizes_and_disjoint_seeds():
@@ -91,3 +102,54 @@ def test_dense_waypoints_written_by_a_teacher_round_trip(tmp_path, two_tasks):
     back = load_task(tmp_path / "t.json")
     assert back.dense_source == "mppi" and np.allclose(back.dense, dense, atol=1e-4)
     assert back.checksum == t.checksum  # the terrain is unchanged: dense waypoints are not part of it
+
+
+# ---------------------------------------------------------------------------------------------------- fingerprints
+
+@pytest.fixture(scope="module")
+def hybrid_task():
+    return generate_task(split_seeds("test", "hybrid")[1], "hybrid", "test", 1)[0]
+
+
+def test_fingerprint_accepts_ulp_differences_of_another_code_path(hybrid_task):
+    import cv2
+
+    if not cv2.ipp.useIPP():
+        pytest.skip("this OpenCV build has no IPP path to compare against")
+    with_ipp = hybrid_task.terrain()
+    cv2.ipp.setUseIPP(False)
+    try:
+        without = hybrid_task.terrain()
+    finally:
+        cv2.ipp.setUseIPP(True)
+    # the same seed, two resize code paths: heights a float32 ulp apart, so another bit checksum, the same world
+    assert np.abs(with_ipp.heights - without.heights).max() < 1e-5
+    assert with_ipp.checksum() != without.checksum()
+    assert fingerprint_mismatch(without.fingerprint(), with_ipp.fingerprint()) is None
+
+
+def test_fingerprint_catches_a_changed_world(hybrid_task):
+    terrain = hybrid_task.terrain()
+    stored = terrain.fingerprint()
+    terrain.heights[:16, :16] += 0.003  # 3 mm over one block
+    assert "mean_mm differs by up to 3" in fingerprint_mismatch(terrain.fingerprint(), stored)
+    terrain = hybrid_task.terrain()
+    terrain.obstacles[0] = dataclasses.replace(terrain.obstacles[0], x=terrain.obstacles[0].x + 0.5)
+    assert fingerprint_mismatch(terrain.fingerprint(), stored) == "obstacle layout differs"
+    assert "missing or malformed" in fingerprint_mismatch(terrain.fingerprint() | {"obstacles": stored["obstacles"]},
+                                                          {k: v for k, v in stored.items() if k != "std_mm"})
+
+
+def test_another_machines_checksum_passes_by_fingerprint_only(tmp_path, hybrid_task):
+    foreign = dataclasses.replace(hybrid_task, checksum="0123456789abcdef")  # as written where the bits differ
+    save_tasks([foreign], tmp_path, "test")
+    assert load_tasks(tmp_path)[0].checksum == "0123456789abcdef"
+    save_tasks([dataclasses.replace(foreign, fingerprint=None)], tmp_path, "test")
+    with pytest.raises(TaskFileError, match="has no fingerprint"):
+        load_tasks(tmp_path)
+    # add_fingerprints refuses to vouch for it, unless told to, and then the directory loads
+    with pytest.raises(TaskFileError, match="checksum differs here for 1 tasks .*nothing written"):
+        add_fingerprints(tmp_path)
+    assert add_fingerprints(tmp_path, trust_regenerated=True) == (1, [hybrid_task.id])
+    assert load_tasks(tmp_path)[0].fingerprint == hybrid_task.fingerprint
+    assert add_fingerprints(tmp_path) == (0, [])  # nothing left to do
