@@ -17,6 +17,7 @@ follows (sparse for the student, dense for the teacher); ``info["reward_by_view"
 from __future__ import annotations
 
 import math
+import os
 from collections import OrderedDict
 
 import gymnasium as gym
@@ -29,7 +30,7 @@ from sim.config import CATEGORIES, VIEWS, WorldConfig
 from sim.rewards import TERMS, WaypointTracker, reward_terms
 from sim.sensors import DepthSensor, MapSensor, map_gains, sensor_rasters
 from sim.spec import action_space, observation_space
-from sim.tasks import Task, generate_split, load_tasks
+from sim.tasks import Task, generate_split, load_task_dirs
 from sim.terrain import Terrain
 from sim.vehicle import CAMERA_FORWARD, CHASSIS_HALF, CarModel, ackermann, build_model, place_car, ride_height
 
@@ -41,6 +42,18 @@ def split_tasks(split: str, categories: tuple[str, ...], cfg: WorldConfig) -> li
     key = (split, categories, cfg.terrain, cfg.task)
     if key not in _SPLIT_CACHE:
         _SPLIT_CACHE[key] = generate_split(split, categories, cfg)
+    return _SPLIT_CACHE[key]
+
+
+def dir_tasks(tasks_dir: str, categories: tuple[str, ...]) -> list[Task]:
+    """Tasks of a directory list (sim.tasks.load_task_dirs), verified once per process: each load regenerates every
+    terrain (about 35 ms a task), which 8 envs of 250 tasks each would otherwise repeat. A file written since is
+    loaded (and verified) again."""
+    stamps = tuple((e.path, e.stat().st_mtime_ns) for d in tasks_dir.split(",") if os.path.isdir(d.strip())
+                   for e in os.scandir(d.strip()) if e.name.endswith(".json"))
+    key = ("dir", tasks_dir, categories, stamps)
+    if key not in _SPLIT_CACHE:
+        _SPLIT_CACHE[key] = load_task_dirs(tasks_dir, categories)
     return _SPLIT_CACHE[key]
 
 
@@ -108,7 +121,7 @@ class OffRoadEnv(gym.Env):
         if tasks is not None:
             self.tasks = [t for t in tasks if t.category in cats]
         elif tasks_dir is not None:
-            self.tasks = load_tasks(tasks_dir, cats)
+            self.tasks = dir_tasks(tasks_dir, cats)
         else:
             self.tasks = split_tasks(split, cats, self.cfg)
         if not self.tasks:

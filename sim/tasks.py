@@ -1,7 +1,7 @@
 """Tasks and splits, and the versioned task-directory format.
 
 A task is (terrain seed, category, start pose, goal, sparse A* waypoints, dense waypoints). The terrain itself is not
-stored: it is regenerated from the seed and checked against the stored checksum, so a file written by a different
+stored: it is regenerated from the seed and checked against the stored checksum (its fingerprint where the CPU changes the bits), so a file written by a different
 generator is refused instead of silently giving another world.
 
 Task directory (format ``tadpo-tasks``, version 1)::
@@ -9,11 +9,12 @@ Task directory (format ``tadpo-tasks``, version 1)::
     index.json          {"format": "tadpo-tasks", "version": 1, "split": "train", "tasks": ["obstacles-train-000", ...]}
     <task id>.json      {"format": "tadpo-task", "version": 1, "id", "category", "split", "seed", "start": [x, y, yaw],
                          "goal": [x, y], "sparse": [[x, y], ...], "dense": [[x, y], ...], "dense_source": "astar"|...,
-                         "route_m", "terrain": {TerrainConfig fields}, "checksum"}
+                         "route_m", "terrain": {TerrainConfig fields}, "checksum", "fingerprint"}
 
 Splits (thesis 5.3): train 15 / 15 / 20 and test 8 / 8 / 15 tasks for obstacles / slopes / hybrid. ``extra`` and
 ``extra2`` (30 / 30 / 40 each) are ours: more worlds for the TEACHER's demonstrations (50 train tasks are too few for a
-policy that generalises to unseen ones), never a student's and never evaluated as a result; ``extra2`` is a second
+policy that generalises to unseen ones), never evaluated as a result, and a student's only in the Table 6.1 row that
+asks whether more worlds stop the students memorising the train ones (``tadpo-worlds``); ``extra2`` is a second
 batch, its own split so that the first batch's files and recordings stay as they are. Seeds are ``base + 1000 *
 (category index + 1) + i`` with base 0 (train), 100000 (test), 200000 (extra), 300000 (extra2): disjoint by
 construction.
@@ -219,6 +220,22 @@ def load_task(path: str | Path, verify: bool = True) -> Task:
         if why:
             raise TaskFileError(f"{path}: {why} (written by another terrain generator or edited)")
     return task
+
+
+def load_task_dirs(dirs: str, categories=CATEGORIES, verify: bool = True) -> list[Task]:
+    """The tasks of one directory, or of several joined by commas (``teacher/tasks/train,teacher/tasks/extra``),
+    in that order; a task id found twice is refused."""
+    tasks: list[Task] = []
+    for d in (p.strip() for p in dirs.split(",")):
+        if not d:
+            raise TaskFileError(f"empty directory name in task directory list {dirs!r}")
+        tasks += load_tasks(d, categories, verify)
+    seen: set[str] = set()
+    for t in tasks:
+        if t.id in seen:
+            raise TaskFileError(f"task {t.id} appears twice in {dirs!r}")
+        seen.add(t.id)
+    return tasks
 
 
 def terrain_mismatch(task: Task, terrain: Terrain) -> str | None:

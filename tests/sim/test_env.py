@@ -174,6 +174,22 @@ def test_tasks_dir(tmp_path):
     assert info["task"] == task.id
 
 
+def test_tasks_dir_list_joins_directories_and_refuses_a_task_twice(tmp_path):
+    from sim.tasks import TaskFileError, generate_task, save_tasks, split_seeds
+
+    a, b = (generate_task(split_seeds("test", c)[0], c, "test", 0)[0] for c in ("obstacles", "slopes"))
+    save_tasks([a], tmp_path / "a", "test")
+    save_tasks([b], tmp_path / "b", "test")
+    env = OffRoadEnv("mixed", tasks_dir=f"{tmp_path / 'a'},{tmp_path / 'b'}")
+    assert [t.id for t in env.tasks] == [a.id, b.id]
+    with pytest.raises(TaskFileError, match=f"task {a.id} appears twice"):
+        OffRoadEnv("mixed", tasks_dir=f"{tmp_path / 'a'},{tmp_path / 'a'}")
+    # the per-process cache notices a file written since: a corrupted task is refused, not served from memory
+    (tmp_path / "b" / f"{b.id}.json").write_text("{")
+    with pytest.raises(TaskFileError, match="not valid JSON"):
+        OffRoadEnv("mixed", tasks_dir=f"{tmp_path / 'a'},{tmp_path / 'b'}")
+
+
 def test_mixed_draws_from_every_category():
     env = gym.make("tadpo/OffRoad-mixed-student-v0", split="test")
     cats = {env.reset(seed=s)[1]["category"] for s in range(40)}
