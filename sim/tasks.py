@@ -1,8 +1,8 @@
 """Tasks and splits, and the versioned task-directory format.
 
 A task is (terrain seed, category, start pose, goal, sparse A* waypoints, dense waypoints). The terrain itself is not
-stored: it is regenerated from the seed and checked against the stored checksum (its fingerprint where the CPU changes the bits), so a file written by a different
-generator is refused instead of silently giving another world.
+stored: it is regenerated from the seed and checked against the stored checksum (against its fingerprint where the CPU
+changes the bits), so a file written by a different generator is refused instead of silently giving another world.
 
 Task directory (format ``tadpo-tasks``, version 1)::
 
