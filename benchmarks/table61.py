@@ -189,7 +189,9 @@ def train(args: argparse.Namespace) -> int:
         session_left -= seg["wall_s"]
         print(f"{name}: version {seg.get('version_end')}, {seg.get('student_samples_end')} student samples, "
               f"rc {seg['returncode']}", flush=True)
-        if seg["returncode"] != 0:
+        if seg["returncode"] != 0:  # say why: the fleet's last lines (the segment's log keeps all of it)
+            log = RUNS / name / f"segment{seg['segment']}.log"
+            print("\n".join(log.read_text(errors="replace").splitlines()[-15:]), file=sys.stderr)
             return seg["returncode"]
     rec["done"] = spent_s(rec) >= rec["budget_s"] - 30
     save_record(rec)

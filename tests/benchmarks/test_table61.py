@@ -118,3 +118,14 @@ def test_two_real_segments_make_one_record_and_a_policy(dirs, capsys):
     assert 0 < v0 < v1  # the second segment continued the first's versions
     assert rec["timeline"][-1]["t_s"] > rec["segments"][0]["wall_s"] - 5  # the timeline is over both segments
     assert (t61.RECORDS / "pend_s0.pt").is_file()
+
+
+@pytest.mark.slow
+def test_a_failing_segment_stops_the_arm_and_says_why(dirs, capsys):
+    """A real `tadpo run` that cannot make its env (about 55 s: the supervisor restarts the learner 6 times before it
+    gives up): the arm stops with its return code and the fleet's last lines."""
+    (t61.RECIPES / "bad.json").write_text(json.dumps({"env": "tadpo/NoSuchWorld-v0", "algo": "ppo", "students": 1}))
+    assert t61.main(["train", "--arm", "bad", "--budget-min", "2"]) != 0
+    assert "NoSuchWorld" in capsys.readouterr().err
+    rec = json.loads((t61.RECORDS / "bad_s0.json").read_text())
+    assert rec["segments"][0]["returncode"] != 0 and not rec.get("done")
