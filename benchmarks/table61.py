@@ -103,9 +103,11 @@ def monitor_lines(mon_file: Path) -> list[dict[str, Any]]:
     return [d for d in lines if d.get("learner")]
 
 
-def timeline_rows(mon_file: Path, t_offset: float, every_s: float = 60.0) -> list[dict[str, Any]]:
-    """One row a minute from the monitor's JSON lines: learner version and samples, training-episode sr per role
-    and category (the monitor's recent window)."""
+def timeline_rows(mon_file: Path, t_offset: float, every_s: float = 60.0,
+                  samples_offset: float = 0.0) -> list[dict[str, Any]]:
+    """One row a minute from the monitor's JSON lines: learner version and samples (plus ``samples_offset``: a
+    learner started ``--init-from`` counts from 0 again), training-episode sr per role and category (the monitor's
+    recent window)."""
     lines = monitor_lines(mon_file)
     rows, last = [], -1e9
     t0 = lines[0]["time"] if lines else 0.0
@@ -114,7 +116,8 @@ def timeline_rows(mon_file: Path, t_offset: float, every_s: float = 60.0) -> lis
             continue
         last, ls = d["time"], d["learner"]
         row = {"t_s": round(t_offset + d["time"] - t0, 1), "version": ls.get("version"),
-               "student_samples": ls.get("trained_steps"), **{k: ls[k] for k in DIAGNOSTICS if k in ls}}
+               "student_samples": None if ls.get("trained_steps") is None else ls["trained_steps"] + samples_offset,
+               **{k: ls[k] for k in DIAGNOSTICS if k in ls}}
         for role, e in (d.get("episodes") or {}).items():
             row[f"{role}_sr"] = e.get("sr")
             for cat, m in (e.get("by_category") or {}).items():
@@ -157,7 +160,10 @@ def finish_segment(rec: dict[str, Any], seg: dict[str, Any]) -> None:
     """Fold a segment into the record: the learner's final version and samples, the timeline, the policy."""
     name = rec["name"]
     out = RUNS / name
-    rows = timeline_rows(out / f"segment{seg['segment']}.mon.jsonl", spent_s(rec))
+    # --resume restores the learner's sample counter; --init-from (a policy-only checkpoint) starts it at 0
+    before = [s.get("student_samples_end") for s in rec["segments"] if s.get("student_samples_end") is not None]
+    offset = before[-1] if before and seg["mode"] == "init-from" else 0
+    rows = timeline_rows(out / f"segment{seg['segment']}.mon.jsonl", spent_s(rec), samples_offset=offset)
     if rows:
         seg["version_end"], seg["student_samples_end"] = rows[-1]["version"], rows[-1]["student_samples"]
     seg["teacher_steps"] = sum(v for k, v in seg["actor_steps"].items() if k.startswith("teacher"))

@@ -92,6 +92,18 @@ def test_a_segment_resumes_the_run_else_starts_from_the_committed_policy(dirs):
     assert t61.start_mode("ppo_s0") == ("resume", ["--resume"])
 
 
+@pytest.mark.parametrize("mode, first", [("init-from", 9000), ("resume", 4000)])
+def test_a_segment_from_the_committed_policy_counts_samples_on_from_the_last_one(dirs, mode, first):
+    """A learner started --init-from counts its samples from 0: the record adds the earlier segments' count."""
+    rec = {"name": "ppo_s0", "segments": [{"segment": 0, "wall_s": 600.0, "student_samples_end": 5000}],
+           "timeline": []}
+    (t61.RUNS / "ppo_s0").mkdir()
+    _monitor_lines(t61.RUNS / "ppo_s0" / "segment1.mon.jsonl", [100.0, 130.0, 161.0, 200.0, 230.0], garbage=False)
+    t61.finish_segment(rec, {"segment": 1, "mode": mode, "wall_s": 130.0, "actor_steps": {}})
+    assert rec["timeline"][-1]["student_samples"] == first
+    assert rec["segments"][-1]["student_samples_end"] == first
+
+
 def test_an_unknown_arm_names_the_known_ones(dirs):
     (t61.RECIPES / "ppo.json").write_text("{}")
     with pytest.raises(SystemExit, match="arms: ppo"):
