@@ -36,6 +36,7 @@ from typing import Any
 RECIPES = Path("benchmarks/recipes/table61")
 RECORDS = Path("benchmarks/records/table61")
 RUNS = Path("runs/table61")
+TRAIN_TASKS = "teacher/tasks/train"  # the 50 tasks every arm trains on (tadpo-worlds and dagger-worlds: more)
 SNAPSHOTS = RECORDS / "snapshots"  # test-split evals of each segment's policy: A_sS.segK.eval.json
 TADPO = [sys.executable, "-m", "deploy.cli"]  # the CLI of this interpreter, whatever is on PATH
 CATEGORIES = ("slopes", "obstacles", "hybrid")
@@ -204,8 +205,9 @@ def train(args: argparse.Namespace) -> int:
     return 0
 
 
-def evaluate(ckpt: Path | None, out: Path, controller: str = "policy", extra: tuple[str, ...] = ()) -> dict:
-    cmd = [*TADPO, "eval", "--controller", controller, "--split", "test", "--json", str(out), "--quiet", *extra]
+def evaluate(ckpt: Path | None, out: Path, controller: str = "policy", extra: tuple[str, ...] = (),
+             split: str = "test") -> dict:
+    cmd = [*TADPO, "eval", "--controller", controller, "--split", split, "--json", str(out), "--quiet", *extra]
     if ckpt is not None:
         cmd += ["--checkpoint", str(ckpt)]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
@@ -233,6 +235,38 @@ def eval_all(args: argparse.Namespace) -> int:
     scripted = RECORDS / "scripted.eval.json"
     if not scripted.is_file() or args.force:
         evaluate(None, scripted, controller="scripted")
+    return 0
+
+
+def fit_gap(args: argparse.Namespace) -> int:
+    """Each arm's final policy on the 50 TRAIN tasks as well (mode action; RECORDS/train_split/A_sS.eval.json), its
+    sr beside the test split's: does a student fit its worlds and not carry it over, or not fit them at all?"""
+    out_dir = RECORDS / "train_split"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for rec in run_records(args.arms):
+        test = RECORDS / f"{rec['name']}.eval.json"
+        if "policy" not in rec or not test.is_file():
+            continue
+        out, last = out_dir / f"{rec['name']}.eval.json", rec["segments"][-1]["end_utc"]
+        res = json.loads(out.read_text()) if out.is_file() else {}
+        if res.get("eval_of") != last or args.force:
+            print(f"{rec['name']}: evaluating {rec['policy']} on the train split", flush=True)
+            res = {**evaluate(Path(rec["policy"]), out, extra=("--tasks-dir", TRAIN_TASKS), split="train"),
+                   "eval_of": last}
+            out.write_text(json.dumps(res, indent=1) + "\n")
+        cells = {split: category_cells(r)[0] for split, r in (("train", res), ("test", json.loads(test.read_text())))}
+        rows.append({"method": rec["arm"], "seed": rec["seed"],
+                     **{split: {c: cells[split][c]["sr"] for c in CATEGORIES} for split in cells}})
+    lines = ["| method | seed | train sr (slopes / obstacles / hybrid) | test sr (slopes / obstacles / hybrid) |",
+             "|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['method']} | {r['seed']} | " + " | ".join(
+            " / ".join(f"{r[split][c]:.2f}" for c in CATEGORIES) for split in ("train", "test")) + " |")
+    print("\n".join(lines))
+    if args.json:
+        args.json.write_text(json.dumps({"command": "python -m benchmarks.table61 fit", "rows": rows}, indent=1)
+                             + "\n")
     return 0
 
 
@@ -509,6 +543,10 @@ def main(argv: list[str] | None = None) -> int:
     e = sub.add_parser("eval", help="evaluate every arm's policy on the test split")
     e.add_argument("--arms", nargs="*", help="only these arms")
     e.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
+    ft = sub.add_parser("fit", help="every arm's policy on the train split too: train sr beside test sr")
+    ft.add_argument("--arms", nargs="*", help="only these arms")
+    ft.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
+    ft.add_argument("--json", type=Path, help="write the rows here (e.g. docs/figures/table61_fit.json)")
     tb = sub.add_parser("table", help="the table: Markdown on stdout, JSON with --json")
     tb.add_argument("--json", type=Path)
     pl = sub.add_parser("plot", help="the arms' training curves (PNG; matplotlib from the bench extra)")
@@ -518,7 +556,8 @@ def main(argv: list[str] | None = None) -> int:
     dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
-    return {"train": train, "eval": eval_all, "table": table, "plot": plot, "diag": diag}[args.cmd](args)
+    return {"train": train, "eval": eval_all, "fit": fit_gap, "table": table, "plot": plot,
+            "diag": diag}[args.cmd](args)
 
 
 if __name__ == "__main__":

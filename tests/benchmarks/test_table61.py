@@ -83,6 +83,35 @@ def test_a_snapshot_eval_reuses_the_final_eval_of_the_last_segment(dirs, monkeyp
     assert last["categories"]["slopes"]["sr"] == 0.5
 
 
+def _result(sr: float) -> dict:
+    return {"categories": {c: {"sr": sr, "cp": 0.5, "ms": 1.0, "episodes": 2, "ti": 0.001}
+                           for c in ("slopes", "obstacles", "hybrid")}}
+
+
+def test_fit_puts_train_sr_beside_test_sr_and_evaluates_a_policy_once(dirs, monkeypatch, capsys):
+    rec = {"name": "dagger_s0", "arm": "dagger", "seed": 0, "policy": "p.pt", "segments": [{"end_utc": "T0"}]}
+    (t61.RECORDS / "dagger_s0.json").write_text(json.dumps(rec))
+    (t61.RECORDS / "dagger_s0.eval.json").write_text(json.dumps(_result(0.0)))
+    (t61.RECORDS / "ppo_s0.json").write_text(json.dumps({**rec, "name": "ppo_s0", "arm": "ppo"}))  # no test eval
+    calls = []
+
+    def fake_evaluate(ckpt, out, extra=(), split="test"):
+        calls.append((str(ckpt), extra, split))
+        out.write_text(json.dumps(_result(0.8)))
+        return _result(0.8)
+
+    monkeypatch.setattr(t61, "evaluate", fake_evaluate)
+    args = type("Args", (), {"arms": None, "force": False, "json": dirs / "fit.json"})()
+    assert t61.fit_gap(args) == 0
+    assert calls == [("p.pt", ("--tasks-dir", "teacher/tasks/train"), "train")]  # ppo_s0: no test eval, no row
+    rows = json.loads((dirs / "fit.json").read_text())["rows"]
+    assert rows == [{"method": "dagger", "seed": 0, "train": dict.fromkeys(("slopes", "obstacles", "hybrid"), 0.8),
+                     "test": dict.fromkeys(("slopes", "obstacles", "hybrid"), 0.0)}]
+    assert "| dagger | 0 | 0.80 / 0.80 / 0.80 | 0.00 / 0.00 / 0.00 |" in capsys.readouterr().out
+    t61.fit_gap(args)
+    assert len(calls) == 1  # the same policy (its last segment's end) is not evaluated again
+
+
 def test_a_segment_resumes_the_run_else_starts_from_the_committed_policy(dirs):
     assert t61.start_mode("ppo_s0") == ("fresh", [])
     (t61.RECORDS / "ppo_s0.pt").write_bytes(b"x")
