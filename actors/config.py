@@ -41,6 +41,9 @@ class ActorConfig:
     demo_std: float = option(0.0, "teacher --teacher demos:DIR: the std of mu given with every replayed label (0: the "
                              "planner's recorded spread, about 0.25; a fine-tuned teacher's own std keeps its KL to "
                              "mu from pulling its std up)")
+    teacher_std: float = option(0.0, "a teacher (or DAgger labeller) checkpoint: mu's std instead of the policy's own "
+                                "(0: its own; teacher.pt drives with 0.1). A wider mu lets pi / mu of a student near "
+                                "1 without its std collapsing to the teacher's")
     replay_rate: float = option(1500.0, "teacher --teacher demos:DIR: at most this many recorded steps/s (1500: about "
                                 "one simulator core)")
     preload_worlds: bool = option(False, "build every task's world when the actor starts (off-road: about 40 ms "
@@ -69,6 +72,8 @@ class ActorConfig:
             raise ValueError("demo_view must be student or teacher")
         if self.replay_rate <= 0:
             raise ValueError("replay_rate must be > 0 steps/s")
+        if self.teacher_std < 0:
+            raise ValueError("teacher_std must be >= 0 (0: the checkpoint's own std)")
         if self.demo_std < 0:
             raise ValueError("demo_std must be >= 0 (0: the recorded std)")
         if self.teacher_horizon < 0:

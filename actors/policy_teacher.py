@@ -39,8 +39,12 @@ class Teacher(Protocol):
 class PolicyTeacher:
     """A trained policy (an ``ActorCritic``) acting on the teacher view: mu is its Gaussian, its critic bootstraps."""
 
-    def __init__(self, model: ActorCritic, name: str = "policy", version: int = 0):
-        self.model, self.name, self.version = model.eval(), name, int(version)
+    def __init__(self, model: ActorCritic, name: str = "policy", version: int = 0, std: float = 0.0):
+        """``std`` > 0: mu's std instead of the policy's own (its mean unchanged), e.g. a behaviour-cloned teacher
+        whose std was set to a small 0.1 for driving, widened so that a student can reach pi / mu near 1."""
+        if std < 0:
+            raise ValueError(f"teacher std must be >= 0 (0: the policy's own), got {std}")
+        self.model, self.name, self.version, self.std = model.eval(), name, int(version), float(std)
 
     def check(self, envs: VecEnv) -> None:
         self.check_space(envs.observation_space, envs.action_space, envs.env_id)
@@ -57,6 +61,8 @@ class PolicyTeacher:
     @torch.no_grad()
     def distribution(self, obs: dict[str, np.ndarray], envs: VecEnv) -> tuple[np.ndarray, np.ndarray]:
         mean, std, _ = self.model(obs_to_torch(obs))
+        if self.std > 0:
+            return mean.numpy(), np.full(mean.shape, self.std, np.float32)
         return mean.numpy(), std.numpy()
 
     @torch.no_grad()
@@ -67,6 +73,7 @@ class PolicyTeacher:
 class CheckpointTeacher(PolicyTeacher):
     """A trained policy checkpoint (policy.checkpoint format) acting on the teacher view."""
 
-    def __init__(self, path: str):
+    def __init__(self, path: str, std: float = 0.0):
         model, ckpt = load_policy(path)
-        super().__init__(model, f"checkpoint {path}", int(ckpt["version"]))
+        super().__init__(model, f"checkpoint {path}" + (f" (std {std:g})" if std > 0 else ""), int(ckpt["version"]),
+                         std)

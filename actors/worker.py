@@ -57,12 +57,13 @@ def episode_message(cfg: ActorConfig, ep: EpisodeEnd, version: int) -> bytes:
 def make_rollout(cfg: ActorConfig, envs: VecEnv, teacher: Teacher | None = None) -> Rollout:
     """The role's rollout. Student: ``teacher`` (or ``cfg.teacher``) is the DAgger labeller; teacher: mu."""
     if cfg.role == "student":
-        labeller = teacher or (CheckpointTeacher(cfg.teacher) if cfg.teacher else None)
+        labeller = teacher or (CheckpointTeacher(cfg.teacher, cfg.teacher_std) if cfg.teacher else None)
         return StudentRollout(envs, cfg.chunk_steps, cfg.seed, labeller,
                               beta=DaggerSchedule(cfg.dagger_beta0, cfg.dagger_decay, cfg.dagger_beta_min))
     returns = TeacherReturns(gamma=cfg.gamma, bootstrap=cfg.teacher_bootstrap, horizon=cfg.teacher_horizon,
                              max_episode_steps=cfg.max_episode_steps)
-    return TeacherRollout(envs, teacher or CheckpointTeacher(cfg.teacher), cfg.chunk_steps, cfg.seed, returns)
+    return TeacherRollout(envs, teacher or CheckpointTeacher(cfg.teacher, cfg.teacher_std), cfg.chunk_steps, cfg.seed,
+                          returns)
 
 
 def run_actor(cfg: ActorConfig, teacher: Teacher | None = None, hooks: ProcessHooks | None = None) -> int:

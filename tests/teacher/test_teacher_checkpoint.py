@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "deploy"))
@@ -61,3 +62,20 @@ def test_the_committed_bc_teacher_fits_the_teacher_view_and_drives_by_its_mode()
         obs, *_ = env.step(mean[0])
     assert np.hypot(env.car_state["x"] - x0[0], env.car_state["y"] - x0[1]) > 5.0  # it drives off
     env.close()
+
+
+def test_a_teacher_actor_samples_with_the_std_it_is_given(tmp_path):
+    """--teacher-std 0.3 on teacher.pt (std 0.1): mu keeps the policy's mean and takes that std, logp_mu exact."""
+    path = ROOT / "teacher" / "checkpoints" / "teacher.pt"
+    with pytest.raises(ValueError, match="teacher std must be >= 0"):
+        CheckpointTeacher(str(path), std=-0.1)
+    run, port = "wide-teacher-actor", free_port()
+    chunks = collect_teacher_chunks(run, port, [
+        "--teacher", str(path), "--teacher-std", "0.3", "--id", "teacher-0", "--env", ENV, "--num-envs", "1",
+        "--chunk-steps", "32", "--teacher-bootstrap", "zero", "--env-kwarg", "split=train",
+        "--env-kwarg", f"tasks_dir={ROOT / 'teacher/tasks/train'}"], n=1, timeout=180, log=tmp_path / "teacher.log")
+    c = chunks[0]
+    mean, std, a = (torch.from_numpy(c[k][:, 0].copy()) for k in ("mu_mean", "mu_std", "actions"))
+    np.testing.assert_allclose(std.numpy(), 0.3, rtol=1e-6)
+    np.testing.assert_allclose(c["logp_mu"][:, 0], gaussian_log_prob(a, mean, std).numpy(), atol=1e-4)
+    assert 0.15 < float((a - mean).std()) < 0.45  # the actions are drawn with it (64 numbers: loose bounds)
