@@ -131,6 +131,15 @@ def actor_steps(log_text: str) -> dict[str, int]:
     return {m[0]: int(m[1]) for m in re.findall(r"INFO tadpo\.actor: (\S+): stopping after (\d+) env", log_text)}
 
 
+def software() -> dict[str, str]:
+    """What a segment ran on: a test episode's outcome changes with the simulator's version and the CPU's kernels."""
+    from importlib.metadata import version
+
+    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")), "?") if Path("/proc/cpuinfo").is_file() else "?"
+    return {**{p: version(p) for p in ("mujoco", "torch", "numpy", "opencv-python-headless")}, "cpu": cpu}
+
+
 def run_segment(arm: str, seed: int, duration_s: int) -> dict[str, Any]:
     name = arm_name(arm, seed)
     mode, start = start_mode(name)
@@ -140,7 +149,7 @@ def run_segment(arm: str, seed: int, duration_s: int) -> dict[str, Any]:
     k = len(load_record(name)["segments"])
     log_path, mon_path = out / f"segment{k}.log", out / f"segment{k}.mon.jsonl"
     seg = {"segment": k, "mode": mode, "command": " ".join(["tadpo", *cmd[len(TADPO):]]), "start_utc": utc(),
-           "load_avg_start": os.getloadavg()[0]}
+           "load_avg_start": os.getloadavg()[0], "software": software()}
     t0 = time.time()
     with open(log_path, "w") as log, open(mon_path, "w") as mon:
         fleet = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True)
