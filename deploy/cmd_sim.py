@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -115,6 +116,10 @@ def cmd_eval(args) -> int:
     from sim.tasks import TaskFileError
 
     torch.set_num_threads(args.torch_threads)
+    if min(args.start_jitter) < 0 or (args.video and any(args.start_jitter)):
+        print("tadpo: --start-jitter takes two numbers >= 0, and no --video (videos are of the tasks' own starts)",
+              file=sys.stderr)
+        return 2
     controller, name = make_controller(args)
     total = eval_episodes(args.split, args.categories, args.tasks_dir, args.max_tasks, args.episodes_per_task)
 
@@ -130,7 +135,8 @@ def cmd_eval(args) -> int:
             result = evaluate(controller, name, split=args.split, categories=tuple(args.categories),
                               tasks_dir=args.tasks_dir, config=_config(args),
                               episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks, progress=report,
-                              video_dir=args.video)
+                              video_dir=args.video,
+                              start_jitter=(args.start_jitter[0], math.radians(args.start_jitter[1])))
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
@@ -236,6 +242,10 @@ def _register_eval(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
     e.add_argument("--episodes-per-task", type=int, default=1, help="episodes per task (default 1; the world "
                    "is deterministic, so more only matter for stochastic controllers)")
+    e.add_argument("--start-jitter", type=float, nargs=2, default=(0.0, 0.0), metavar=("M", "DEG"),
+                   help="episode K > 0 of a task starts up to M metres off and DEG degrees turned from the task's "
+                        "start (drawn from K and the task id; episode 0 at the start). With --episodes-per-task: "
+                        "more than one start per task, where one start's outcome can hang on a rounding error")
     e.add_argument("--max-tasks", type=int, help="at most this many tasks per category (smoke runs)")
     e.add_argument("--json", metavar="FILE", help="write per-category metrics and every episode as JSON")
     e.add_argument("--markdown", metavar="FILE", help="write the Markdown table")

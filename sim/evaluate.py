@@ -25,6 +25,7 @@ import numpy as np
 from sim import EPISODE_INFO
 from sim.config import CATEGORIES, WorldConfig
 from sim.env import OffRoadEnv
+from sim.tasks import Task, jittered_start
 
 
 class _Wrapped:
@@ -46,11 +47,14 @@ def as_controller(controller: Any):
 
 
 def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0, record_path: bool = False,
-                on_step: Callable[[OffRoadEnv], None] | None = None) -> dict[str, Any]:
-    """One episode of ``controller`` on ``task_id``; returns info["tadpo_episode"] plus ti (and the path if asked).
-    ``on_step(env)`` sees the state after the reset and after every step (video frames); it is not in ti."""
+                on_step: Callable[[OffRoadEnv], None] | None = None,
+                start_pose: tuple[float, float, float] | None = None) -> dict[str, Any]:
+    """One episode of ``controller`` on ``task_id`` (from ``start_pose``, default the task's start); returns
+    info["tadpo_episode"] plus ti (and the path if asked). ``on_step(env)`` sees the state after the reset and after
+    every step (video frames); it is not in ti."""
     view = getattr(controller, "view", "student")
-    obs, _ = env.reset(seed=seed, options={"task": task_id})
+    options = {"task": task_id} if start_pose is None else {"task": task_id, "start_pose": start_pose}
+    obs, _ = env.reset(seed=seed, options=options)
     if hasattr(controller, "attach"):
         controller.attach(env)  # planners: the world (env.world.terrain, env.task, env.car_state) before each episode
     if hasattr(controller, "reset"):
@@ -81,24 +85,41 @@ def run_episode(env: OffRoadEnv, controller, task_id: str, seed: int = 0, record
             return ep
 
 
+def start_of(task: Task, k: int, jitter: tuple[float, float]) -> tuple[float, float, float] | None:
+    """Episode ``k``'s start under ``jitter`` (m, rad); None: the task's own (episode 0, or no jitter)."""
+    if k == 0 or not any(jitter):
+        return None
+    return jittered_start(task, jitter[0], jitter[1], np.random.default_rng([k, *map(ord, task.id)]))
+
+
 def evaluate(controller, name: str, split: str = "test", categories=CATEGORIES, tasks_dir: str | None = None,
              config: dict | WorldConfig | None = None, episodes_per_task: int = 1, max_tasks: int | None = None,
              progress: Callable[[dict], None] | None = None, task_ids: list[str] | None = None,
              controller_for: Callable[[OffRoadEnv], Any] | None = None,
-             video_dir: str | Path | None = None) -> dict[str, Any]:
+             video_dir: str | Path | None = None, start_jitter: tuple[float, float] = (0.0, 0.0)) -> dict[str, Any]:
     """Run ``controller`` on each task of ``split`` (per category, in order); return per-category metrics.
     ``controller_for(env)`` instead builds one controller per category env (planners bound to their env);
     ``task_ids`` keeps only those tasks; ``video_dir``: an H.264 MP4 of every episode there, ``TASK-K.mp4`` (K: the
-    episode's seed), its path in the episode's ``video``."""
+    episode's seed), its path in the episode's ``video``. ``start_jitter`` = (m, rad): episode K > 0 of a task starts
+    up to that far from and turned from the task's start (drawn from K and the task id; episode 0 at the start): the
+    world is deterministic, so a mode-action controller's K episodes differ only so."""
     if (controller is None) == (controller_for is None):
         raise ValueError("give exactly one of controller and controller_for")
+    if min(start_jitter) < 0:
+        raise ValueError(f"start_jitter must be >= 0 (metres, radians), got {start_jitter}")
+    if video_dir is not None and any(start_jitter):
+        raise ValueError("videos are of the tasks' own starts: give video_dir or start_jitter, not both")
     episodes: list[dict] = []
     for cat in categories:
         env = OffRoadEnv(category=cat, view="student", split=split, tasks_dir=tasks_dir, config=config)
         ctrl = as_controller(controller if controller_for is None else controller_for(env))
         for task in [t for t in env.tasks if task_ids is None or t.id in task_ids][:max_tasks]:
             for k in range(episodes_per_task):
-                if video_dir is None:
+                pose = start_of(task, k, start_jitter)
+                if pose is not None:
+                    ep = run_episode(env, ctrl, task.id, seed=k, start_pose=pose)
+                    ep["start_pose"] = list(pose)
+                elif video_dir is None:
                     ep = run_episode(env, ctrl, task.id, seed=k)
                 else:
                     ep = filmed_episode(env, ctrl, task.id, k, Path(video_dir) / f"{task.id}-{k}.mp4")

@@ -82,6 +82,15 @@ class Task:
                 **({"fingerprint": self.fingerprint} if self.fingerprint is not None else {})}
 
 
+def jittered_start(task: Task, offset_m: float, yaw_rad: float,
+                   rng: np.random.Generator) -> tuple[float, float, float]:
+    """The task's start moved by up to ``offset_m`` in x and y and turned by up to ``yaw_rad`` (uniform draws from
+    ``rng``): recordings cover the states a learner drifts into, evaluations test more than one start."""
+    x, y, yaw = (float(v) for v in task.start[:3])
+    dx, dy = rng.uniform(-offset_m, offset_m, 2)
+    return x + float(dx), y + float(dy), yaw + float(rng.uniform(-yaw_rad, yaw_rad))
+
+
 def build_terrain(seed: int, category: str, cfg: TerrainConfig, start_xy, goal_xy) -> Terrain:
     heights, friction = generate_ground(category, seed, cfg)
     clear = [(float(start_xy[0]), float(start_xy[1]), CLEAR_RADIUS_M),

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from sim import EPISODE_INFO
+from sim.tasks import jittered_start
 from teacher.demos import VIEW_FIELDS, DemoFormatError, DemoIndex, drive_name, sha256, write_drive
 
 
@@ -69,11 +70,9 @@ def drive_rng(cfg: RecordConfig, task_id: str, drive: int) -> np.random.Generato
 
 
 def start_pose(cfg: RecordConfig, task, drive: int, rng: np.random.Generator) -> tuple[float, float, float]:
-    x, y, yaw = (float(v) for v in task.start[:3])
     if drive == 0:
-        return x, y, yaw
-    dx, dy = rng.uniform(-cfg.start_offset_m, cfg.start_offset_m, 2)
-    return x + dx, y + dy, yaw + rng.uniform(-cfg.start_yaw_rad, cfg.start_yaw_rad)
+        return tuple(float(v) for v in task.start[:3])
+    return jittered_start(task, cfg.start_offset_m, cfg.start_yaw_rad, rng)
 
 
 class _Steps:

@@ -86,3 +86,29 @@ def test_planners_are_attached_to_the_env_before_each_episode():
     res = evaluate(p, "planner", split="test", categories=("hybrid",), max_tasks=2,
                    config={"episode": {"stuck_s": 1.0}})
     assert p.seen == ["hybrid-test-000", "hybrid-test-001"] and res["categories"]["hybrid"]["episodes"] == 2
+
+
+def test_start_jitter_moves_every_episode_but_the_first_the_same_way_each_time():
+    starts = []
+
+    def brake(obs):
+        return np.array([-1.0, 0.0], np.float32)
+
+    def run():
+        return evaluate(brake, "brake", split="test", categories=("slopes",), max_tasks=1, episodes_per_task=3,
+                        config={"episode": {"stuck_s": 1.0}}, start_jitter=(1.0, np.radians(10)),
+                        progress=lambda ep: starts.append(ep.get("start_pose")))
+
+    eps = run()["episodes"]
+    env = OffRoadEnv("slopes", split="test")
+    task = env.tasks[0]
+    assert "start_pose" not in eps[0]  # episode 0: the task's own start, as without jitter
+    for ep in eps[1:]:
+        x, y, yaw = ep["start_pose"]
+        assert 0 < max(abs(x - task.start[0]), abs(y - task.start[1])) <= 1.0 and abs(yaw - task.start[2]) <= 0.175
+    assert eps[1]["start_pose"] != eps[2]["start_pose"]
+    assert [ep.get("start_pose") for ep in run()["episodes"]] == [ep.get("start_pose") for ep in eps]  # same draws
+    with pytest.raises(ValueError, match="not both"):
+        evaluate(brake, "brake", split="test", video_dir="v", start_jitter=(1.0, 0.0))
+    with pytest.raises(ValueError, match=">= 0"):
+        evaluate(brake, "brake", split="test", start_jitter=(-1.0, 0.0))
