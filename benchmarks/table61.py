@@ -247,10 +247,19 @@ def eval_all(args: argparse.Namespace) -> int:
     return 0
 
 
-def fit_gap(args: argparse.Namespace) -> int:
-    """Each arm's final policy on the 50 TRAIN tasks as well (mode action; RECORDS/train_split/A_sS.eval.json), its
-    sr beside the test split's: does a student fit its worlds and not carry it over, or not fit them at all?"""
-    out_dir = RECORDS / "train_split"
+SECOND_EVALS = {  # subcommand: (records subdirectory, split, tadpo eval options, column heading)
+    "fit": ("train_split", "train", ("--tasks-dir", TRAIN_TASKS), "train sr"),
+    "starts": ("test_starts", "test", ("--episodes-per-task", "5", "--start-jitter", "1", "10"), "test sr, 5 starts"),
+}
+
+
+def second_eval(args: argparse.Namespace) -> int:
+    """Each arm's final policy evaluated a second way, its sr beside the committed test split's. ``fit``: on the 50
+    TRAIN tasks (does a student fit its worlds and not carry it over, or not fit them at all?). ``starts``: the test
+    tasks from 5 starts each, the task's own and 4 up to 1 m off and 10 degrees turned (how much of the test sr
+    hangs on one start: a rounding error in the simulator or the network flips a third of single-start outcomes)."""
+    subdir, split, extra, heading = SECOND_EVALS[args.cmd]
+    out_dir = RECORDS / subdir
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = []
     for rec in run_records(args.arms):
@@ -260,22 +269,21 @@ def fit_gap(args: argparse.Namespace) -> int:
         out, last = out_dir / f"{rec['name']}.eval.json", rec["segments"][-1]["end_utc"]
         res = json.loads(out.read_text()) if out.is_file() else {}
         if res.get("eval_of") != last or args.force:
-            print(f"{rec['name']}: evaluating {rec['policy']} on the train split", flush=True)
-            res = {**evaluate(Path(rec["policy"]), out, extra=("--tasks-dir", TRAIN_TASKS), split="train"),
-                   "eval_of": last}
+            print(f"{rec['name']}: evaluating {rec['policy']} ({split} split {' '.join(extra)})", flush=True)
+            res = {**evaluate(Path(rec["policy"]), out, extra=extra, split=split), "eval_of": last}
             out.write_text(json.dumps(res, indent=1) + "\n")
-        cells = {split: category_cells(r)[0] for split, r in (("train", res), ("test", json.loads(test.read_text())))}
+        cells = {k: category_cells(r)[0] for k, r in ((args.cmd, res), ("test", json.loads(test.read_text())))}
         rows.append({"method": rec["arm"], "seed": rec["seed"],
-                     **{split: {c: cells[split][c]["sr"] for c in CATEGORIES} for split in cells}})
-    lines = ["| method | seed | train sr (slopes / obstacles / hybrid) | test sr (slopes / obstacles / hybrid) |",
+                     **{k: {c: cells[k][c]["sr"] for c in CATEGORIES} for k in cells}})
+    lines = [f"| method | seed | {heading} (slopes / obstacles / hybrid) | test sr (slopes / obstacles / hybrid) |",
              "|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['method']} | {r['seed']} | " + " | ".join(
-            " / ".join(f"{r[split][c]:.2f}" for c in CATEGORIES) for split in ("train", "test")) + " |")
+            " / ".join(f"{r[k][c]:.2f}" for c in CATEGORIES) for k in (args.cmd, "test")) + " |")
     print("\n".join(lines))
     if args.json:
-        args.json.write_text(json.dumps({"command": "python -m benchmarks.table61 fit", "rows": rows}, indent=1)
-                             + "\n")
+        args.json.write_text(json.dumps({"command": f"python -m benchmarks.table61 {args.cmd}", "eval": list(extra),
+                                         "rows": rows}, indent=1) + "\n")
     return 0
 
 
@@ -552,10 +560,12 @@ def main(argv: list[str] | None = None) -> int:
     e = sub.add_parser("eval", help="evaluate every arm's policy on the test split")
     e.add_argument("--arms", nargs="*", help="only these arms")
     e.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
-    ft = sub.add_parser("fit", help="every arm's policy on the train split too: train sr beside test sr")
-    ft.add_argument("--arms", nargs="*", help="only these arms")
-    ft.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
-    ft.add_argument("--json", type=Path, help="write the rows here (e.g. docs/figures/table61_fit.json)")
+    for cmd, what in (("fit", "on the 50 train tasks too: train sr beside test sr"),
+                      ("starts", "on the test tasks from 5 starts each: that sr beside the single-start one")):
+        se = sub.add_parser(cmd, help=f"every arm's policy {what}")
+        se.add_argument("--arms", nargs="*", help="only these arms")
+        se.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
+        se.add_argument("--json", type=Path, help=f"write the rows here (e.g. docs/figures/table61_{cmd}.json)")
     tb = sub.add_parser("table", help="the table: Markdown on stdout, JSON with --json")
     tb.add_argument("--json", type=Path)
     pl = sub.add_parser("plot", help="the arms' training curves (PNG; matplotlib from the bench extra)")
@@ -565,7 +575,7 @@ def main(argv: list[str] | None = None) -> int:
     dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
-    return {"train": train, "eval": eval_all, "fit": fit_gap, "table": table, "plot": plot,
+    return {"train": train, "eval": eval_all, "fit": second_eval, "starts": second_eval, "table": table, "plot": plot,
             "diag": diag}[args.cmd](args)
 
 

@@ -101,14 +101,14 @@ def test_fit_puts_train_sr_beside_test_sr_and_evaluates_a_policy_once(dirs, monk
         return _result(0.8)
 
     monkeypatch.setattr(t61, "evaluate", fake_evaluate)
-    args = type("Args", (), {"arms": None, "force": False, "json": dirs / "fit.json"})()
-    assert t61.fit_gap(args) == 0
+    args = type("Args", (), {"cmd": "fit", "arms": None, "force": False, "json": dirs / "fit.json"})()
+    assert t61.second_eval(args) == 0
     assert calls == [("p.pt", ("--tasks-dir", "teacher/tasks/train"), "train")]  # ppo_s0: no test eval, no row
     rows = json.loads((dirs / "fit.json").read_text())["rows"]
-    assert rows == [{"method": "dagger", "seed": 0, "train": dict.fromkeys(("slopes", "obstacles", "hybrid"), 0.8),
+    assert rows == [{"method": "dagger", "seed": 0, "fit": dict.fromkeys(("slopes", "obstacles", "hybrid"), 0.8),
                      "test": dict.fromkeys(("slopes", "obstacles", "hybrid"), 0.0)}]
     assert "| dagger | 0 | 0.80 / 0.80 / 0.80 | 0.00 / 0.00 / 0.00 |" in capsys.readouterr().out
-    t61.fit_gap(args)
+    t61.second_eval(args)
     assert len(calls) == 1  # the same policy (its last segment's end) is not evaluated again
 
 
