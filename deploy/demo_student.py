@@ -120,13 +120,18 @@ def student_checkpoint(table: dict[str, Any]) -> Path:
     return ckpt
 
 
-def pick_task(evaluation: dict[str, Any]) -> tuple[str, dict[str, Any]]:
-    """(task id, its committed episode): the shortest episode that reached the goal, else the one with the best cp."""
+def pick_task(evaluation: dict[str, Any], starts: dict[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
+    """(task id, its committed episode): the shortest episode that reached the goal, else the one with the best cp.
+    With ``starts`` (the same policy from 5 starts a task: `python -m benchmarks.table61 starts`), only goals of tasks
+    it reached from every start: a single start can end otherwise on another CPU (docs/RESULTS.md, session 10)."""
     eps = evaluation.get("episodes") or []
     if not eps:
         raise StageInputError("the committed evaluation has no episodes; `python -m benchmarks.table61 eval --force` "
                               "writes them")
     goals = [e for e in eps if e["sr"] >= 1.0]
+    if starts and starts.get("episodes"):
+        missed = {e["task"] for e in starts["episodes"] if e["sr"] < 1.0}
+        goals = [e for e in goals if e["task"] not in missed] or goals
     ep = min(goals, key=lambda e: e["length"]) if goals else max(eps, key=lambda e: e["cp"])
     return ep["task"], ep
 
@@ -180,7 +185,9 @@ def run_stage(table_path: Path, task_id: str | None, out_dir: Path) -> dict[str,
     eval_path = ckpt.with_name(ckpt.stem + ".eval.json")  # tadpo_s0.pt -> tadpo_s0.eval.json, as table61 names it
     made_by = "python -m benchmarks.table61 eval"
     if task_id is None:
-        task_id, committed = pick_task(_read_json(eval_path, made_by))
+        starts = ckpt.parent / "test_starts" / f"{ckpt.stem}.eval.json"  # as `table61 starts` names it
+        task_id, committed = pick_task(_read_json(eval_path, made_by),
+                                       json.loads(starts.read_text()) if starts.is_file() else None)
     else:  # the committed episode of a task picked by hand, to set beside this one when there is one
         eps = _read_json(eval_path, made_by).get("episodes", []) if eval_path.is_file() else []
         committed = next((e for e in eps if e["task"] == task_id), None)

@@ -1,11 +1,15 @@
-"""Same seed, same chunks: actors reproduce, bit for bit, chunks recorded with the loops of commit bf6f3b4.
+"""Same seed, same chunks: actors reproduce chunks recorded with the loops of commit bf6f3b4.
 
 ``data/rollout_reference.npz`` holds the first chunks and episode reports of four short runs (a student, a DAgger
 student, a teacher with exact returns, a teacher with n-step returns on the student's critic) on a two-view Pendulum
 that also terminates at random and is cut at 40 steps, so truncation, termination, the student reward of a teacher
 env and the long-episode flush all occur. The networks' weights are stored with it, so a change of initialisation
 elsewhere does not move the reference. ``run_actor`` runs over real loopback sessions; the same runs through the
-transport-free rollout core (actors/rollout.py) must give the same bytes.
+transport-free rollout core (actors/rollout.py) must give the same chunks.
+
+Integer and boolean fields must be equal; float fields equal to FLOAT_RTOL. On the CPU that recorded them they were
+equal bit for bit; torch's kernels round differently on another CPU (an AMD EPYC with AVX2: critic values 1.8e-7
+apart, float32 ulps), while a change of the loops (a step off, a wrong bootstrap) moves them by far more.
 
 Regenerate (only for a deliberate change of behaviour): ``TADPO_RECORD_ROLLOUTS=1 pytest tests/actors/<this file>``.
 """
@@ -42,6 +46,7 @@ NET = {"feature_dim": 16, "hidden": 16, "vec_hidden": 16, "log_std_init": -0.3}
 STUDENT_ENV, TEACHER_ENV = "tadpo-test/TwoViewEnds-student-v0", "tadpo-test/TwoViewEnds-teacher-v0"
 # n-step teachers read one env's student view (env.observe): bf6f3b4 supports that for dict observations only
 DICT_STUDENT_ENV, DICT_TEACHER_ENV = "tadpo-test/DictTwoViewEnds-student-v0", "tadpo-test/DictTwoViewEnds-teacher-v0"
+FLOAT_RTOL = 1e-5
 WEIGHTS_VERSION = 2  # DAgger's beta = 0.6 * 0.9 ** 2: both drivers occur
 
 
@@ -176,7 +181,10 @@ def _assert_same(got: dict[str, np.ndarray], reference: dict[str, np.ndarray], n
     assert sorted(got) == sorted(want), f"{name}: fields differ"
     for k, v in want.items():
         assert got[k].dtype == v.dtype and got[k].shape == v.shape, k
-        np.testing.assert_array_equal(got[k], v, err_msg=k)
+        if np.issubdtype(v.dtype, np.floating):  # float32 rounding of another CPU's kernels (see the docstring)
+            np.testing.assert_allclose(got[k], v, rtol=FLOAT_RTOL, atol=FLOAT_RTOL, err_msg=k)
+        else:  # versions, steps, flags, lengths: exactly
+            np.testing.assert_array_equal(got[k], v, err_msg=k)
 
 
 def case_setup(name: str, reference: dict, tmp_path: Path) -> tuple[ActorConfig, ActorCritic, dict]:

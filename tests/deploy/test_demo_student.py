@@ -40,6 +40,11 @@ def test_task_is_the_shortest_goal_episode_else_the_best_cp():
            {"task": "c", "sr": 0.0, "cp": 0.99, "length": 100}]
     assert demo_student.pick_task({"episodes": eps})[0] == "b"
     assert demo_student.pick_task({"episodes": [dict(e, sr=0.0) for e in eps]})[0] == "c"
+    # from 5 starts "b" missed once: the goal that held from every start is shown; none held: the shortest again
+    starts = {"episodes": [{"task": "a", "sr": 1.0}, {"task": "b", "sr": 1.0}, {"task": "b", "sr": 0.0}]}
+    assert demo_student.pick_task({"episodes": eps}, starts)[0] == "a"
+    starts["episodes"].append({"task": "a", "sr": 0.0})
+    assert demo_student.pick_task({"episodes": eps}, starts)[0] == "b"
 
 
 def test_missing_table_names_the_file_and_the_command(tmp_path, monkeypatch, capsys):
