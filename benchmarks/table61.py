@@ -3,6 +3,8 @@
     python -m benchmarks.table61 train --arm tadpo --seed 0 --budget-min 45    # run again to continue
     python -m benchmarks.table61 eval                                          # every finished arm, test split
     python -m benchmarks.table61 table --json docs/figures/table61.json       # the table, Markdown on stdout
+    python -m benchmarks.table61 fit --json docs/figures/table61_fit.json     # train sr beside test sr
+    python -m benchmarks.table61 starts --json docs/figures/table61_starts.json   # test sr from 5 starts a task
 
 An arm is a `tadpo run --config` recipe in benchmarks/recipes/table61/ARM.json (one learner, one student actor with
 8 envs, teacher actors where the method needs them). `train` runs it for at most ``--segment-min`` minutes at a time
