@@ -13,6 +13,7 @@ not when they are missing.
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import subprocess
@@ -40,11 +41,16 @@ def skip_reason() -> str | None:
     return None
 
 
+_INSTANCES = itertools.count()
+
+
 class Hosts:
     """Named hosts on one bridged subnet; ``tadpo(host, ...)`` starts the CLI inside a host."""
 
     def __init__(self, names: list[str]):
-        tag = os.getpid() % 100000
+        # a fresh tag per instance: a second Hosts in the same process (the next parametrized case) must not meet
+        # the names of the last one while the kernel is still deleting them (CI: "veth ... exit status 2")
+        tag = os.getpid() % 10000 * 10 + next(_INSTANCES) % 10
         self.bridge = f"tnb{tag}"
         self.net = f"10.{77 + tag // 250 % 100}.{tag % 250}"
         self.ns = {name: f"tn{tag}-{k}" for k, name in enumerate(names)}
