@@ -112,13 +112,15 @@ def cmd_tasks_fingerprint(args) -> int:
 def cmd_eval(args) -> int:
     import torch
 
-    from sim.evaluate import evaluate, markdown_table
+    from sim.evaluate import check_start_jitter, evaluate, markdown_table
     from sim.tasks import TaskFileError
 
     torch.set_num_threads(args.torch_threads)
-    if min(args.start_jitter) < 0 or (args.video and any(args.start_jitter)):
-        print("tadpo: --start-jitter takes two numbers >= 0, and no --video (videos are of the tasks' own starts)",
-              file=sys.stderr)
+    jitter = (args.start_jitter[0], math.radians(args.start_jitter[1]))
+    try:  # before the policy loads (seconds)
+        check_start_jitter(jitter, args.video)
+    except ValueError as err:
+        print(f"tadpo: --start-jitter: {err}", file=sys.stderr)
         return 2
     controller, name = make_controller(args)
     total = eval_episodes(args.split, args.categories, args.tasks_dir, args.max_tasks, args.episodes_per_task)
@@ -136,7 +138,7 @@ def cmd_eval(args) -> int:
                               tasks_dir=args.tasks_dir, config=_config(args),
                               episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks, progress=report,
                               video_dir=args.video,
-                              start_jitter=(args.start_jitter[0], math.radians(args.start_jitter[1])))
+                              start_jitter=jitter)
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1

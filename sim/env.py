@@ -51,10 +51,11 @@ def dir_tasks(tasks_dir: str, categories: tuple[str, ...]) -> list[Task]:
     loaded (and verified) again."""
     stamps = tuple((e.path, e.stat().st_mtime_ns) for d in tasks_dir.split(",") if os.path.isdir(d.strip())
                    for e in os.scandir(d.strip()) if e.name.endswith(".json"))
-    key = ("dir", tasks_dir, categories, stamps)
-    if key not in _SPLIT_CACHE:
-        _SPLIT_CACHE[key] = load_task_dirs(tasks_dir, categories)
-    return _SPLIT_CACHE[key]
+    key = ("dir", tasks_dir, categories)
+    cached = _SPLIT_CACHE.get(key)
+    if cached is None or cached[0] != stamps:  # one entry per directory list: a stale one is replaced, not kept
+        _SPLIT_CACHE[key] = cached = (stamps, load_task_dirs(tasks_dir, categories))
+    return cached[1]
 
 
 class _World:

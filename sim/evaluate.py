@@ -92,6 +92,14 @@ def start_of(task: Task, k: int, jitter: tuple[float, float]) -> tuple[float, fl
     return jittered_start(task, jitter[0], jitter[1], np.random.default_rng([k, *map(ord, task.id)]))
 
 
+def check_start_jitter(jitter: tuple[float, float], video_dir: str | Path | None = None) -> None:
+    """ValueError unless ``jitter`` is two numbers >= 0, and zero when there are videos (of the tasks' own starts)."""
+    if min(jitter) < 0:
+        raise ValueError(f"start_jitter must be >= 0 (metres, radians), got {tuple(jitter)}")
+    if video_dir is not None and any(jitter):
+        raise ValueError("videos are of the tasks' own starts: give video_dir or start_jitter, not both")
+
+
 def evaluate(controller, name: str, split: str = "test", categories=CATEGORIES, tasks_dir: str | None = None,
              config: dict | WorldConfig | None = None, episodes_per_task: int = 1, max_tasks: int | None = None,
              progress: Callable[[dict], None] | None = None, task_ids: list[str] | None = None,
@@ -105,10 +113,7 @@ def evaluate(controller, name: str, split: str = "test", categories=CATEGORIES, 
     world is deterministic, so a mode-action controller's K episodes differ only so."""
     if (controller is None) == (controller_for is None):
         raise ValueError("give exactly one of controller and controller_for")
-    if min(start_jitter) < 0:
-        raise ValueError(f"start_jitter must be >= 0 (metres, radians), got {start_jitter}")
-    if video_dir is not None and any(start_jitter):
-        raise ValueError("videos are of the tasks' own starts: give video_dir or start_jitter, not both")
+    check_start_jitter(start_jitter, video_dir)
     episodes: list[dict] = []
     for cat in categories:
         env = OffRoadEnv(category=cat, view="student", split=split, tasks_dir=tasks_dir, config=config)
