@@ -18,12 +18,19 @@ def import_env_packages() -> None:
     import sim  # noqa: F401
 
 
+class EnvError(ValueError):
+    """The env cannot be made as configured (an unknown id, a keyword it does not take, a task directory that is
+    not there): a configuration error, which a restart cannot mend."""
+
+
 def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     import_env_packages()
     try:
         return gym.make(env_id, **(env_kwargs or {}))
-    except gym.error.Error as err:
-        raise ValueError(f"cannot make environment {env_id!r}: {err}") from None
+    # the env's own constructor refuses bad keywords with TypeError / ValueError / FileNotFoundError
+    except (gym.error.Error, TypeError, ValueError, FileNotFoundError) as err:
+        raise EnvError(f"cannot make environment {env_id!r} with {env_kwargs or {}}: "
+                       f"{type(err).__name__}: {err}") from None
 
 
 def as_obs_dict(obs: Any) -> dict[str, np.ndarray]:

@@ -194,25 +194,38 @@ def add_common(p: argparse.ArgumentParser) -> None:
 def cmd_learner(args: argparse.Namespace) -> int:
     apply_config_file(args)
     setup_logging(args.log_level)
-    from deploy.process import process_hooks
+    from actors.envs import EnvError
+    from deploy.process import CONFIG_EXIT, process_hooks
     from learner.checkpoint import CheckpointError
     from learner.record import WandbMissing
     from learner.service import run_learner
 
     session = session_config_from_args(args, listens=True)
-    spec = env_policy_spec(args.env, parse_kv(getattr(args, "env_kwarg", None), "--env-kwarg"))
-    hooks = process_hooks("learner/0", args.heartbeat)
     try:
+        spec = env_policy_spec(args.env, parse_kv(getattr(args, "env_kwarg", None), "--env-kwarg"))
+        hooks = process_hooks("learner/0", args.heartbeat)
         return run_learner(learner_config_from_args(args, session), spec, args.env, hooks)
-    # nothing to resume from: say so, never start afresh; --wandb without wandb: say how to install it
-    except (CheckpointError, FileNotFoundError, WandbMissing) as err:
+    # nothing to resume from: say so, never start afresh; --wandb without wandb: say how to install it; an env that
+    # cannot be made: say why (the supervisor does not restart a member that exits so)
+    except (CheckpointError, FileNotFoundError, WandbMissing, EnvError) as err:
         log.error("tadpo learner: %s", err)
-        return 2
+        return CONFIG_EXIT
 
 
 def cmd_actor(args: argparse.Namespace) -> int:
     apply_config_file(args)
     setup_logging(args.log_level)
+    from actors.envs import EnvError
+    from deploy.process import CONFIG_EXIT
+
+    try:
+        return _run_actor(args)
+    except EnvError as err:  # the same on every restart: the supervisor gives up at once on CONFIG_EXIT
+        log.error("tadpo actor: %s", err)
+        return CONFIG_EXIT
+
+
+def _run_actor(args: argparse.Namespace) -> int:
     from actors.worker import run_actor
     from deploy.process import fix_mmap_threshold, process_hooks
 

@@ -16,6 +16,8 @@ from protocol.member import ProcessHooks
 
 log = logging.getLogger(__name__)
 
+CONFIG_EXIT = 2  # a member's exit code for a usage or configuration error (argparse's too): a restart cannot mend it
+
 
 def rss_mb() -> float:
     try:

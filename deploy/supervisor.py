@@ -25,6 +25,7 @@ from actors.config import ActorConfig
 from deploy.cmd_fleet import DEPRECATED_ACTOR_FLAGS
 from deploy.config_cli import config_argv, config_values, kv_argv
 from deploy.fleet_config import FleetConfig
+from deploy.process import CONFIG_EXIT
 from learner.config import LearnerConfig
 from protocol import keys
 from protocol.member import FleetMember
@@ -229,13 +230,13 @@ class Supervisor:
             child.deaths.append(now)
             while child.deaths and now - child.deaths[0] > RESTART_WINDOW_S:
                 child.deaths.popleft()
+            if code == CONFIG_EXIT:  # every restart would fail the same way: stop the fleet and say why
+                self._give_up(child, f"exited with code {code}, a configuration error (its last lines above say "
+                              "which); not restarting it, stopping the fleet", CONFIG_EXIT, whole_fleet=True)
+                return
             if len(child.deaths) > self.fleet.max_restarts:
-                child.given_up = True
-                print(f"[supervisor] {child.name} keeps dying ({len(child.deaths)} times in "
-                      f"{RESTART_WINDOW_S / 60:.0f} min, last exit code {code}); giving up on it", flush=True)
-                if child.role == "learner":
-                    self.exit_code = 1
-                    self.stopping.set()
+                self._give_up(child, f"keeps dying ({len(child.deaths)} times in {RESTART_WINDOW_S / 60:.0f} min, "
+                              f"last exit code {code}); giving up on it", 1, whole_fleet=child.role == "learner")
                 return
             if now - started > 60.0:
                 backoff = 1.0  # it had been running fine: a fresh failure
@@ -247,6 +248,13 @@ class Supervisor:
                 pass
             backoff = min(backoff * 2, BACKOFF_MAX_S)
             child.restarts += 1
+
+    def _give_up(self, child: Child, why: str, exit_code: int, whole_fleet: bool) -> None:
+        child.given_up = True
+        print(f"[supervisor] {child.name} {why}", flush=True)
+        if whole_fleet:
+            self.exit_code = exit_code
+            self.stopping.set()
 
     async def _terminate(self, child: Child, timeout: float) -> None:
         proc = child.proc

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from actors.chunks import StudentChunk, TeacherEpisodes, discounted_returns
-from actors.envs import VecEnv
+from actors.envs import EnvError, VecEnv, make_env
 from protocol.codec import decode, encode
 
 
@@ -80,8 +80,15 @@ def test_vec_env_keeps_final_obs_of_truncated_episodes_and_autoresets():
 
 
 def test_vec_env_refuses_unknown_env_with_a_clear_message():
-    with pytest.raises(ValueError, match="cannot make environment"):
+    with pytest.raises(EnvError, match="cannot make environment"):
         VecEnv("NoSuchEnv-v9", num_envs=1, seed=0)
+
+
+@pytest.mark.parametrize("kwargs, cause", [({"bogus": 1}, "unexpected keyword argument 'bogus'"),
+                                           ({"tasks_dir": "/nonexistent"}, "TaskFileError")])
+def test_make_env_turns_an_env_that_refuses_its_keywords_into_an_env_error(kwargs, cause):
+    with pytest.raises(EnvError, match=cause):
+        make_env("tadpo/OffRoad-mixed-student-v0", kwargs)
 
 
 def test_flush_head_sends_n_step_returns_and_keeps_the_rest_exact():

@@ -112,6 +112,33 @@ def test_supervisor_restarts_a_sigkilled_and_a_hung_actor_while_the_learner_keep
     assert "fleet stopped" in text
 
 
+def test_a_fleet_whose_env_cannot_be_made_stops_at_once_with_the_reason_and_restarts_nothing(tmp_path, procs):
+    # a task directory that is not there fails every restart the same way: exit 2 (deploy/process.py CONFIG_EXIT)
+    # at the learner's first env, and the supervisor stops the fleet instead of restarting it max_restarts times
+    log, port = tmp_path / "fleet.log", free_port()
+    fleet = tadpo("run", "--run", f"cfg{port}", "--env", "tadpo/OffRoad-mixed-student-v0", "--env-kwarg",
+                  f"tasks_dir={tmp_path / 'missing'}", "--students", "1", "--duration", "300",
+                  "--endpoint", endpoint(port), "--checkpoint-dir", str(tmp_path / "ckpt"), log=log)
+    procs.append(fleet)
+    code = fleet.wait(timeout=90)
+    text = log.read_text()
+    assert code == 2, text[-3000:]
+    assert "TaskFileError" in text and "index.json: file not found" in text and "configuration error" in text
+    assert "restarting in" not in text
+
+
+def test_an_actor_whose_env_cannot_be_made_exits_2_with_the_reason(tmp_path):
+    log = tmp_path / "actor.log"
+    actor = tadpo("actor", "--run", "cfgactor", "--id", "s0", "--connect", endpoint(free_port()), "--env",
+                  "NoSuchEnv-v9", "--num-envs", "1", log=log)
+    try:
+        code = actor.wait(timeout=60)
+    finally:
+        kill_group(actor)
+    text = log.read_text()
+    assert code == 2 and "cannot make environment 'NoSuchEnv-v9'" in text and "Traceback" not in text, text
+
+
 def test_learner_killed_and_resumed_continues_from_its_checkpoint_and_actors_carry_on(tmp_path, procs):
     run, port = "resume", free_port()
     log, ckpt = tmp_path / "fleet.log", tmp_path / "ckpt"
