@@ -24,6 +24,7 @@ import torch
 from learner.buffers import TeacherBuffer
 from learner.gradient import GradientAlgorithm, MetricAccumulator, minibatches, teacher_minibatch
 from learner.losses import compute_gae, explained_variance, ppo_loss
+from learner.value_scale import update_value_scale
 from policy.networks import gaussian_entropy, gaussian_log_prob
 from protocol.codec import Message
 
@@ -118,6 +119,8 @@ class PPO(GradientAlgorithm):
         self._set_lr()
         self._begin_update()
         acc = MetricAccumulator()
+        if self.model.cfg.value_norm:  # before the epochs: this batch's value losses are taken in the new units
+            acc.add({"losses/value_scale": update_value_scale(self.model, data.returns)})
         for _ in range(self.cfg.n_epochs):
             epoch = MetricAccumulator()
             self._run_epoch(data, teacher, epoch)
@@ -145,13 +148,14 @@ class PPO(GradientAlgorithm):
         """Critic warm-up: the value loss on the critic group only (a shared encoder is read without gradient)."""
         i = torch.from_numpy(idx)
         obs = {k: v[i] for k, v in data.obs.items()}
+        unit = self.model.value_unit()  # the loss in the critic's own units (NetConfig.value_norm), else 1
         if self.model.critic_encoder is None:
             with torch.no_grad():
                 feat = self.model.encoder(obs)
-            value = self.model.critic(feat).squeeze(-1)
+            critic_out = self.model.critic(feat).squeeze(-1)
         else:
-            value = self.model.value(obs)
-        v_loss = 0.5 * ((value - data.returns[i]) ** 2).mean()
+            critic_out = self.model.value(obs) / unit
+        v_loss = 0.5 * ((critic_out - data.returns[i] / unit) ** 2).mean()
         acc.add({"losses/value_loss": v_loss.detach()})
         acc.count("charts/critic_warmup_minibatches")
         self._step(self.cfg.vf_coef * v_loss, self.model.groups()["critic"], acc)
@@ -164,7 +168,9 @@ class PPO(GradientAlgorithm):
         obs = {k: v[i] for k, v in data.obs.items()}
         mean, std, value = self.model(obs)
         logp = gaussian_log_prob(data.actions[i], mean, std)
-        loss, metrics = ppo_loss(logp, data.logp[i], data.advantages[i], value, data.values[i], data.returns[i],
+        unit = self.model.value_unit()  # the value loss in the critic's units (NetConfig.value_norm), else 1
+        loss, metrics = ppo_loss(logp, data.logp[i], data.advantages[i], value / unit, data.values[i] / unit,
+                                 data.returns[i] / unit,
                                  gaussian_entropy(std), clip_range=self.cfg.clip_range,
                                  clip_range_vf=self.cfg.clip_range_vf, vf_coef=self.cfg.vf_coef,
                                  ent_coef=self.cfg.ent_coef, normalize_advantage=self.cfg.normalize_advantage)

@@ -41,6 +41,10 @@ class NetConfig:
     # (0.1); PPO's ratio clip then binds after a tiny move of the mean and its gradient vanishes (Table 6.1 diagnosis)
     log_std_min: float | None = None
     critic_encoder: bool = False  # the critic gets an encoder of its own (then in the critic group); False = shared
+    # the critic's output is in units of a return scale (the buffer ``value_scale``, kept by the learner at the running
+    # std of the returns, learner/value_scale.py): values stay in return units, the value loss in scale units, so that
+    # its gradient does not drown the policy's in a shared encoder (returns of order 10-100 made it 80x the policy's)
+    value_norm: bool = False
 
     def __post_init__(self) -> None:
         if not (len(self.cnn_channels) == len(self.cnn_kernels) == len(self.cnn_strides)):
@@ -164,6 +168,8 @@ class ActorCritic(nn.Module):
                                self.cfg.log_std_min)
         self.critic = _mlp(self.cfg.feature_dim, self.cfg.hidden, 1, out_gain=1.0)
         self.critic_encoder = Encoder(spec, self.cfg) if self.cfg.critic_encoder else None
+        if self.cfg.value_norm:
+            self.register_buffer("value_scale", torch.ones((), dtype=torch.float32))
         self.register_buffer("action_low", torch.tensor(spec.action_low, dtype=torch.float32))
         self.register_buffer("action_high", torch.tensor(spec.action_high, dtype=torch.float32))
 
@@ -179,7 +185,7 @@ class ActorCritic(nn.Module):
         feat = self.encoder(obs)
         mean, std = self.actor(feat)
         vfeat = feat if self.critic_encoder is None else self.critic_encoder(obs)
-        return mean, std, self.critic(vfeat).squeeze(-1)
+        return mean, std, self._in_return_units(self.critic(vfeat).squeeze(-1))
 
     def policy(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """(mean [B, A], std [B, A]) without reading the critic (distillation and imitation steps)."""
@@ -187,7 +193,14 @@ class ActorCritic(nn.Module):
 
     def value(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         enc = self.encoder if self.critic_encoder is None else self.critic_encoder
-        return self.critic(enc(obs)).squeeze(-1)
+        return self._in_return_units(self.critic(enc(obs)).squeeze(-1))
+
+    def value_unit(self) -> torch.Tensor | float:
+        """What one unit of the critic's output is worth in return units (1 without ``value_norm``)."""
+        return self.value_scale if self.cfg.value_norm else 1.0
+
+    def _in_return_units(self, out: torch.Tensor) -> torch.Tensor:
+        return out * self.value_scale if self.cfg.value_norm else out
 
     @torch.no_grad()
     def act(self, obs: dict[str, torch.Tensor], deterministic: bool = False,

@@ -20,9 +20,11 @@ def small_spec(image: bool = True, action_dim: int = 2) -> PolicySpec:
     return PolicySpec(obs=obs, action_low=(-1.0,) * action_dim, action_high=(1.0,) * action_dim)
 
 
-def small_model(image: bool = True, seed: int = 0, critic_encoder: bool = False) -> ActorCritic:
+def small_model(image: bool = True, seed: int = 0, critic_encoder: bool = False,
+                value_norm: bool = False) -> ActorCritic:
     torch.manual_seed(seed)
-    net = NetConfig(**{**SMALL_NET.to_dict(), "cnn_channels": SMALL_NET.cnn_channels, "critic_encoder": critic_encoder})
+    net = NetConfig(**{**SMALL_NET.to_dict(), "cnn_channels": SMALL_NET.cnn_channels, "critic_encoder": critic_encoder,
+                       "value_norm": value_norm})
     return ActorCritic(small_spec(image), net)
 
 
