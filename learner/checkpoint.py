@@ -33,7 +33,8 @@ LATEST_TMP = f".{LATEST}.tmp"
 
 
 class CheckpointError(ValueError):
-    """No checkpoint of a run directory can be resumed from."""
+    """No checkpoint of a run directory can be resumed from, or the one given does not fit the run (another env's
+    spec, algorithm or network): a configuration error, which `tadpo learner` reports with exit code 2."""
 
 
 def kept_name(version: int) -> str:

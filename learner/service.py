@@ -23,7 +23,7 @@ from learner.algorithm import UpdateInterrupted, make_algorithm
 from learner.batch import FUTURE, STALE, admit, assemble, chunk_steps
 from learner.best import BestKeeper, eval_argv, eval_categories, read_best
 from learner.buffers import TeacherBuffer
-from learner.checkpoint import find_resumable, free_space, save_checkpoint
+from learner.checkpoint import CheckpointError, find_resumable, free_space, save_checkpoint
 from learner.config import LearnerConfig
 from learner.record import RunRecord, WandbTarget, require_wandb, run_config
 from policy.checkpoint import load_policy, policy_payload
@@ -94,9 +94,10 @@ class LearnerService:
     def _resume(self) -> None:
         path, ckpt = find_resumable(self.cfg.checkpoint_dir)  # latest.pt, or the newest good one before it
         if PolicySpec.from_dict(ckpt["spec"]) != self.spec:
-            raise ValueError(f"{self.cfg.checkpoint_dir}: checkpoint spec differs from the environment's spec")
+            raise CheckpointError(f"{self.cfg.checkpoint_dir}: checkpoint spec differs from the environment's spec")
         if ckpt.get("algo") != self.algo.name:
-            raise ValueError(f"{self.cfg.checkpoint_dir}: checkpoint algo {ckpt.get('algo')!r} != {self.algo.name!r}")
+            raise CheckpointError(f"{self.cfg.checkpoint_dir}: checkpoint algo {ckpt.get('algo')!r} != "
+                                  f"{self.algo.name!r}")
         self.model.load_state_dict(ckpt["model"])
         self.algo.load_optimizer_state(ckpt["optimizer"])
         for k, v in ckpt.get("hparams", {}).items():
@@ -110,9 +111,9 @@ class LearnerService:
         """Weights and version of a (policy-only) checkpoint; optimizer, RNG and counters start fresh."""
         model, ckpt = load_policy(path)
         if model.spec != self.spec:
-            raise ValueError(f"{path}: checkpoint spec differs from the environment's spec")
+            raise CheckpointError(f"{path}: checkpoint spec differs from the environment's spec")
         if model.cfg != self.model.cfg:
-            raise ValueError(f"{path}: checkpoint network {model.cfg.to_dict()} differs from --net "
+            raise CheckpointError(f"{path}: checkpoint network {model.cfg.to_dict()} differs from --net "
                              f"{self.model.cfg.to_dict()}")
         self.model.load_state_dict(model.state_dict())
         self.version = int(ckpt["version"])

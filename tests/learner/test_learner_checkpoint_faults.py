@@ -115,3 +115,15 @@ def test_resume_with_no_good_checkpoint_exits_non_zero_naming_each_file_and_trai
     assert "no usable checkpoint, cannot resume" in text and str(ckpt / kept_name(5)) in text, text[-3000:]
     assert "Traceback" not in text
     assert sorted((p.name, p.stat().st_mtime_ns) for p in ckpt.iterdir()) == before, "it wrote a checkpoint"
+
+
+def test_init_from_a_policy_of_another_network_exits_2_naming_both_networks(tmp_path, procs):
+    # a configuration error like no checkpoint at all: exit 2, so `tadpo run` stops instead of restarting it
+    src, log = tmp_path / "src", tmp_path / "learner.log"
+    pendulum_checkpoints(src, (3,))
+    args = learner_args("othernet", free_port(), tmp_path / "ckpt", "--init-from", str(src / LATEST), "--net",
+                        "value_norm=true")
+    procs.append(tadpo(*args, log=log))
+    assert procs[0].wait(timeout=120) == 2, log.read_text()[-3000:]
+    text = log.read_text()
+    assert "differs from --net" in text and "'value_norm': True" in text and "Traceback" not in text, text[-3000:]
