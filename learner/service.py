@@ -15,6 +15,7 @@ import logging
 import queue
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -26,6 +27,7 @@ from learner.buffers import TeacherBuffer
 from learner.checkpoint import CheckpointError, find_resumable, free_space, save_checkpoint
 from learner.config import LearnerConfig
 from learner.record import RunRecord, WandbTarget, require_wandb, run_config
+from learner.value_scale import state_with_value_norm
 from policy.checkpoint import load_policy, policy_payload
 from policy.networks import ActorCritic, NetConfig
 from policy.spec import PolicySpec
@@ -112,10 +114,11 @@ class LearnerService:
         model, ckpt = load_policy(path)
         if model.spec != self.spec:
             raise CheckpointError(f"{path}: checkpoint spec differs from the environment's spec")
-        if model.cfg != self.model.cfg:
+        # value_norm alone may differ: the critic's return scale is put in or folded out, predictions unchanged
+        if replace(model.cfg, value_norm=self.model.cfg.value_norm) != self.model.cfg:
             raise CheckpointError(f"{path}: checkpoint network {model.cfg.to_dict()} differs from --net "
-                             f"{self.model.cfg.to_dict()}")
-        self.model.load_state_dict(model.state_dict())
+                                  f"{self.model.cfg.to_dict()}")
+        self.model.load_state_dict(state_with_value_norm(model, self.model.cfg.value_norm))
         self.version = int(ckpt["version"])
         log.info("initialised from %s at version %d (fresh optimizer)", path, self.version)
 

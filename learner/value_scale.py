@@ -33,3 +33,17 @@ def update_value_scale(model: ActorCritic, returns: torch.Tensor, beta: float = 
         last.bias.mul_(old / new)
         model.value_scale.fill_(new)
     return new
+
+
+def state_with_value_norm(model: ActorCritic, value_norm: bool) -> dict[str, torch.Tensor]:
+    """``model``'s state dict for a network that differs from it at most in ``value_norm``, predicting the same
+    values: a critic without a scale gets scale 1; a scale is folded into the critic's output layer when dropped."""
+    state = dict(model.state_dict())
+    if value_norm and not model.cfg.value_norm:
+        state["value_scale"] = torch.ones((), dtype=torch.float32)
+    elif model.cfg.value_norm and not value_norm:
+        scale = state.pop("value_scale")
+        last = f"critic.{len(model.critic) - 1}"
+        state[f"{last}.weight"] = state[f"{last}.weight"] * scale
+        state[f"{last}.bias"] = state[f"{last}.bias"] * scale
+    return state

@@ -122,8 +122,8 @@ def test_init_from_a_policy_of_another_network_exits_2_naming_both_networks(tmp_
     src, log = tmp_path / "src", tmp_path / "learner.log"
     pendulum_checkpoints(src, (3,))
     args = learner_args("othernet", free_port(), tmp_path / "ckpt", "--init-from", str(src / LATEST), "--net",
-                        "value_norm=true")
+                        "hidden=32")
     procs.append(tadpo(*args, log=log))
     assert procs[0].wait(timeout=120) == 2, log.read_text()[-3000:]
     text = log.read_text()
-    assert "differs from --net" in text and "'value_norm': True" in text and "Traceback" not in text, text[-3000:]
+    assert "differs from --net" in text and "'hidden': 32" in text and "Traceback" not in text, text[-3000:]

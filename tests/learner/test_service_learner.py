@@ -184,3 +184,7 @@ def test_init_from_a_policy_checkpoint_takes_weights_and_version_with_a_fresh_op
         LearnerConfig(resume=True, init_from=str(path))
     with pytest.raises(ValueError, match="network"):
         _ppo_service(tmp_path / "c", init_from=str(path), net={"hidden": 64})
+    scaled = _ppo_service(tmp_path / "d", init_from=str(path), net={"value_norm": True})  # the scale may be added
+    assert float(scaled.model.value_scale) == 1.0 and scaled.version == 41
+    for k, v in s.model.state_dict().items():
+        assert torch.equal(v, scaled.model.state_dict()[k])

@@ -9,7 +9,7 @@ from algo_fakes import small_model, student_chunk
 
 from learner.algorithm import make_algorithm
 from learner.buffers import TeacherBuffer
-from learner.value_scale import SCALE_MIN, update_value_scale
+from learner.value_scale import SCALE_MIN, state_with_value_norm, update_value_scale
 from policy.weights import model_from_weights, to_arrays
 from protocol.codec import Message
 
@@ -65,3 +65,16 @@ def test_with_returns_of_order_100_the_value_loss_no_longer_dominates_the_step_g
         norms[value_norm] = out["losses/grad_norm"]
         assert ("losses/value_scale" in out) == value_norm
     assert norms[True] < norms[False] / 10, norms
+
+
+@pytest.mark.parametrize("start", [False, True])
+def test_a_policy_moves_between_networks_with_and_without_the_scale_predicting_the_same_values(start):
+    # `--init-from` a critic trained in return units (teacher.pt) into a value_norm network, and back
+    src = small_model(value_norm=start)
+    if start:
+        update_value_scale(src, torch.linspace(-300, 300, 1000), beta=1.0)
+    dst = small_model(value_norm=not start, seed=1)
+    dst.load_state_dict(state_with_value_norm(src, not start))
+    obs = _obs(src)
+    torch.testing.assert_close(dst.value(obs), src.value(obs), rtol=1e-5, atol=1e-4)
+    torch.testing.assert_close(dst.policy(obs)[0], src.policy(obs)[0])
