@@ -68,9 +68,11 @@ class GradientAlgorithm(Algorithm):
         for g in self.optimizer.param_groups:
             g["lr"] = float(self.cfg.lr)
 
-    def _step(self, loss: torch.Tensor, params: list[torch.nn.Parameter], acc: MetricAccumulator) -> bool:
+    def _step(self, loss: torch.Tensor, params: list[torch.nn.Parameter], acc: MetricAccumulator,
+              norm_key: str = "losses/grad_norm") -> bool:
         """Backward + clip + Adam step on ``params`` only (every other parameter keeps grad None, so Adam leaves its
-        value and its moments alone). A non-finite loss or gradient norm skips the step and is counted.
+        value and its moments alone). A non-finite loss or gradient norm skips the step and is counted. The norm
+        before the clip goes to ``norm_key`` (TADPO's distillation steps report theirs apart from PPO's).
         Raises ``UpdateInterrupted`` before touching anything once ``should_stop()`` is true."""
         if self.should_stop():
             raise UpdateInterrupted
@@ -82,7 +84,7 @@ class GradientAlgorithm(Algorithm):
         if not torch.isfinite(grad_norm):
             return self._skip(acc)
         self.optimizer.step()
-        acc.add({"losses/grad_norm": grad_norm})
+        acc.add({norm_key: grad_norm})
         return True
 
     def _skip(self, acc: MetricAccumulator) -> bool:

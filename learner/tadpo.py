@@ -136,6 +136,6 @@ class TADPO(PPO):
         acc.add(metrics)
         acc.add({"tadpo/teacher_version_mean": float(np.mean(tb["version"].numpy()))})
         acc.count("charts/tadpo_minibatches")
-        stepped = self._step(loss, self._distill_params, acc)
+        stepped = self._step(loss, self._distill_params, acc, norm_key="tadpo/grad_norm")
         assert all(p.grad is None for p in self._critic_params), "a TADPO step reached the critic"
         return stepped

@@ -97,7 +97,7 @@ def test_tadpo_p_zero_is_ppo_and_share_follows_p():
     m_ppo, m_tad = small_model(), small_model()
     make_algorithm("ppo", m_ppo, FAST, seed=3).update(batch, teacher)
     out = make_algorithm("tadpo", m_tad, {**FAST, "p": 0.0}, seed=3).update(batch, teacher)
-    assert out["tadpo/share"] == 0.0
+    assert out["tadpo/share"] == 0.0 and "tadpo/grad_norm" not in out
     for (k, a), b in zip(m_ppo.state_dict().items(), m_tad.state_dict().values()):
         assert torch.equal(a, b), k
     # p = 0.5: PPO minibatches = epochs * minibatches per epoch; TADPO ones geometric, about as many
@@ -105,6 +105,9 @@ def test_tadpo_p_zero_is_ppo_and_share_follows_p():
     out = algo.update(batch, teacher)
     assert out["charts/ppo_minibatches"] == 5 * 4
     assert 0.3 < out["tadpo/share"] < 0.7
+    # the two kinds of step report their gradient norms apart; with p = 0 there is no distillation norm
+    assert out["tadpo/grad_norm"] > 0 and out["losses/grad_norm"] > 0
+    assert out["tadpo/grad_norm"] != out["losses/grad_norm"]
 
 
 def test_tadpo_live_hparams_and_validation():
