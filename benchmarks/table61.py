@@ -43,7 +43,8 @@ SNAPSHOTS = RECORDS / "snapshots"  # test-split evals of each segment's policy: 
 TADPO = [sys.executable, "-m", "deploy.cli"]  # the CLI of this interpreter, whatever is on PATH
 CATEGORIES = ("slopes", "obstacles", "hybrid")
 DIAGNOSTICS = ("tadpo/delta_pos_frac", "tadpo/rho_clip_frac", "tadpo/share", "losses/explained_variance",
-               "losses/clipfrac", "losses/approx_kl")  # the learner's stats kept in the timeline, plotted by `diag`
+               "losses/clipfrac", "losses/approx_kl", "losses/grad_norm", "tadpo/grad_norm",
+               "losses/value_scale")  # the learner's stats kept in the timeline, plotted by `diag`
 PORT0 = 17600  # learner port of an arm: PORT0 + hash of its name (two arms may share the machine)
 
 
@@ -517,7 +518,7 @@ def diag(args: argparse.Namespace) -> int:
     """The learner's diagnostics over training (DIAGNOSTICS) against student samples, one panel each, a line per
     arm and seed whose monitor lines are in runs/table61 (every line, not the record's one a minute)."""
     plt = pyplot()
-    fig, axes = plt.subplots(2, 3, figsize=(12.6, 6.4))
+    fig, axes = plt.subplots(3, 3, figsize=(12.6, 9.2))
     for i, run in enumerate(sorted(p for p in RUNS.glob(args.arms) if p.is_dir())):
         lines = [d for f in sorted(run.glob("segment*.mon.jsonl")) for d in monitor_lines(f)]
         for ax, key in zip(axes.flat, DIAGNOSTICS, strict=True):
@@ -527,8 +528,10 @@ def diag(args: argparse.Namespace) -> int:
                 ax.plot(*zip(*pts, strict=True), label=run.name if key == DIAGNOSTICS[-1] else None, lw=1,
                         color=f"C{i}")
     for ax, key in zip(axes.flat, DIAGNOSTICS, strict=True):
-        ax.set_title(key, fontsize=9)
+        ax.set_title(key + (" (before the clip at 0.5)" if key.endswith("grad_norm") else ""), fontsize=9)
         ax.set_xlabel("student samples trained (k)")
+        if key.endswith("grad_norm") and ax.has_data():
+            ax.set_yscale("log")
         ax.grid(alpha=0.3)
     fig.legend(loc="upper right", fontsize=7)
     fig.suptitle(f"Table 6.1: learner diagnostics of runs/table61/{args.arms}", fontsize=10)
