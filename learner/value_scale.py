@@ -1,8 +1,9 @@
 """The critic's return scale (``NetConfig.value_norm``): PopArt's scale without its mean.
 
-Off-road returns are of order 10-100, so a plain value loss 0.5 (V - R)^2 has gradients about 80 times the policy
+Off-road returns are of order 10-100, so a plain value loss 0.5 (V - R)^2 has gradients 80-500 times the policy
 loss's (normalised advantages) in an encoder the two share; the global gradient-norm clip then scales the policy's
-part of every PPO step by about 1/200 (docs/RESULTS.md, Table 6.1, session 11). With ``value_norm`` the critic
+part of every PPO step by 0.002-0.005 (`python -m benchmarks.grad_split`; docs/RESULTS.md, Table 6.1, session 11),
+and PPO fine-tuning of an imitated teacher collapsed (## Teacher, session 11). With ``value_norm`` the critic
 predicts R / scale, the scale follows the std of the returns, and the value loss is taken in those units.
 """
 
