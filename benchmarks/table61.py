@@ -521,12 +521,13 @@ def diag(args: argparse.Namespace) -> int:
     fig, axes = plt.subplots(3, 3, figsize=(12.6, 9.2))
     for i, run in enumerate(sorted(p for p in RUNS.glob(args.arms) if p.is_dir())):
         lines = [d for f in sorted(run.glob("segment*.mon.jsonl")) for d in monitor_lines(f)]
+        named = False  # the legend names each run once, at its first panel with data
         for ax, key in zip(axes.flat, DIAGNOSTICS, strict=True):
             pts = [(d["learner"]["trained_steps"] / 1e3, d["learner"][key]) for d in lines
                    if d["learner"].get(key) is not None and d["learner"].get("trained_steps") is not None]
-            if pts:  # one colour per run in every panel; the legend names each run once
-                ax.plot(*zip(*pts, strict=True), label=run.name if key == DIAGNOSTICS[-1] else None, lw=1,
-                        color=f"C{i}")
+            if pts:  # one colour per run in every panel
+                ax.plot(*zip(*pts, strict=True), label=None if named else run.name, lw=1, color=f"C{i}")
+                named = True
     for ax, key in zip(axes.flat, DIAGNOSTICS, strict=True):
         ax.set_title(key + (" (before the clip at 0.5)" if key.endswith("grad_norm") else ""), fontsize=9)
         ax.set_xlabel("student samples trained (k)")
