@@ -15,8 +15,10 @@ blurred over about the car's footprint (``sigma_m``); mu is the lower friction o
 traction the drive limit the planners' model was calibrated to (teacher/calibration.json params: max drive accel =
 traction mu g cos(pitch)). Below 1 some path asks less of the tyres than they give at walking pace, so the world is
 drivable without momentum by this (optimistic: no breakover, no braking on descents) measure; inf: no obstacle-free
-path. Beside it, per task, whether the planner's dense drive reached the goal (the task directory's dense_report.json)
-and, with ``--starts``, how many of a ``tadpo eval`` result's episodes on the task reached it.
+path. Each task twice: anywhere on the map, and within ``corridor_m`` of its sparse route (the start and the sparse
+waypoints), which a drive the env's stuck rule lets finish must roughly keep to. Beside it, per task, whether the
+planner's dense drive reached the goal (the task directory's dense_report.json) and, with ``--starts``, how many of
+a ``tadpo eval`` result's episodes on the task reached it.
 """
 
 from __future__ import annotations
@@ -46,11 +48,14 @@ class GripConfig:
     obstacle_m: float = 0.25  # obstacles taller than this block
     clearance_m: float = 1.2  # the car's half width plus a margin
     edge_m: float = 6.0  # cells closer than this to the map edge are off limits (the env ends at 3 m)
+    corridor_m: float = 16.0  # the corridor bottleneck's half width around the sparse route (the env's waypoint
+    # tracker counts a waypoint passed within twice its 8 m radius; farther off, progress stalls and "stuck" ends it)
 
 
-def edge_demands(terrain: Terrain, cfg: GripConfig) -> tuple[np.ndarray, np.ndarray]:
+def edge_demands(terrain: Terrain, cfg: GripConfig, route_xy=None) -> tuple[np.ndarray, np.ndarray]:
     """(demand float64 [8, n, n]: the grip demand of the move MOVES[k] out of each cell, inf where it leaves the map
-    or enters a blocked cell; blocked bool [n, n])."""
+    or enters a blocked cell; blocked bool [n, n]). With ``route_xy`` ([K, 2] polyline), cells farther than
+    ``cfg.corridor_m`` from it are blocked too."""
     c = terrain.cell_m
     h = cv2.GaussianBlur(terrain.heights.astype(np.float64), (0, 0), cfg.sigma_m / c)
     gy, gx = np.gradient(h, c)
@@ -61,6 +66,10 @@ def edge_demands(terrain: Terrain, cfg: GripConfig) -> tuple[np.ndarray, np.ndar
     blocked = cv2.dilate(tall.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
     e = max(1, int(math.ceil(cfg.edge_m / c)))  # the border row stays blocked: no search leaves the map
     blocked[:e], blocked[-e:], blocked[:, :e], blocked[:, -e:] = True, True, True, True
+    if route_xy is not None:
+        line = np.full((n, n), 255, np.uint8)
+        cv2.polylines(line, [np.rint(np.asarray(route_xy) / c).astype(np.int32)], False, 0, 1)
+        blocked |= cv2.distanceTransform(line, cv2.DIST_L2, 5) * c > cfg.corridor_m
     out = np.full((len(MOVES), n, n), np.inf)
     for m, (di, dj) in enumerate(MOVES):
         a = (slice(max(0, -di), n - max(0, di)), slice(max(0, -dj), n - max(0, dj)))  # source cells
@@ -75,10 +84,10 @@ def edge_demands(terrain: Terrain, cfg: GripConfig) -> tuple[np.ndarray, np.ndar
     return out, blocked
 
 
-def bottleneck(terrain: Terrain, start_xy, goal_xy, cfg: GripConfig = GripConfig()) -> float:
+def bottleneck(terrain: Terrain, start_xy, goal_xy, cfg: GripConfig = GripConfig(), route_xy=None) -> float:
     """The smallest worst-edge grip demand over the obstacle-free paths from ``start_xy`` to ``goal_xy`` (inf:
-    none). Minimax Dijkstra over the height-map cells."""
-    dem, _ = edge_demands(terrain, cfg)
+    none), within ``cfg.corridor_m`` of ``route_xy`` if given. Minimax Dijkstra over the height-map cells."""
+    dem, _ = edge_demands(terrain, cfg, route_xy)
     n, c = terrain.heights.shape[0], terrain.cell_m
     cell = lambda p: (int(np.clip(round(p[1] / c), 0, n - 1)), int(np.clip(round(p[0] / c), 0, n - 1)))  # noqa: E731
     (si, sj), goal = cell(start_xy), cell(goal_xy)
@@ -101,30 +110,40 @@ def bottleneck(terrain: Terrain, start_xy, goal_xy, cfg: GripConfig = GripConfig
 
 def audit(tasks: list[Task], report: dict[str, dict], episodes: dict[str, list[float]],
           cfg: GripConfig) -> list[dict]:
-    """One row per task: its bottleneck, the planner's dense drive, and the evaluated episodes' successes."""
+    """One row per task: its bottleneck anywhere and within the corridor of its sparse route, the planner's dense
+    drive, and the evaluated episodes' successes."""
     rows = []
     for t in tasks:
-        b = bottleneck(t.terrain(), t.start[:2], t.goal, cfg)
+        terrain = t.terrain()
+        b = bottleneck(terrain, t.start[:2], t.goal, cfg)
+        bc = bottleneck(terrain, t.start[:2], t.goal, cfg, np.vstack([np.asarray(t.start[:2])[None], t.sparse]))
         r = report.get(t.id, {})
         rows.append({"task": t.id, "category": t.category, "bottleneck": None if math.isinf(b) else round(b, 3),
+                     "bottleneck_corridor": None if math.isinf(bc) else round(bc, 3),
                      "planner_reached": r.get("reached"), "episodes": len(episodes.get(t.id, [])),
                      "episodes_reached": int(sum(episodes.get(t.id, [])))})
     return rows
 
 
 def summary(rows: list[dict]) -> dict[str, dict]:
-    """Per category: tasks, how many a grip-feasible path has (bottleneck < 1), the largest bottleneck, and the
-    median bottleneck of the tasks no evaluated episode reached against the rest."""
+    """Per category and per bottleneck (anywhere, in the corridor): how many tasks have a grip-feasible path (< 1),
+    the largest bottleneck (None: inf), and the median bottleneck of the tasks no evaluated episode reached against
+    the rest's (inf counts as the largest; None: no tasks, or inf)."""
+    def med(v: list[float]) -> float | None:  # None for none, and for inf (JSON has no inf)
+        m = float(np.median(v)) if v else math.inf
+        return None if math.isinf(m) else round(m, 3)
+
     out: dict[str, dict] = {}
     for cat in sorted({r["category"] for r in rows}):
         rs = [r for r in rows if r["category"] == cat]
-        bs = [math.inf if r["bottleneck"] is None else r["bottleneck"] for r in rs]
-        never = [b for r, b in zip(rs, bs) if r["episodes"] and not r["episodes_reached"]]
-        other = [b for r, b in zip(rs, bs) if not (r["episodes"] and not r["episodes_reached"])]
-        med = lambda v: None if not v else round(float(np.median(v)), 3)  # noqa: E731
-        out[cat] = {"tasks": len(rs), "grip_feasible": int(sum(b < 1 for b in bs)),
-                    "max_bottleneck": None if math.isinf(max(bs)) else float(max(bs)),
-                    "median_never_reached": med(never), "median_others": med(other), "never_reached": len(never)}
+        never = [bool(r["episodes"] and not r["episodes_reached"]) for r in rs]
+        out[cat] = {"tasks": len(rs), "never_reached": sum(never)}
+        for key, tag in (("bottleneck", ""), ("bottleneck_corridor", "_corridor")):
+            bs = [math.inf if r[key] is None else r[key] for r in rs]
+            out[cat].update({f"grip_feasible{tag}": int(sum(b < 1 for b in bs)),
+                             f"max_bottleneck{tag}": None if math.isinf(max(bs)) else float(max(bs)),
+                             f"median_never_reached{tag}": med([b for b, n in zip(bs, never) if n]),
+                             f"median_others{tag}": med([b for b, n in zip(bs, never) if not n])})
     return out
 
 
@@ -152,8 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         episodes[e["task"]].append(float(e["sr"]))
     rows = audit(tasks, report, episodes, cfg)
     for r in rows:
-        b = "inf" if r["bottleneck"] is None else f"{r['bottleneck']:.2f}"
-        print(f"{r['task']:22s} bottleneck {b:>5s}  planner {r['planner_reached']}  "
+        b, bc = ("inf" if r[k] is None else f"{r[k]:.2f}" for k in ("bottleneck", "bottleneck_corridor"))
+        print(f"{r['task']:22s} bottleneck {b:>5s} (corridor {bc:>5s})  planner {r['planner_reached']}  "
               f"reached {r['episodes_reached']} / {r['episodes']}")
     summ = summary(rows)
     for cat, s in summ.items():

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks.grip_audit import GripConfig, bottleneck, main
+from benchmarks.grip_audit import GripConfig, bottleneck, main, summary
 from sim.terrain import Obstacle, Terrain
 
 N, CELL = 41, 1.0  # a 40 m map
@@ -56,3 +56,23 @@ def test_cli_writes_rows_and_summary(tmp_path):
     assert [r["task"] for r in d["rows"]] == ["obstacles-train-000"]
     assert d["rows"][0]["planner_reached"] is True and 0 <= d["rows"][0]["bottleneck"] < 1
     assert d["summary"]["obstacles"]["grip_feasible"] == 1
+
+
+def test_the_corridor_keeps_the_path_near_the_route():
+    # the firm gap lies 7-13 m north of a straight route along y = 20: inside a 16 m corridor, outside a 4 m one
+    w = world(grade=0.3, sand_band=True, firm_gap=True)
+    route = np.array([START, GOAL])
+    wide = bottleneck(w, START, GOAL, GripConfig(traction=0.643, corridor_m=16.0), route)
+    narrow = bottleneck(w, START, GOAL, GripConfig(traction=0.643, corridor_m=4.0), route)
+    assert wide < 0.5 < 1.0 < narrow
+
+
+def test_summary_counts_feasible_tasks_and_splits_the_never_reached():
+    row = {"category": "hybrid", "episodes": 5}
+    rows = [{**row, "bottleneck": 0.2, "bottleneck_corridor": 0.4, "episodes_reached": 5},
+            {**row, "bottleneck": 0.6, "bottleneck_corridor": None, "episodes_reached": 0}]
+    s = summary(rows)["hybrid"]
+    assert (s["tasks"], s["never_reached"], s["grip_feasible"], s["grip_feasible_corridor"]) == (2, 1, 2, 1)
+    assert s["max_bottleneck"] == 0.6 and s["max_bottleneck_corridor"] is None
+    assert (s["median_never_reached"], s["median_others"]) == (0.6, 0.2)
+    assert s["median_never_reached_corridor"] is None and s["median_others_corridor"] == 0.4
