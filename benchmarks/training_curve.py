@@ -136,7 +136,7 @@ def plot_run(directory: str | Path, path: Path, bins: int = 40) -> None:
     flat = list(axes.flat)
     _episode_panels(flat[:len(panels)], panels, rows)
     for ax, key in zip(flat[len(panels):], losses):
-        pts = [(s["trained_steps"] / 1e6, s[key]) for s in stats if key in s and "trained_steps" in s]
+        pts = [(_trained(s, batch_steps) / 1e6, s[key]) for s in stats if key in s and "trained_steps" in s]
         ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1)
         ax.set_title(key, fontsize=9)
     for ax in flat[len(panels) + len(losses):]:
@@ -150,6 +150,13 @@ def plot_run(directory: str | Path, path: Path, bins: int = 40) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def _trained(stats_line: dict[str, Any], batch_steps: int) -> int:
+    """Samples trained at a stats line on the episodes' scale (version x batch_steps): a run started --init-from a
+    checkpoint carries its version on, while its trained_steps count from 0."""
+    it = stats_line.get("iteration")
+    return int(it) * batch_steps if it is not None else int(stats_line["trained_steps"])
 
 
 def _episode_panels(axes: list, panels: list[str], rows: list[dict[str, Any]]) -> None:

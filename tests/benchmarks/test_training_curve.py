@@ -40,3 +40,10 @@ def test_a_line_that_is_not_an_episode_report_is_named(tmp_path, capsys):
         read_episodes(log)
     assert main([str(log), "--batch-steps", "10"]) == 2
     assert "episodes.jsonl:2" in capsys.readouterr().err
+
+
+def test_losses_share_the_episodes_axis_after_init_from():
+    # a run started --init-from a version-367 checkpoint: its first update is version 368, trained_steps 4096
+    from benchmarks.training_curve import _trained
+    assert _trained({"iteration": 368, "trained_steps": 4096}, 4096) == 368 * 4096
+    assert _trained({"trained_steps": 4096}, 4096) == 4096  # a line from before stats carried the version
