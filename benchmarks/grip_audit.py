@@ -128,7 +128,8 @@ def audit(tasks: list[Task], report: dict[str, dict], episodes: dict[str, list[f
 def summary(rows: list[dict]) -> dict[str, dict]:
     """Per category and per bottleneck (anywhere, in the corridor): how many tasks have a grip-feasible path (< 1),
     the largest bottleneck (None: inf), and the median bottleneck of the tasks no evaluated episode reached against
-    the rest's (inf counts as the largest; None: no tasks, or inf)."""
+    the rest's (inf counts as the largest; None: no tasks, or inf). Also the evaluated episodes' sr on the tasks whose
+    dense waypoints the planner drove (it reached the goal) and on those where it failed (A* waypoints kept)."""
     def med(v: list[float]) -> float | None:  # None for none, and for inf (JSON has no inf)
         m = float(np.median(v)) if v else math.inf
         return None if math.isinf(m) else round(m, 3)
@@ -138,6 +139,10 @@ def summary(rows: list[dict]) -> dict[str, dict]:
         rs = [r for r in rows if r["category"] == cat]
         never = [bool(r["episodes"] and not r["episodes_reached"]) for r in rs]
         out[cat] = {"tasks": len(rs), "never_reached": sum(never)}
+        for drove, tag in ((True, "planner_drove"), (False, "planner_failed")):  # the eval's sr by waypoint source
+            sub = [r for r in rs if bool(r["planner_reached"]) == drove and r["episodes"]]
+            out[cat][f"sr_{tag}"] = (round(sum(r["episodes_reached"] for r in sub) / sum(r["episodes"] for r in sub), 3)
+                                     if sub else None)
         for key, tag in (("bottleneck", ""), ("bottleneck_corridor", "_corridor")):
             bs = [math.inf if r[key] is None else r[key] for r in rs]
             out[cat].update({f"grip_feasible{tag}": int(sum(b < 1 for b in bs)),

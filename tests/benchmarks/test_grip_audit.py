@@ -69,10 +69,12 @@ def test_the_corridor_keeps_the_path_near_the_route():
 
 def test_summary_counts_feasible_tasks_and_splits_the_never_reached():
     row = {"category": "hybrid", "episodes": 5}
-    rows = [{**row, "bottleneck": 0.2, "bottleneck_corridor": 0.4, "episodes_reached": 5},
-            {**row, "bottleneck": 0.6, "bottleneck_corridor": None, "episodes_reached": 0}]
+    rows = [{**row, "bottleneck": 0.2, "bottleneck_corridor": 0.4, "episodes_reached": 5, "planner_reached": True},
+            {**row, "bottleneck": 0.6, "bottleneck_corridor": None, "episodes_reached": 0, "planner_reached": False},
+            {**row, "bottleneck": 0.3, "bottleneck_corridor": 0.5, "episodes_reached": 2, "planner_reached": False}]
     s = summary(rows)["hybrid"]
-    assert (s["tasks"], s["never_reached"], s["grip_feasible"], s["grip_feasible_corridor"]) == (2, 1, 2, 1)
+    assert (s["tasks"], s["never_reached"], s["grip_feasible"], s["grip_feasible_corridor"]) == (3, 1, 3, 2)
     assert s["max_bottleneck"] == 0.6 and s["max_bottleneck_corridor"] is None
-    assert (s["median_never_reached"], s["median_others"]) == (0.6, 0.2)
-    assert s["median_never_reached_corridor"] is None and s["median_others_corridor"] == 0.4
+    assert (s["median_never_reached"], s["median_others"]) == (0.6, 0.25)
+    assert s["median_never_reached_corridor"] is None and s["median_others_corridor"] == 0.45
+    assert (s["sr_planner_drove"], s["sr_planner_failed"]) == (1.0, 0.2)
