@@ -52,10 +52,16 @@ class GripConfig:
     # tracker counts a waypoint passed within twice its 8 m radius; farther off, progress stalls and "stuck" ends it)
 
 
-def edge_demands(terrain: Terrain, cfg: GripConfig, route_xy=None) -> tuple[np.ndarray, np.ndarray]:
+def _shifted(n: int, di: int, dj: int) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
+    """(source cells, their neighbours) of the move (di, dj) as slices of an [n, n] grid."""
+    a = (slice(max(0, -di), n - max(0, di)), slice(max(0, -dj), n - max(0, dj)))
+    b = (slice(max(0, di), n - max(0, -di)), slice(max(0, dj), n - max(0, -dj)))
+    return a, b
+
+
+def edge_demands(terrain: Terrain, cfg: GripConfig) -> tuple[np.ndarray, np.ndarray]:
     """(demand float64 [8, n, n]: the grip demand of the move MOVES[k] out of each cell, inf where it leaves the map
-    or enters a blocked cell; blocked bool [n, n]). With ``route_xy`` ([K, 2] polyline), cells farther than
-    ``cfg.corridor_m`` from it are blocked too."""
+    or enters a blocked cell; blocked bool [n, n])."""
     c = terrain.cell_m
     h = cv2.GaussianBlur(terrain.heights.astype(np.float64), (0, 0), cfg.sigma_m / c)
     gy, gx = np.gradient(h, c)
@@ -66,28 +72,44 @@ def edge_demands(terrain: Terrain, cfg: GripConfig, route_xy=None) -> tuple[np.n
     blocked = cv2.dilate(tall.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
     e = max(1, int(math.ceil(cfg.edge_m / c)))  # the border row stays blocked: no search leaves the map
     blocked[:e], blocked[-e:], blocked[:, :e], blocked[:, -e:] = True, True, True, True
-    if route_xy is not None:
-        line = np.full((n, n), 255, np.uint8)
-        cv2.polylines(line, [np.rint(np.asarray(route_xy) / c).astype(np.int32)], False, 0, 1)
-        blocked |= cv2.distanceTransform(line, cv2.DIST_L2, 5) * c > cfg.corridor_m
     out = np.full((len(MOVES), n, n), np.inf)
     for m, (di, dj) in enumerate(MOVES):
-        a = (slice(max(0, -di), n - max(0, di)), slice(max(0, -dj), n - max(0, dj)))  # source cells
-        b = (slice(max(0, di), n - max(0, -di)), slice(max(0, dj), n - max(0, -dj)))  # their neighbours
+        a, b = _shifted(n, di, dj)
         d = c * math.hypot(di, dj)
         ux, uy = dj * c / d, di * c / d
         grade = (h[b] - h[a]) / d
         side = np.abs(-uy * 0.5 * (gx[a] + gx[b]) + ux * 0.5 * (gy[a] + gy[b]))
         grip = np.minimum(mu[a], mu[b])
-        dem = np.hypot(np.maximum(grade, 0.0) / (cfg.traction * grip), side / grip)
-        out[m][a] = np.where(blocked[b], np.inf, dem)
-    return out, blocked
+        out[m][a] = np.hypot(np.maximum(grade, 0.0) / (cfg.traction * grip), side / grip)
+    return block_entries(out, blocked), blocked
 
 
-def bottleneck(terrain: Terrain, start_xy, goal_xy, cfg: GripConfig = GripConfig(), route_xy=None) -> float:
+def block_entries(demands: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """A copy of ``demands`` [8, n, n] with every move into one of ``cells`` (bool [n, n]) made inf."""
+    out = demands.copy()
+    n = cells.shape[0]
+    for m, (di, dj) in enumerate(MOVES):
+        a, b = _shifted(n, di, dj)
+        out[m][a] = np.where(cells[b], np.inf, out[m][a])
+    return out
+
+
+def corridor_demands(demands: np.ndarray, terrain: Terrain, route_xy, corridor_m: float) -> np.ndarray:
+    """``demands`` with the cells farther than ``corridor_m`` from the polyline ``route_xy`` ([K, 2]) blocked."""
+    n, c = terrain.heights.shape[0], terrain.cell_m
+    line = np.full((n, n), 255, np.uint8)
+    cv2.polylines(line, [np.rint(np.asarray(route_xy) / c).astype(np.int32)], False, 0, 1)
+    return block_entries(demands, cv2.distanceTransform(line, cv2.DIST_L2, 5) * c > corridor_m)
+
+
+def bottleneck(terrain: Terrain, start_xy, goal_xy, cfg: GripConfig = GripConfig(), route_xy=None,
+               demands: np.ndarray | None = None) -> float:
     """The smallest worst-edge grip demand over the obstacle-free paths from ``start_xy`` to ``goal_xy`` (inf:
-    none), within ``cfg.corridor_m`` of ``route_xy`` if given. Minimax Dijkstra over the height-map cells."""
-    dem, _ = edge_demands(terrain, cfg, route_xy)
+    none), within ``cfg.corridor_m`` of ``route_xy`` if given. Minimax Dijkstra over the height-map cells;
+    ``demands``: ``edge_demands``' result for this terrain and cfg, when the caller has it already."""
+    dem = edge_demands(terrain, cfg)[0] if demands is None else demands
+    if route_xy is not None:
+        dem = corridor_demands(dem, terrain, route_xy, cfg.corridor_m)
     n, c = terrain.heights.shape[0], terrain.cell_m
     cell = lambda p: (int(np.clip(round(p[1] / c), 0, n - 1)), int(np.clip(round(p[0] / c), 0, n - 1)))  # noqa: E731
     (si, sj), goal = cell(start_xy), cell(goal_xy)
@@ -115,8 +137,9 @@ def audit(tasks: list[Task], report: dict[str, dict], episodes: dict[str, list[f
     rows = []
     for t in tasks:
         terrain = t.terrain()
-        b = bottleneck(terrain, t.start[:2], t.goal, cfg)
-        bc = bottleneck(terrain, t.start[:2], t.goal, cfg, np.vstack([np.asarray(t.start[:2])[None], t.sparse]))
+        dem, _ = edge_demands(terrain, cfg)  # once: the corridor pass only blocks more cells
+        b = bottleneck(terrain, t.start[:2], t.goal, cfg, demands=dem)
+        bc = bottleneck(terrain, t.start[:2], t.goal, cfg, np.vstack([np.asarray(t.start[:2])[None], t.sparse]), dem)
         r = report.get(t.id, {})
         rows.append({"task": t.id, "category": t.category, "bottleneck": None if math.isinf(b) else round(b, 3),
                      "bottleneck_corridor": None if math.isinf(bc) else round(bc, 3),
