@@ -22,11 +22,19 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]  # the table names files relative to the repository, not to the shell
 TABLE = ROOT / "docs/figures/table61.json"
+# the same policies from 5 starts a task, the measurement since session 10 (one start can end otherwise on another
+# CPU); the teacher's from its own five-start evaluation
+STARTS = ROOT / "docs/figures/table61_starts.json"
+TEACHER_STARTS = {"mppi-teacher": ROOT / "docs/figures/teacher_starts_test.json"}
+# the student the demo drives: the first of these arms with a committed policy in the table (its lowest seed)
+STUDENT_ARMS = ("tadpo-mu0.25-vnorm-worlds", "tadpo")
 FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
-# learners beside TADPO, then the teacher it follows; the names Table 6.1 gives them
-SHOWN = {"tadpo": "TADPO", "ppo": "PPO", "ppo-bc": "PPO+BC", "dagger": "DAgger",
-         "mppi-teacher-train50": "MPPI + their teacher", "tadpo-t150": "TADPO on teacher.pt",
-         "mppi-teacher": "MPPI + Teacher"}
+# the best TADPO arm, PPO on the same footing, the first seed-0 arms, then the teacher TADPO follows; a row is shown
+# when the table has it
+SHOWN = {"tadpo-mu0.25-vnorm-worlds": "TADPO (value_norm, 250 worlds)",
+         "ppo-vnorm-worlds": "PPO (value_norm, 250 worlds)", "ppo-vnorm": "PPO (value_norm, 50 worlds)",
+         "tadpo": "TADPO (first arms: 50 worlds)", "ppo": "PPO (first arms)", "ppo-bc": "PPO+BC (first arms)",
+         "dagger": "DAgger (first arms)", "mppi-teacher": "MPPI + Teacher (teacher.pt)"}
 METHOD_WIDTH = max(map(len, SHOWN.values()))  # the method column fits the longest name
 TABLE_CATEGORIES = ("slopes", "obstacles", "hybrid")  # Table 6.1's column order
 PNG_PX = 640  # the path PNG, small enough to commit (docs/img)
@@ -74,6 +82,14 @@ def _read_json(path: Path, made_by: str) -> dict[str, Any]:
         raise StageInputError(f"cannot read {path}: {err}") from None
 
 
+def _optional_json(path: Path) -> dict[str, Any] | None:
+    """A figure the table can do without: None when it is missing or unreadable (its column shows "-")."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
 def shown_rows(table: dict[str, Any]) -> list[dict[str, Any]]:
     """One row per method of SHOWN present in the table: its mean over seeds (``means``) when the table has one,
     else its seed rows averaged here (a single seed: that row). Each: method, seeds, categories {cat: {sr, cp}}."""
@@ -96,27 +112,53 @@ def shown_rows(table: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
-def format_table(rows: list[dict[str, Any]]) -> str:
-    head = f"  {'method':{METHOD_WIDTH}s} {'seeds':>5s}" + "".join(f"  {c + ' sr / cp':>20s}" for c in TABLE_CATEGORIES)
-    lines = [head]
+def five_start_sr(starts: dict[str, Any] | None, teachers: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """{method: {category: test sr from 5 starts a task}}, the mean over the method's seeds: ``starts`` is
+    `table61 starts --json`'s file, ``teachers`` {method: a five-start `tadpo eval --json`} for the teacher rows."""
+    per: dict[str, list[dict[str, float]]] = {}
+    for r in (starts or {}).get("rows", []):
+        per.setdefault(r["method"], []).append(r["starts"])
+    out = {m: {c: sum(s[c] for s in seeds) / len(seeds) for c in TABLE_CATEGORIES if all(c in s for s in seeds)}
+           for m, seeds in per.items()}
+    for method, evaluation in teachers.items():
+        out[method] = {c: v["sr"] for c, v in evaluation.get("categories", {}).items()}
+    return out
+
+
+def format_table(rows: list[dict[str, Any]], starts: dict[str, dict[str, float]] | None = None) -> str:
+    """The rows as text: sr / cp per category from one start a task, then the sr from five starts when known."""
+    five = f"  {'sr, 5 starts (s / o / h)':>25s}" if starts is not None else ""
+    cats = "".join(f"  {c + ' sr / cp':>20s}" for c in TABLE_CATEGORIES)
+    lines = [f"  {'method':{METHOD_WIDTH}s} {'seeds':>5s}{cats}{five}"]
     for r in rows:
         cells = []
         for c in TABLE_CATEGORIES:
             m = r["categories"].get(c) or {}
             cells.append(f"{m['sr']:.2f} / {m['cp']:.2f}" if "sr" in m else "-")
         name = SHOWN[r["method"]]
-        lines.append(f"  {name:{METHOD_WIDTH}s} {r['seeds']:5d}" + "".join(f"  {cell:>20s}" for cell in cells))
+        line = f"  {name:{METHOD_WIDTH}s} {r['seeds']:5d}" + "".join(f"  {cell:>20s}" for cell in cells)
+        if starts is not None:
+            sr = starts.get(r["method"], {})
+            cell = " / ".join(f"{sr[c]:.2f}" for c in TABLE_CATEGORIES) if len(sr) == len(TABLE_CATEGORIES) else "-"
+            line += f"  {cell:>25s}"
+        lines.append(line)
     return "\n".join(lines)
 
 
 def student_checkpoint(table: dict[str, Any]) -> Path:
-    """The TADPO row's checkpoint (the lowest seed's), else the committed seed-0 policy."""
-    rows = sorted((r for r in table.get("rows", []) if r["method"] == "tadpo" and r.get("checkpoint")),
-                  key=lambda r: r["seed"])
-    ckpt = ROOT / rows[0]["checkpoint"] if rows else FALLBACK_CHECKPOINT
+    """The committed policy of the first arm of STUDENT_ARMS the table has one for (its lowest seed), else the
+    seed-0 TADPO policy."""
+    for arm in STUDENT_ARMS:
+        rows = sorted((r for r in table.get("rows", []) if r["method"] == arm and r.get("checkpoint")),
+                      key=lambda r: r["seed"])
+        if rows:
+            ckpt = ROOT / rows[0]["checkpoint"]
+            break
+    else:
+        ckpt = FALLBACK_CHECKPOINT
     if not ckpt.is_file():
         raise StageInputError(f"the TADPO student {display_path(ckpt)} is missing; `python -m benchmarks.table61 train "
-                              f"--arm tadpo --seed 0` writes it{SKIP}")
+                              f"--arm {STUDENT_ARMS[0]} --seed 0` writes it{SKIP}")
     return ckpt
 
 
@@ -165,8 +207,8 @@ def drive(ckpt: Path, task_id: str, out_dir: Path) -> dict[str, Any]:
         except (OSError, ValueError, KeyError) as err:
             raise StageInputError(f"cannot load the TADPO student {display_path(ckpt)}: {err}") from None
         ep = filmed_episode(env, controller, task_id, 0, video, record_path=True)
-        extra = (f"TADPO student ({ckpt.name}, mode action): {ep['reason']}, sr {ep['sr']:.0f} cp {ep['cp']:.2f} "
-                 f"in {ep['length']:.0f} steps")
+        # short enough for the PNG's caption line (640 px): the mode action is said in the stage's output
+        extra = f"student {ckpt.stem}: {ep['reason']}, cp {ep['cp']:.2f}, {ep['length']:.0f} steps"
         task_png(env.task, png, path=ep["path"], px=PNG_PX, extra=extra, terrain=env.world.terrain,
                  path_color=GOAL_BGR if ep["sr"] >= 1.0 else FAIL_BGR)
     finally:
@@ -178,8 +220,10 @@ def drive(ckpt: Path, task_id: str, out_dir: Path) -> dict[str, Any]:
 def run_stage(table_path: Path, task_id: str | None, out_dir: Path) -> dict[str, Any]:
     """Print the table rows, drive the student, print where the files are; returns the episode."""
     table = _read_json(table_path, "python -m benchmarks.table61 table --json docs/figures/table61.json")
-    print(f"\nthe committed policies on the test split (Table 6.1, mode action; {display_path(table_path)}):")
-    print(format_table(shown_rows(table)))
+    print(f"\nthe committed policies on the test split (Table 6.1, mode action; {display_path(table_path)}, "
+          f"five starts: {display_path(STARTS)}):")
+    print(format_table(shown_rows(table), five_start_sr(_optional_json(STARTS), {
+        m: e for m, path in TEACHER_STARTS.items() if (e := _optional_json(path)) is not None})))
     print("  (thesis: TADPO sr 0.75 / 0.85 / 0.67, PPO 0 / 0 / 0)")
     ckpt = student_checkpoint(table)
     eval_path = ckpt.with_name(ckpt.stem + ".eval.json")  # tadpo_s0.pt -> tadpo_s0.eval.json, as table61 names it

@@ -35,6 +35,32 @@ def test_rows_prefer_the_mean_over_seeds_and_average_seed_rows_without_one():
     assert "TADPO" in text and "0.75 / 0.90" in text and "0.25 / 0.30" in text
 
 
+def test_five_start_column_is_the_mean_over_seeds_and_a_dash_where_unknown():
+    starts = {"rows": [{"method": "tadpo", "seed": 0, "starts": {"slopes": 0.2, "obstacles": 0.4, "hybrid": 0.0}},
+                       {"method": "tadpo", "seed": 1, "starts": {"slopes": 0.6, "obstacles": 0.0, "hybrid": 0.1}}]}
+    teacher = {"categories": {c: {"sr": 0.5, "cp": 0.7} for c in ("slopes", "obstacles", "hybrid")}}
+    five = demo_student.five_start_sr(starts, {"mppi-teacher": teacher})
+    assert five["tadpo"] == pytest.approx({"slopes": 0.4, "obstacles": 0.2, "hybrid": 0.05})
+    assert five["mppi-teacher"]["hybrid"] == 0.5
+    rows = [{"method": m, "seeds": 1, "categories": _cats(0.1, 0.2)} for m in ("tadpo", "ppo")]
+    lines = demo_student.format_table(rows, five).splitlines()
+    assert "sr, 5 starts" in lines[0] and lines[1].endswith("0.40 / 0.20 / 0.05")  # rounded as printed
+    assert lines[2].endswith(" -")  # ppo has no five-start row
+    assert demo_student.five_start_sr(None, {}) == {}  # the file missing: every cell "-"
+
+
+def test_student_is_the_first_arm_with_a_committed_policy():
+    rows = [{"method": "tadpo", "seed": 0, "checkpoint": "benchmarks/records/table61/tadpo_s0.pt"},
+            {"method": demo_student.STUDENT_ARMS[0], "seed": 1,
+             "checkpoint": f"benchmarks/records/table61/{demo_student.STUDENT_ARMS[0]}_s1.pt"},
+            {"method": demo_student.STUDENT_ARMS[0], "seed": 0,
+             "checkpoint": f"benchmarks/records/table61/{demo_student.STUDENT_ARMS[0]}_s0.pt"}]
+    assert demo_student.student_checkpoint({"rows": rows}).name == f"{demo_student.STUDENT_ARMS[0]}_s0.pt"
+    assert demo_student.student_checkpoint({"rows": rows[:1]}).name == "tadpo_s0.pt"
+    with pytest.raises(demo_student.StageInputError, match="is missing"):
+        demo_student.student_checkpoint({"rows": [dict(rows[0], checkpoint="benchmarks/records/nothing.pt")]})
+
+
 def test_task_is_the_shortest_goal_episode_else_the_best_cp():
     eps = [{"task": "a", "sr": 1.0, "cp": 0.9, "length": 300}, {"task": "b", "sr": 1.0, "cp": 0.95, "length": 180},
            {"task": "c", "sr": 0.0, "cp": 0.99, "length": 100}]
@@ -69,15 +95,18 @@ def test_unknown_task_is_refused_before_driving(tmp_path, capsys):
 
 
 def test_committed_student_drives_a_test_task_into_an_h264_mp4_and_a_png(tmp_path, capsys):
-    """The committed table, checkpoint and evaluation; the shortest goal episode (slopes-test-000, 175 steps): 15 s
-    on two cores under a load of 5."""
+    """The committed table, checkpoint and evaluation; the shortest goal episode reached from all 5 starts
+    (hybrid-test-009, 194 steps): about 15 s on two busy cores."""
     import cv2
     import imageio_ffmpeg
 
     ep = demo_student.run_stage(demo_student.TABLE, None, tmp_path)
     out = capsys.readouterr().out
     assert "TADPO" in out and "PPO" in out and "sr / cp" in out
-    committed = json.loads((demo_student.ROOT / "benchmarks/records/table61/tadpo_s0.eval.json").read_text())
+    ckpt = demo_student.student_checkpoint(json.loads(demo_student.TABLE.read_text()))
+    assert ckpt.stem.startswith(demo_student.STUDENT_ARMS[0])  # the best arm's policy, not the fallback
+    assert "sr, 5 starts" in out
+    committed = json.loads(ckpt.with_name(ckpt.stem + ".eval.json").read_text())
     same = next(e for e in committed["episodes"] if e["task"] == ep["task"])
     assert same["sr"] == 1.0 and ep["reason"] == same["reason"]  # the world is deterministic: the committed episode
     video = tmp_path / f"student-{ep['task']}.mp4"
