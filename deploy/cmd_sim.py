@@ -42,11 +42,17 @@ def _add_controller_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", metavar="CKPT", help="policy checkpoint (with --controller policy)")
     p.add_argument("--view", choices=("student", "teacher"), help="the view the policy acts on (default: the view of "
                    "the env it was trained on, read from the checkpoint; a teacher sees the dense waypoints)")
+    p.add_argument("--recovery", action="store_true",
+                   help="with --controller policy: the planners' pinned-car recovery in front of the policy "
+                        "(teacher.recovery: pinned against an obstacle for 1 s -> 1.5 s of reverse with the wheels "
+                        "turned away); it reads the true car state and obstacles, as the planners do")
 
 
 def make_controller(args):
     """(controller, name) from --controller / --checkpoint."""
     if args.controller == "scripted":
+        if getattr(args, "recovery", False):
+            raise SystemExit("tadpo: --recovery goes with --controller policy")
         from sim.config import WorldConfig
         from sim.pursuit import PurePursuit
 
@@ -59,6 +65,10 @@ def make_controller(args):
         controller = load_controller(args.checkpoint, view=getattr(args, "view", None))
     except (OSError, ValueError, KeyError) as err:
         raise SystemExit(f"tadpo: cannot load policy checkpoint {args.checkpoint}: {err}") from None
+    if getattr(args, "recovery", False):
+        from teacher.recovery import Recovering
+
+        controller = Recovering(controller)
     return controller, getattr(controller, "name", None) or f"policy {Path(args.checkpoint).name}"
 
 

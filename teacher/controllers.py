@@ -11,18 +11,16 @@ core with a wide margin; non-real-time plans take as long as they need.
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
-from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from sim.rewards import WaypointTracker
-from teacher.cost import CostConfig, CostMap, body_obstacle_distance
+from teacher.cost import CostConfig, CostMap
 from teacher.model import TerrainGrid, VehicleParams, state_from_env
 from teacher.pid import PIDTracker
 from teacher.planners import CEM, MPPI, CEMConfig, MPPIConfig
+from teacher.recovery import DEFAULT_RECOVERY, PinnedRecovery, RecoveryConfig
 
 BUDGETS = {
     ("mppi", "rt"): MPPIConfig(samples=1024, horizon=50, iterations=1),
@@ -62,18 +60,6 @@ class TaskMaps:
         return (*self._maps[key], key)
 
 
-@dataclass(frozen=True)
-class RecoveryConfig:
-    """Backing out of a contact the planner's model cannot see: the bicycle model drives through rocks, so a car
-    pressed against one plans to push on along it forever. Pinned for ``after_steps`` (inside the hit radius, slower
-    than ``speed_ms``), it reverses for ``steps`` with the steering turned away, then plans afresh."""
-
-    after_steps: int = 10  # 1 s pinned
-    speed_ms: float = 0.5
-    steps: int = 15  # 1.5 s of reverse
-    throttle: float = -0.8
-
-
 class PlannerController:
     """Planner + PID tracker on one env: re-plans every control step and PID follows the planned path.
     ``track=False`` applies the planner's first action instead (what a planner teacher's mean is). A pinned car backs
@@ -82,20 +68,18 @@ class PlannerController:
     view = "student"
 
     def __init__(self, env, planner, route: str = "sparse", track: bool = True, maps: TaskMaps | None = None,
-                 recovery: RecoveryConfig | None = RecoveryConfig()):
+                 recovery: RecoveryConfig | None = DEFAULT_RECOVERY):
         self.env, self.planner, self.route, self.track = env, planner, route, track
         self.pid = PIDTracker()
         self.maps = maps or TaskMaps(planner.cost_cfg)
-        self.recovery = recovery
+        self.recovery = None if recovery is None else PinnedRecovery(recovery, planner.cost_cfg.hit_radius_m)
         self.last_plan = None
         self.u_prev = np.zeros(2, np.float32)
-        self.recoveries = 0  # over this controller's life
-        self._pinned = self._backing = 0
-        self._back_steer = 0.0
 
     def reset(self) -> None:
         self.u_prev = np.zeros(2, np.float32)
-        self._pinned = self._backing = 0
+        if self.recovery is not None:
+            self.recovery.reset()
         e = self.env.unwrapped
         ep = e.cfg.episode
         start = np.array([e.car_state["x"], e.car_state["y"]], np.float64)  # the task's start or a perturbed one
@@ -108,29 +92,17 @@ class PlannerController:
 
     def _recover(self, state: np.ndarray) -> np.ndarray | None:
         """The reverse action while backing out of a contact, else None."""
-        r = self.recovery
-        if r is None:
+        if self.recovery is None:
             return None
-        if self._backing:
-            self._backing -= 1
-            if not self._backing:
-                self.planner.reset()  # the warm start still pushes into the rock
-            return np.array([r.throttle, self._back_steer], np.float32)
-        cmap = self.planner.cmap
-        x, y, yaw = (torch.tensor([float(state[i])]) for i in range(3))
-        pinned = float(body_obstacle_distance(cmap, x, y, yaw)[0]) < self.planner.cost_cfg.hit_radius_m and \
-            abs(float(state[3])) < r.speed_ms
-        self._pinned = self._pinned + 1 if pinned else 0
-        if self._pinned < r.after_steps:
-            return None
-        # reverse with the wheels turned away from the side the nearest obstacle is on: the nose swings clear
-        c, s = math.cos(float(state[2])), math.sin(float(state[2]))
-        left = cmap.obstacle_distance(x + 1.6 * c - 1.0 * s, y + 1.6 * s + 1.0 * c)
-        right = cmap.obstacle_distance(x + 1.6 * c + 1.0 * s, y + 1.6 * s - 1.0 * c)
-        self._back_steer = 1.0 if float(left[0]) < float(right[0]) else -1.0
-        self._pinned, self._backing = 0, r.steps - 1
-        self.recoveries += 1
-        return np.array([r.throttle, self._back_steer], np.float32)
+        back = self.recovery.act(state, self.planner.cmap)
+        if self.recovery.finished:
+            self.planner.reset()  # the warm start still pushes into the rock
+        return back
+
+    @property
+    def recoveries(self) -> int:
+        """Recoveries over this controller's life."""
+        return 0 if self.recovery is None else self.recovery.recoveries
 
     def act(self, obs=None) -> np.ndarray:
         e = self.env.unwrapped

@@ -3,7 +3,7 @@
 A drive the policy drove (`teacher record --driver`) is labelled by the planner + PID on every state, but two stretches
 of a failed drive carry labels that are not a function of the observation:
 
-- the pinned car's recovery (``teacher.controllers.RecoveryConfig``): a counter of pinned steps, then a fixed reverse;
+- the pinned car's recovery (``teacher.recovery.RecoveryConfig``): a counter of pinned steps, then a fixed reverse;
   nearly the same view is labelled "push on" and "full reverse" a second apart, by the counter's phase alone;
 - the stuck window of a drive that ended "stuck": the env waited ``stuck_s`` without progress, and the planner's label
   there is whatever it plans for a car that does not move.
@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from teacher.controllers import RecoveryConfig
+from teacher.recovery import DEFAULT_RECOVERY, RecoveryConfig
 
-LABELLER_RECOVERY = RecoveryConfig()  # the recorder's labeller backs out with the default recovery
+LABELLER_RECOVERY = DEFAULT_RECOVERY  # the recorder's labeller backs out with the default recovery
 
 
 def reversing(mean: np.ndarray, recovery: RecoveryConfig = LABELLER_RECOVERY) -> np.ndarray:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teacher.controllers import RecoveryConfig
+from teacher.recovery import RecoveryConfig
 from teacher.stalls import before_stalls, reversing, stall_start
 
 REC = RecoveryConfig()

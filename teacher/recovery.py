@@ -1,0 +1,114 @@
+"""Backing a pinned car out of a contact: the recovery the planners drive with, and the same recovery around any
+controller (a teacher policy).
+
+The planners' bicycle model drives through rocks, so a car pressed against one plans to push on along it forever; a
+memoryless policy pressed against one sees nearly the same view every step and pushes on as well (the teacher's
+test-split failures, docs/RESULTS.md ## Teacher, session 13). ``PinnedRecovery`` counts pinned steps (inside the hit
+radius of an obstacle and slower than a walk), then reverses for a fixed time with the wheels turned away from the
+side the nearest obstacle is on, so that the nose swings clear.
+
+    ctl = Recovering(load_controller("teacher/checkpoints/teacher.pt"))   # attach(env) / reset() / act(obs)
+    ep = sim.evaluate.run_episode(env, ctl, task_id)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from teacher.cost import CostConfig, CostMap, body_obstacle_distance
+from teacher.model import state_from_env
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    """Pinned for ``after_steps`` (inside the hit radius, slower than ``speed_ms``), reverse for ``steps`` at
+    ``throttle`` with full steering away from the nearer obstacle, then hand back to the controller."""
+
+    after_steps: int = 10  # 1 s pinned
+    speed_ms: float = 0.5
+    steps: int = 15  # 1.5 s of reverse
+    throttle: float = -0.8
+
+
+DEFAULT_RECOVERY = RecoveryConfig()
+
+
+class PinnedRecovery:
+    """The recovery's state on one car: ``act(state, cmap)`` is the reverse action while backing out, else None.
+    ``finished`` is True on the step the last reverse action was returned (a planner's warm start then needs a
+    reset: it still pushes into the rock)."""
+
+    def __init__(self, cfg: RecoveryConfig = DEFAULT_RECOVERY, hit_radius_m: float = CostConfig.hit_radius_m):
+        self.cfg, self.hit_radius_m = cfg, hit_radius_m
+        self.recoveries = 0  # over this object's life
+        self.reset()
+
+    def reset(self) -> None:
+        self._pinned = self._backing = 0
+        self._steer = 0.0
+        self.finished = False
+
+    def act(self, state: np.ndarray, cmap: CostMap) -> np.ndarray | None:
+        """``state`` [x, y, yaw, speed, ...] (teacher.model.state_from_env); ``cmap`` the task's obstacle map."""
+        r = self.cfg
+        self.finished = False
+        if self._backing:
+            self._backing -= 1
+            self.finished = not self._backing
+            return np.array([r.throttle, self._steer], np.float32)
+        x, y, yaw = (torch.tensor([float(state[i])]) for i in range(3))
+        touching = float(body_obstacle_distance(cmap, x, y, yaw)[0]) < self.hit_radius_m
+        pinned = touching and abs(float(state[3])) < r.speed_ms
+        self._pinned = self._pinned + 1 if pinned else 0
+        if self._pinned < r.after_steps:
+            return None
+        c, s = math.cos(float(state[2])), math.sin(float(state[2]))
+        left = cmap.obstacle_distance(x + 1.6 * c - 1.0 * s, y + 1.6 * s + 1.0 * c)
+        right = cmap.obstacle_distance(x + 1.6 * c + 1.0 * s, y + 1.6 * s - 1.0 * c)
+        self._steer = 1.0 if float(left[0]) < float(right[0]) else -1.0
+        self._pinned, self._backing = 0, r.steps - 1
+        self.recoveries += 1
+        return np.array([r.throttle, self._steer], np.float32)
+
+
+class Recovering:
+    """``inner`` (any controller: ``act(obs)``, optional ``reset()``) with ``PinnedRecovery`` in front of it. It reads
+    the true car state and the task's obstacles (privileged, as the planners do), so it needs ``attach(env)`` before
+    each episode; ``sim.evaluate.run_episode`` calls it."""
+
+    def __init__(self, inner, cfg: RecoveryConfig = DEFAULT_RECOVERY, cost: CostConfig | None = None):
+        self.inner, self.cost = inner, cost or CostConfig()
+        self.view = getattr(inner, "view", "student")
+        self.name = f"{getattr(inner, 'name', 'controller')} + recovery"
+        self.recovery = PinnedRecovery(cfg, self.cost.hit_radius_m)
+        self._env = self._cmap = None
+        self._key: tuple | None = None
+
+    def attach(self, env) -> None:
+        e = env.unwrapped
+        self._env = e
+        key = (e.task.id, e.task.dense_source)
+        if key != self._key:  # obstacle distances do not depend on the route: one map per task
+            pts = np.vstack([np.asarray(e.task.start[:2])[None], e.task.sparse])
+            self._cmap, self._key = CostMap(e.world.terrain, pts, self.cost), key
+
+    def reset(self) -> None:
+        self.recovery.reset()
+        if hasattr(self.inner, "reset"):
+            self.inner.reset()
+
+    def act(self, obs) -> np.ndarray:
+        if self._env is None:
+            raise RuntimeError(f"{self.name}: attach(env) first (the recovery reads the car's state)")
+        back = self.recovery.act(state_from_env(self._env), self._cmap)
+        return back if back is not None else self.inner.act(obs)
+
+    __call__ = act
+
+    @property
+    def recoveries(self) -> int:
+        return self.recovery.recoveries

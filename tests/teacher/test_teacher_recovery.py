@@ -1,0 +1,106 @@
+"""The pinned-car recovery (teacher/recovery.py) around a controller that only knows how to push on: real MuJoCo, a
+hand-made fence world (sim.scenarios), and `tadpo eval --recovery` on a real task."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from sim.env import OffRoadEnv
+from sim.evaluate import run_episode
+from sim.scenarios import scenario, wall
+from teacher.recovery import DEFAULT_RECOVERY, Recovering
+
+torch.set_num_threads(1)
+FULL_AHEAD = np.array([1.0, 0.0], np.float32)
+
+
+class PushOn:
+    """A memoryless controller pressed against an obstacle does this: full throttle, straight on."""
+
+    view = "student"
+    name = "push on"
+
+    def __init__(self):
+        self.resets = 0
+
+    def act(self, obs):
+        return FULL_AHEAD
+
+    def reset(self):
+        self.resets += 1
+
+
+def _fence_env():
+    task, terrain = scenario([(30.0, 100.0), (100.0, 100.0)],
+                             obstacles=[wall(36.0, 100.0, yaw=math.pi / 2, half_length=5.0)])
+    return OffRoadEnv(tasks=[task], terrains={task.id: terrain}), task
+
+
+def _drive(env, ctl, task, steps):
+    """(actions, x positions) of ``steps`` control steps from the task's start, as run_episode starts them."""
+    obs, _ = env.reset(seed=0, options={"task": task.id})
+    if hasattr(ctl, "attach"):
+        ctl.attach(env)
+    ctl.reset()
+    acts, xs = [], []
+    for _ in range(steps):
+        a = ctl.act(obs)
+        obs, _, term, trunc, _ = env.step(a)
+        acts.append(a)
+        xs.append(env.car_state["x"])
+        if term or trunc:
+            break
+    return np.array(acts), np.array(xs)
+
+
+def test_a_controller_that_pushes_on_is_backed_off_the_fence_for_exactly_the_configured_steps():
+    env, task = _fence_env()
+    _, xs_alone = _drive(env, PushOn(), task, 60)
+    inner = PushOn()
+    ctl = Recovering(inner)
+    acts, xs = _drive(env, ctl, task, 60)
+    # alone it stays pressed against the fence (x = 36 m less the car's front): never more than a few cm back
+    assert xs_alone[20:].max() - xs_alone[20:].min() < 0.3
+    assert ctl.recoveries >= 1 and inner.resets == 1
+    rev = np.flatnonzero(acts[:, 0] == DEFAULT_RECOVERY.throttle)
+    first = rev[:DEFAULT_RECOVERY.steps]
+    assert np.array_equal(first, np.arange(first[0], first[0] + DEFAULT_RECOVERY.steps))  # one unbroken reverse
+    assert np.all(np.abs(acts[first, 1]) == 1.0)  # full steering away from the nearer obstacle
+    assert np.array_equal(acts[first[-1] + 1], FULL_AHEAD)  # then the controller drives again
+    # the reverse moved the car off the fence by more than a metre
+    assert xs[first[0]] - xs[first[-1]] > 1.0
+
+
+def test_recovering_needs_the_env_and_says_so():
+    with pytest.raises(RuntimeError, match="attach"):
+        Recovering(PushOn()).act({})
+
+
+def test_a_free_car_is_left_to_its_controller():
+    """On open ground (the fence far off the route) the recovery never fires: every action is the controller's."""
+    task, terrain = scenario([(30.0, 100.0), (100.0, 100.0)], obstacles=[wall(60.0, 130.0, half_length=2.0)])
+    env = OffRoadEnv(tasks=[task], terrains={task.id: terrain})
+    ctl = Recovering(PushOn())
+    ep = run_episode(env, ctl, task.id)
+    assert ctl.recoveries == 0 and ep["reason"] != "stuck"
+
+
+def test_eval_recovery_flag_wraps_the_policy_and_refuses_the_scripted_controller(tmp_path):
+    out = tmp_path / "eval.json"
+    cmd = [sys.executable, "-m", "deploy.cli", "eval", "--controller", "policy", "--checkpoint",
+           "teacher/checkpoints/teacher.pt", "--recovery", "--split", "test", "--tasks-dir", "teacher/tasks/test",
+           "--categories", "obstacles", "--max-tasks", "1", "--quiet", "--json", str(out)]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=240)
+    result = json.loads(out.read_text())
+    assert result["controller"].endswith("+ recovery")
+    assert result["categories"]["obstacles"]["episodes"] == 1
+    bad = subprocess.run([sys.executable, "-m", "deploy.cli", "eval", "--controller", "scripted", "--recovery"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode != 0 and "--recovery goes with --controller policy" in bad.stderr
