@@ -44,6 +44,9 @@ class ActorConfig:
     teacher_std: float = option(0.0, "a teacher (or DAgger labeller) checkpoint: mu's std instead of the policy's own "
                                 "(0: its own; teacher.pt drives with 0.1). A wider mu lets pi / mu of a student near "
                                 "1 without its std collapsing to the teacher's")
+    teacher_recovery: bool = option(False, "teacher role: the planners' pinned-car recovery in front of the teacher "
+                                    "(teacher.recovery.RecoveringTeacher: 1 s pinned against an obstacle -> 1.5 s of "
+                                    "reverse; mu's mean is the reverse then, so logp_mu stays exact)")
     replay_rate: float = option(1500.0, "teacher --teacher demos:DIR: at most this many recorded steps/s (1500: about "
                                 "one simulator core)")
     preload_worlds: bool = option(False, "build every task's world when the actor starts (off-road: about 40 ms "
@@ -66,6 +69,9 @@ class ActorConfig:
             raise ValueError(f"actor role must be student or teacher, not {self.role!r}")
         if self.role == "teacher" and not self.teacher:
             raise ValueError("a teacher actor needs --teacher CKPT (a teacher policy checkpoint)")
+        if self.role == "teacher" and self.teacher_recovery and self.teacher.startswith("demos:"):
+            raise ValueError("teacher_recovery backs a driving teacher out of a rock; recorded drives (demos:DIR) are "
+                             "replayed, not driven")
         if self.teacher_bootstrap not in ("critic", "zero"):
             raise ValueError("teacher_bootstrap must be critic or zero")
         if self.demo_view not in ("student", "teacher"):

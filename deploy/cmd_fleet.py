@@ -241,6 +241,11 @@ def _run_actor(args: argparse.Namespace) -> int:
         from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
 
         teacher = make_planner_teacher(cfg.teacher, num_envs=cfg.num_envs, seed=cfg.seed)
+    if cfg.role == "teacher" and cfg.teacher_recovery:
+        from actors.policy_teacher import CheckpointTeacher
+        from teacher.recovery import RecoveringTeacher
+
+        teacher = RecoveringTeacher(teacher or CheckpointTeacher(cfg.teacher, cfg.teacher_std), cfg.num_envs)
     return run_actor(cfg, teacher, process_hooks(name, args.heartbeat))
 
 

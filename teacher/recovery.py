@@ -9,11 +9,13 @@ side the nearest obstacle is on, so that the nose swings clear.
 
     ctl = Recovering(load_controller("teacher/checkpoints/teacher.pt"))   # attach(env) / reset() / act(obs)
     ep = sim.evaluate.run_episode(env, ctl, task_id)
+    mu = RecoveringTeacher(CheckpointTeacher("teacher/checkpoints/teacher.pt"), num_envs=8)   # a teacher actor's mu
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,26 +77,41 @@ class PinnedRecovery:
         return np.array([r.throttle, self._steer], np.float32)
 
 
+class ObstacleMaps:
+    """The obstacle map of each task an env drives (a ``CostMap`` on its sparse route: obstacle distances do not
+    depend on the route), a few kept: building one takes about 0.1 s."""
+
+    def __init__(self, cost: CostConfig, keep: int = 8):
+        self.cost, self.keep = cost, keep
+        self._maps: OrderedDict[tuple, CostMap] = OrderedDict()
+
+    def get(self, env) -> CostMap:
+        e = env.unwrapped
+        key = (e.task.id, e.task.dense_source)
+        if key not in self._maps:
+            pts = np.vstack([np.asarray(e.task.start[:2])[None], e.task.sparse])
+            self._maps[key] = CostMap(e.world.terrain, pts, self.cost)
+            if len(self._maps) > self.keep:
+                self._maps.popitem(last=False)
+        self._maps.move_to_end(key)
+        return self._maps[key]
+
+
 class Recovering:
     """``inner`` (any controller: ``act(obs)``, optional ``reset()``) with ``PinnedRecovery`` in front of it. It reads
     the true car state and the task's obstacles (privileged, as the planners do), so it needs ``attach(env)`` before
     each episode; ``sim.evaluate.run_episode`` calls it."""
 
     def __init__(self, inner, cfg: RecoveryConfig = DEFAULT_RECOVERY, cost: CostConfig | None = None):
-        self.inner, self.cost = inner, cost or CostConfig()
+        self.inner = inner
         self.view = getattr(inner, "view", "student")
         self.name = f"{getattr(inner, 'name', 'controller')} + recovery"
-        self.recovery = PinnedRecovery(cfg, self.cost.hit_radius_m)
+        self.maps = ObstacleMaps(cost or CostConfig())
+        self.recovery = PinnedRecovery(cfg, self.maps.cost.hit_radius_m)
         self._env = self._cmap = None
-        self._key: tuple | None = None
 
     def attach(self, env) -> None:
-        e = env.unwrapped
-        self._env = e
-        key = (e.task.id, e.task.dense_source)
-        if key != self._key:  # obstacle distances do not depend on the route: one map per task
-            pts = np.vstack([np.asarray(e.task.start[:2])[None], e.task.sparse])
-            self._cmap, self._key = CostMap(e.world.terrain, pts, self.cost), key
+        self._env, self._cmap = env.unwrapped, self.maps.get(env)
 
     def reset(self) -> None:
         self.recovery.reset()
@@ -112,3 +129,46 @@ class Recovering:
     @property
     def recoveries(self) -> int:
         return self.recovery.recoveries
+
+
+class RecoveringTeacher:
+    """A teacher actor's mu (actors.policy_teacher.Teacher) with ``PinnedRecovery`` per env: while an env's car backs
+    out, mu's mean there is the reverse action and its std the teacher's, so the actor samples around the reverse and
+    ``logp_mu`` stays exact for what it sampled (a student's pi / mu is then measured against the mu that drove)."""
+
+    def __init__(self, inner, num_envs: int, cfg: RecoveryConfig = DEFAULT_RECOVERY, cost: CostConfig | None = None):
+        self.inner, self.num_envs = inner, num_envs
+        self.name, self.version = f"{inner.name} + recovery", inner.version
+        self.maps = ObstacleMaps(cost or CostConfig(), keep=max(8, num_envs))
+        self._rec = [PinnedRecovery(cfg, self.maps.cost.hit_radius_m) for _ in range(num_envs)]
+
+    def check(self, envs) -> None:
+        self.inner.check(envs)
+        if envs.num_envs != self.num_envs:
+            raise ValueError(f"recovering teacher made for {self.num_envs} envs, got {envs.num_envs}")
+        from sim.env import OffRoadEnv
+
+        for i, env in enumerate(envs.envs):
+            if not isinstance(env.unwrapped, OffRoadEnv):
+                raise ValueError(f"{envs.env_id}: env {i} is not a tadpo off-road env (the recovery needs the true car "
+                                 "state and the task's obstacles)")
+
+    def reset(self, env_index: int) -> None:
+        self.inner.reset(env_index)
+        self._rec[env_index].reset()
+
+    def distribution(self, obs: dict[str, np.ndarray], envs) -> tuple[np.ndarray, np.ndarray]:
+        mean, std = self.inner.distribution(obs, envs)
+        mean = np.array(mean, np.float32)  # a copy: the inner teacher's arrays stay its own
+        for i, env in enumerate(envs.envs):
+            back = self._rec[i].act(state_from_env(env.unwrapped), self.maps.get(env))
+            if back is not None:
+                mean[i] = back
+        return mean, std
+
+    def value(self, obs: dict[str, np.ndarray]) -> float:
+        return self.inner.value(obs)
+
+    @property
+    def recoveries(self) -> int:
+        return sum(r.recoveries for r in self._rec)

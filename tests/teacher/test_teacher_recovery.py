@@ -104,3 +104,57 @@ def test_eval_recovery_flag_wraps_the_policy_and_refuses_the_scripted_controller
     bad = subprocess.run([sys.executable, "-m", "deploy.cli", "eval", "--controller", "scripted", "--recovery"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "--recovery goes with --controller policy" in bad.stderr
+
+
+class PushOnTeacher:
+    """A teacher actor's mu that pushes on: mean full ahead, a narrow std."""
+
+    name, version = "push on", 7
+
+    def check(self, envs):
+        pass
+
+    def reset(self, env_index):
+        pass
+
+    def distribution(self, obs, envs):
+        return np.tile(FULL_AHEAD, (envs.num_envs, 1)), np.full((envs.num_envs, 2), 0.1, np.float32)
+
+    def value(self, obs):
+        return 0.0
+
+
+def test_a_teacher_actors_mu_backs_out_with_its_own_std_and_its_samples_keep_an_exact_logp():
+    """Through the real teacher rollout (actors.rollout.TeacherRollout, a VecEnv of the fence world): while the car
+    backs out, mu's mean is the reverse action and its std the teacher's; the rollout's logp_mu is of that mu."""
+    from actors.envs import VecEnv
+    from actors.rollout import TeacherRollout
+    from policy.networks import gaussian_log_prob
+    from teacher.recovery import RecoveringTeacher
+
+    task, terrain = scenario([(30.0, 100.0), (100.0, 100.0)],
+                             obstacles=[wall(36.0, 100.0, yaw=math.pi / 2, half_length=5.0)])
+    envs = VecEnv("tadpo/OffRoad-obstacles-teacher-v0", 1, 0, {"tasks": [task], "terrains": {task.id: terrain}})
+    mu = RecoveringTeacher(PushOnTeacher(), num_envs=1)
+    assert mu.version == 7 and mu.name.endswith("+ recovery")
+    rollout = TeacherRollout(envs, mu, chunk_steps=64, seed=0)
+    for _ in range(60):
+        rollout.step()
+    ep = rollout.buf.episodes[0]  # the episode's steps so far (it ends stuck after 15 s)
+    means, acts, logp = ep.column("mu_mean"), ep.column("actions"), ep.column("logp_mu")
+    assert len(means) == 60 and mu.recoveries >= 1
+    back = means[:, 0] == DEFAULT_RECOVERY.throttle
+    assert back.sum() >= DEFAULT_RECOVERY.steps and np.all(np.abs(means[back, 1]) == 1.0)
+    assert np.array_equal(means[~back], np.tile(FULL_AHEAD, ((~back).sum(), 1)))  # the teacher's own mean elsewhere
+    expect = gaussian_log_prob(torch.from_numpy(acts), torch.from_numpy(means), torch.full(acts.shape, 0.1)).numpy()
+    np.testing.assert_allclose(logp, expect, atol=1e-5)
+    with pytest.raises(ValueError, match="made for 2 envs"):
+        RecoveringTeacher(PushOnTeacher(), num_envs=2).check(envs)
+    envs.close()
+
+
+def test_recorded_drives_refuse_the_recovery():
+    from actors.config import ActorConfig
+
+    with pytest.raises(ValueError, match="replayed, not driven"):
+        ActorConfig(env_id="x", role="teacher", teacher="demos:/tmp/none", teacher_recovery=True)
