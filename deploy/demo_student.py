@@ -25,7 +25,8 @@ TABLE = ROOT / "docs/figures/table61.json"
 # the same policies from 5 starts a task, the measurement since session 10 (one start can end otherwise on another
 # CPU); the teacher's from its own five-start evaluation
 STARTS = ROOT / "docs/figures/table61_starts.json"
-TEACHER_STARTS = {"mppi-teacher": ROOT / "docs/figures/teacher_starts_test.json"}
+TEACHER_STARTS = {"mppi-teacher": ROOT / "docs/figures/teacher_starts_test.json",
+                  "mppi-teacher-rec": ROOT / "docs/figures/teacher_rec_starts_test.json"}
 # the student the demo drives: the first of these arms with a committed policy in the table (its lowest seed)
 STUDENT_ARMS = ("tadpo-mu0.25-vnorm-worlds", "tadpo")
 FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
@@ -34,7 +35,8 @@ FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
 SHOWN = {"tadpo-mu0.25-vnorm-worlds": "TADPO (value_norm, 250 worlds)",
          "ppo-vnorm-worlds": "PPO (value_norm, 250 worlds)", "ppo-vnorm": "PPO (value_norm, 50 worlds)",
          "tadpo": "TADPO (first arms: 50 worlds)", "ppo": "PPO (first arms)", "ppo-bc": "PPO+BC (first arms)",
-         "dagger": "DAgger (first arms)", "mppi-teacher": "MPPI + Teacher (teacher.pt)"}
+         "dagger": "DAgger (first arms)", "mppi-teacher": "MPPI + Teacher (teacher.pt)",
+         "mppi-teacher-rec": "MPPI + Teacher + recovery"}
 METHOD_WIDTH = max(map(len, SHOWN.values()))  # the method column fits the longest name
 TABLE_CATEGORIES = ("slopes", "obstacles", "hybrid")  # Table 6.1's column order
 PNG_PX = 640  # the path PNG, small enough to commit (docs/img)
