@@ -330,7 +330,7 @@ REFERENCES = (  # method, eval JSON (test split) in docs/figures, what it is
     ("cem-pid-rt", "planners_cem_rt.json"), ("cem-pid-nrt", "planners_cem_nrt.json"),
     ("mppi-teacher", "teacher_eval_test.json"),  # the default teacher, teacher/checkpoints/teacher.pt
     ("mppi-teacher-train50", "teacher_train50_eval_test.json"),  # the seed-0 arms' teacher (BC on the train worlds)
-    # teacher.pt with the pinned-car recovery (tadpo eval --recovery), from 5 starts a task: the teacher of the -rec arms
+    # teacher.pt with the pinned-car recovery (tadpo eval --recovery), 5 starts a task: the teacher of the -rec arms
     ("mppi-teacher-rec", "teacher_rec_starts_test.json"),
 )
 
