@@ -144,3 +144,23 @@ def test_dagger_through_the_fleet_students_carry_teacher_labels(tmp_path):
         code = stop(fleet, timeout=60)
         kill_group(fleet)
     assert code == 0, log.read_text()[-3000:]
+
+
+def test_a_teacher_actor_with_the_recovery_streams_chunks_of_its_recovering_mu(tmp_path):
+    """`tadpo actor --role teacher --teacher-recovery`: the real process drives teacher.pt behind the pinned-car
+    recovery on an off-road task and streams its chunks; recorded drives refuse the flag with the reason."""
+    run, port, log = "teach-rec", free_port(), tmp_path / "teacher.log"
+    chunks = collect_teacher_chunks(run, port, [
+        "--teacher", "teacher/checkpoints/teacher.pt", "--teacher-recovery", "--id", "teacher-0",
+        "--env", "tadpo/OffRoad-obstacles-teacher-v0", "--env-kwarg", "split=train",
+        "--env-kwarg", "tasks_dir=teacher/tasks/train", "--num-envs", "1", "--chunk-steps", "64",
+        "--teacher-bootstrap", "zero"], n=1, timeout=120, log=log)
+    assert "+ recovery" in log.read_text()  # the actor names the teacher it runs
+    c = chunks[0]
+    # log mu is of the mean that was sent (the teacher's, or the reverse while backing out)
+    a, mean, std = (torch.from_numpy(c[k][:, 0].copy()) for k in ("actions", "mu_mean", "mu_std"))
+    np.testing.assert_allclose(c["logp_mu"][:, 0], gaussian_log_prob(a, mean, std).numpy(), atol=1e-4)
+    bad = tadpo("actor", "--role", "teacher", "--run", run, "--teacher", f"demos:{tmp_path}", "--teacher-recovery",
+                "--env", "tadpo/OffRoad-obstacles-teacher-v0", log=tmp_path / "bad.log")
+    assert bad.wait(60) != 0
+    assert "replayed, not driven" in (tmp_path / "bad.log").read_text()
