@@ -68,17 +68,31 @@ class CostConfig:
     w_reverse: float = 2.0  # per m/s of reverse speed per step
 
 
-class CostMap:
-    """Grids of one task as flat torch tensors: obstacle distance (fine raster), roughness and route cost-to-go
-    (height-map cells)."""
+class ObstacleField:
+    """The distance (m) from every pixel of the terrain's fine raster to the nearest obstacle over 0.15 m, as a flat
+    torch tensor: all the pinned-car recovery needs of a task (about 15 ms to build; a CostMap takes about 1 s)."""
 
-    def __init__(self, terrain: Terrain, route_xy: np.ndarray, cfg: CostConfig, route_step_m: float = 1.0):
+    def __init__(self, terrain: Terrain):
         maps, _ = terrain.rasters()
         self.res = float(terrain.raster_m_per_px)
         self.px = maps.shape[0]
         free = (maps[..., 1] < 0.15).astype(np.uint8)
-        dist = cv2.distanceTransform(free, cv2.DIST_L2, 5) * self.res
-        self.obstacle_dist = torch.from_numpy(np.ascontiguousarray(dist, np.float32)).reshape(-1)
+        self.dist = np.ascontiguousarray(cv2.distanceTransform(free, cv2.DIST_L2, 5) * self.res, np.float32)
+        self.obstacle_dist = torch.from_numpy(self.dist).reshape(-1)
+
+    def obstacle_distance(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        ix = torch.clamp(torch.round(x / self.res), 0, self.px - 1).long()
+        iy = torch.clamp(torch.round(y / self.res), 0, self.px - 1).long()
+        return self.obstacle_dist[iy * self.px + ix]
+
+
+class CostMap(ObstacleField):
+    """Grids of one task as flat torch tensors: obstacle distance (fine raster), roughness and route cost-to-go
+    (height-map cells)."""
+
+    def __init__(self, terrain: Terrain, route_xy: np.ndarray, cfg: CostConfig, route_step_m: float = 1.0):
+        super().__init__(terrain)
+        dist = self.dist
         h = terrain.heights.astype(np.float32)
         self.n, self.cell = h.shape[0], float(terrain.cell_m)
         # roughness: small-scale relief only (height minus its 1.5-cell blur), not the curvature of hills
@@ -142,11 +156,6 @@ class CostMap:
         ix = torch.clamp(torch.round(x / self.cell), 0, self.n - 1).long()
         iy = torch.clamp(torch.round(y / self.cell), 0, self.n - 1).long()
         return iy * self.n + ix
-
-    def obstacle_distance(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        ix = torch.clamp(torch.round(x / self.res), 0, self.px - 1).long()
-        iy = torch.clamp(torch.round(y / self.res), 0, self.px - 1).long()
-        return self.obstacle_dist[iy * self.px + ix]
 
     def cost_to_go(self, x: torch.Tensor, y: torch.Tensor, k: int = 0) -> torch.Tensor:
         """Cost-to-go of points (x, y) while waypoint ``k`` (of ``self.waypoints``) is the current one."""
@@ -232,7 +241,7 @@ def _densify(route: np.ndarray, step_m: float) -> np.ndarray:
     return np.array(out)
 
 
-def body_obstacle_distance(cmap: CostMap, x: torch.Tensor, y: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+def body_obstacle_distance(cmap: ObstacleField, x: torch.Tensor, y: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
     """Distance from the car's axis (``BODY_POINTS_M``) to the nearest obstacle, same shape as x."""
     c, s = torch.cos(yaw), torch.sin(yaw)
     return torch.stack([cmap.obstacle_distance(x + b * c, y + b * s) for b in BODY_POINTS_M]).amin(0)

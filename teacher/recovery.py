@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from teacher.cost import CostConfig, CostMap, body_obstacle_distance
+from teacher.cost import CostConfig, ObstacleField, body_obstacle_distance
 from teacher.model import state_from_env
 
 
@@ -54,8 +54,9 @@ class PinnedRecovery:
         self._steer = 0.0
         self.finished = False
 
-    def act(self, state: np.ndarray, cmap: CostMap) -> np.ndarray | None:
-        """``state`` [x, y, yaw, speed, ...] (teacher.model.state_from_env); ``cmap`` the task's obstacle map."""
+    def act(self, state: np.ndarray, cmap: ObstacleField) -> np.ndarray | None:
+        """``state`` [x, y, yaw, speed, ...] (teacher.model.state_from_env); ``cmap`` the task's obstacles (a
+        planner's CostMap is one)."""
         r = self.cfg
         self.finished = False
         if self._backing:
@@ -78,19 +79,17 @@ class PinnedRecovery:
 
 
 class ObstacleMaps:
-    """The obstacle map of each task an env drives (a ``CostMap`` on its sparse route: obstacle distances do not
-    depend on the route), a few kept: building one takes about 0.1 s."""
+    """The obstacle field of each task an env drives, a few dozen kept (one is 1 MB; building one about 15 ms)."""
 
-    def __init__(self, cost: CostConfig, keep: int = 8):
-        self.cost, self.keep = cost, keep
-        self._maps: OrderedDict[tuple, CostMap] = OrderedDict()
+    def __init__(self, keep: int = 32):
+        self.keep = keep
+        self._maps: OrderedDict[str, ObstacleField] = OrderedDict()
 
-    def get(self, env) -> CostMap:
+    def get(self, env) -> ObstacleField:
         e = env.unwrapped
-        key = (e.task.id, e.task.dense_source)
+        key = e.task.id
         if key not in self._maps:
-            pts = np.vstack([np.asarray(e.task.start[:2])[None], e.task.sparse])
-            self._maps[key] = CostMap(e.world.terrain, pts, self.cost)
+            self._maps[key] = ObstacleField(e.world.terrain)
             if len(self._maps) > self.keep:
                 self._maps.popitem(last=False)
         self._maps.move_to_end(key)
@@ -102,12 +101,12 @@ class Recovering:
     the true car state and the task's obstacles (privileged, as the planners do), so it needs ``attach(env)`` before
     each episode; ``sim.evaluate.run_episode`` calls it."""
 
-    def __init__(self, inner, cfg: RecoveryConfig = DEFAULT_RECOVERY, cost: CostConfig | None = None):
+    def __init__(self, inner, cfg: RecoveryConfig = DEFAULT_RECOVERY, hit_radius_m: float = CostConfig.hit_radius_m):
         self.inner = inner
         self.view = getattr(inner, "view", "student")
         self.name = f"{getattr(inner, 'name', 'controller')} + recovery"
-        self.maps = ObstacleMaps(cost or CostConfig())
-        self.recovery = PinnedRecovery(cfg, self.maps.cost.hit_radius_m)
+        self.maps = ObstacleMaps()
+        self.recovery = PinnedRecovery(cfg, hit_radius_m)
         self._env = self._cmap = None
 
     def attach(self, env) -> None:
@@ -136,11 +135,12 @@ class RecoveringTeacher:
     out, mu's mean there is the reverse action and its std the teacher's, so the actor samples around the reverse and
     ``logp_mu`` stays exact for what it sampled (a student's pi / mu is then measured against the mu that drove)."""
 
-    def __init__(self, inner, num_envs: int, cfg: RecoveryConfig = DEFAULT_RECOVERY, cost: CostConfig | None = None):
+    def __init__(self, inner, num_envs: int, cfg: RecoveryConfig = DEFAULT_RECOVERY,
+                 hit_radius_m: float = CostConfig.hit_radius_m):
         self.inner, self.num_envs = inner, num_envs
         self.name, self.version = f"{inner.name} + recovery", inner.version
-        self.maps = ObstacleMaps(cost or CostConfig(), keep=max(8, num_envs))
-        self._rec = [PinnedRecovery(cfg, self.maps.cost.hit_radius_m) for _ in range(num_envs)]
+        self.maps = ObstacleMaps(keep=max(32, 2 * num_envs))
+        self._rec = [PinnedRecovery(cfg, hit_radius_m) for _ in range(num_envs)]
 
     def check(self, envs) -> None:
         self.inner.check(envs)
