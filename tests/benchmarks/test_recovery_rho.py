@@ -1,0 +1,28 @@
+"""benchmarks/recovery_rho.py: the splits of a recovering teacher's steps, and a real short run."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from benchmarks import recovery_rho
+from teacher.recovery import DEFAULT_RECOVERY
+
+
+def test_reverse_onsets_are_the_first_step_of_each_reverse():
+    rev = [DEFAULT_RECOVERY.throttle, 1.0]
+    mean = np.array([[0.5, 0.0], rev, rev, [0.4, 0.1], rev, [DEFAULT_RECOVERY.throttle, 0.3]], np.float32)
+    m = recovery_rho.split_masks(mean)
+    assert m["reverse"].tolist() == [False, True, True, False, True, False]  # steer 0.3: the teacher's own action
+    assert m["reverse onset"].tolist() == [False, True, False, False, True, False]
+    assert (m["own"] == ~m["reverse"]).all()
+
+
+def test_a_short_run_scores_the_teacher_s_own_steps_for_a_student(tmp_path):
+    out = tmp_path / "rho.json"
+    student = "benchmarks/records/table61/tadpo-mu0.25-vnorm-worlds_s0.pt"
+    assert recovery_rho.main(["--students", student, "--steps", "450", "--num-envs", "1", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["students"][student]
+    own = rows["own"]
+    assert own["steps"] > 100 and -30.0 < own["median_log_rho"] < 5.0
