@@ -20,9 +20,11 @@ def test_reverse_onsets_are_the_first_step_of_each_reverse():
 
 
 def test_a_short_run_scores_the_teacher_s_own_steps_for_a_student(tmp_path):
+    """1,100 steps of one env: past any obstacles task's time limit (max(60 s, route / 2 m/s); the obstacle routes
+    here are under 150 m), so at least one episode has ended and sent its chunks whatever the drive does."""
     out = tmp_path / "rho.json"
     student = "benchmarks/records/table61/tadpo-mu0.25-vnorm-worlds_s0.pt"
-    assert recovery_rho.main(["--students", student, "--steps", "450", "--num-envs", "1", "--json", str(out)]) == 0
+    assert recovery_rho.main(["--students", student, "--steps", "1100", "--num-envs", "1", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())["students"][student]
     own = rows["own"]
     assert own["steps"] > 100 and -30.0 < own["median_log_rho"] < 5.0
