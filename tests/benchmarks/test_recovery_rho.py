@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from benchmarks import recovery_rho
 from teacher.recovery import DEFAULT_RECOVERY
@@ -19,6 +20,7 @@ def test_reverse_onsets_are_the_first_step_of_each_reverse():
     assert (m["own"] == ~m["reverse"]).all()
 
 
+@pytest.mark.slow  # about 30 s: 1,100 steps of a teacher with a CNN
 def test_a_short_run_scores_the_teacher_s_own_steps_for_a_student(tmp_path):
     """1,100 steps of one env: past any obstacles task's time limit (max(60 s, route / 2 m/s); the obstacle routes
     here are under 150 m), so at least one episode has ended and sent its chunks whatever the drive does."""

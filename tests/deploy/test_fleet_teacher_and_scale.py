@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from fleet_utils import Watcher, collect_teacher_chunks, endpoint, free_port, kill_group, stop, tadpo
 
@@ -146,6 +147,7 @@ def test_dagger_through_the_fleet_students_carry_teacher_labels(tmp_path):
     assert code == 0, log.read_text()[-3000:]
 
 
+@pytest.mark.slow  # about 30 s: a real actor process on an off-road world until an episode ends
 def test_a_teacher_actor_with_the_recovery_streams_chunks_of_its_recovering_mu(tmp_path):
     """`tadpo actor --role teacher --teacher-recovery`: the real process drives teacher.pt behind the pinned-car
     recovery on an off-road task and streams its chunks; recorded drives refuse the flag with the reason."""

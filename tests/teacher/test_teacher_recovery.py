@@ -92,6 +92,7 @@ def test_a_free_car_is_left_to_its_controller():
     assert ctl.recoveries == 0 and ep["reason"] != "stuck"
 
 
+@pytest.mark.slow  # two `tadpo eval` processes
 def test_eval_recovery_flag_wraps_the_policy_and_refuses_the_scripted_controller(tmp_path):
     out = tmp_path / "eval.json"
     cmd = [sys.executable, "-m", "deploy.cli", "eval", "--controller", "policy", "--checkpoint",
