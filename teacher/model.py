@@ -144,6 +144,17 @@ def _steer_adrs(model) -> tuple[int, ...]:
     return tuple(int(model.joint(n).qposadr[0]) for n in ("steer_fl", "steer_fr"))
 
 
+def require_offroad_envs(envs, who: str) -> None:
+    """Raise ValueError unless every env of the VecEnv ``envs`` is a tadpo off-road env: ``who`` (a teacher that
+    reads the true car state, ``state_from_env``, and the task) says why it must be."""
+    from sim.env import OffRoadEnv
+
+    for i, env in enumerate(envs.envs):
+        if not isinstance(env.unwrapped, OffRoadEnv):
+            raise ValueError(f"{envs.env_id}: env {i} is not a tadpo off-road env ({who} needs the true car state and "
+                             "the task)")
+
+
 def state_from_env(env) -> np.ndarray:
     """The model state [5] of a sim env's car (privileged: read from the simulator)."""
     e = env.unwrapped

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from teacher.cost import CostConfig, ObstacleField, body_obstacle_distance
-from teacher.model import state_from_env
+from teacher.model import require_offroad_envs, state_from_env
 
 
 @dataclass(frozen=True)
@@ -146,12 +146,7 @@ class RecoveringTeacher:
         self.inner.check(envs)
         if envs.num_envs != self.num_envs:
             raise ValueError(f"recovering teacher made for {self.num_envs} envs, got {envs.num_envs}")
-        from sim.env import OffRoadEnv
-
-        for i, env in enumerate(envs.envs):
-            if not isinstance(env.unwrapped, OffRoadEnv):
-                raise ValueError(f"{envs.env_id}: env {i} is not a tadpo off-road env (the recovery needs the true car "
-                                 "state and the task's obstacles)")
+        require_offroad_envs(envs, "the recovery")
 
     def reset(self, env_index: int) -> None:
         self.inner.reset(env_index)

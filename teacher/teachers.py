@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from teacher.controllers import BUDGETS, PLANNERS, PlannerController, TaskMaps, make_planner
+from teacher.model import require_offroad_envs
 
 
 class PlannerTeacher:
@@ -40,12 +41,7 @@ class PlannerTeacher:
     def check(self, envs) -> None:
         if envs.num_envs != self.num_envs:
             raise ValueError(f"planner teacher made for {self.num_envs} envs, got {envs.num_envs}")
-        from sim.env import OffRoadEnv
-
-        for i, env in enumerate(envs.envs):
-            if not isinstance(env.unwrapped, OffRoadEnv):
-                raise ValueError(f"{envs.env_id}: env {i} is not a tadpo off-road env (a planner teacher needs the "
-                                 "true car state and the task)")
+        require_offroad_envs(envs, "a planner teacher")
         if envs.action_space.shape != (2,):
             raise ValueError(f"planner teachers act in [throttle, steer], got action space {envs.action_space}")
 

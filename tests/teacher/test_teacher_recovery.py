@@ -37,9 +37,13 @@ class PushOn:
         self.resets += 1
 
 
+def _fence():
+    """A flat world whose route runs into a fence 6 m ahead of the start: (task, terrain)."""
+    return scenario([(30.0, 100.0), (100.0, 100.0)], obstacles=[wall(36.0, 100.0, yaw=math.pi / 2, half_length=5.0)])
+
+
 def _fence_env():
-    task, terrain = scenario([(30.0, 100.0), (100.0, 100.0)],
-                             obstacles=[wall(36.0, 100.0, yaw=math.pi / 2, half_length=5.0)])
+    task, terrain = _fence()
     return OffRoadEnv(tasks=[task], terrains={task.id: terrain}), task
 
 
@@ -133,8 +137,7 @@ def test_a_teacher_actors_mu_backs_out_with_its_own_std_and_its_samples_keep_an_
     from policy.networks import gaussian_log_prob
     from teacher.recovery import RecoveringTeacher
 
-    task, terrain = scenario([(30.0, 100.0), (100.0, 100.0)],
-                             obstacles=[wall(36.0, 100.0, yaw=math.pi / 2, half_length=5.0)])
+    task, terrain = _fence()
     envs = VecEnv("tadpo/OffRoad-obstacles-teacher-v0", 1, 0, {"tasks": [task], "terrains": {task.id: terrain}})
     mu = RecoveringTeacher(PushOnTeacher(), num_envs=1)
     assert mu.version == 7 and mu.name.endswith("+ recovery")
