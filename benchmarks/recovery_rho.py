@@ -24,15 +24,17 @@ import torch
 TASKS = "teacher/tasks/train,teacher/tasks/extra,teacher/tasks/extra2"
 
 
-def teacher_steps(steps: int, num_envs: int, seed: int, teacher: str) -> dict[str, np.ndarray]:
-    """Every step the recovering teacher sent in ``steps`` rollout steps of ``num_envs`` obstacle worlds: actions,
-    logp_mu, mu_mean [N, ...] and the student view obs {key: [N, ...]}."""
+def teacher_steps(steps: int, num_envs: int, seed: int, teacher: str,
+                  world: dict | None = None) -> dict[str, np.ndarray]:
+    """Every step the recovering teacher sent in ``steps`` rollout steps of ``num_envs`` obstacle worlds (built with
+    the world config overrides ``world``): actions, logp_mu, mu_mean [N, ...], the student view obs {key: [N, ...]}."""
     from actors.envs import VecEnv
     from actors.policy_teacher import CheckpointTeacher
     from actors.rollout import TeacherRollout
     from teacher.recovery import RecoveringTeacher
 
-    envs = VecEnv("tadpo/OffRoad-obstacles-teacher-v0", num_envs, seed, {"split": "train", "tasks_dir": TASKS})
+    kwargs = {"split": "train", "tasks_dir": TASKS, **({"config": world} if world else {})}
+    envs = VecEnv("tadpo/OffRoad-obstacles-teacher-v0", num_envs, seed, kwargs)
     rollout = TeacherRollout(envs, RecoveringTeacher(CheckpointTeacher(teacher, 0.25), num_envs), 64, seed)
     parts: list[dict] = []
     for _ in range(steps):
@@ -82,10 +84,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, help="write the figures here")
     args = ap.parse_args(argv)
+    from policy.checkpoint import read_checkpoint, trained_world
+
     torch.set_num_threads(1)
-    data = teacher_steps(args.steps, args.num_envs, args.seed, args.teacher)
     result = {"teacher": args.teacher, "steps": args.steps, "num_envs": args.num_envs, "seed": args.seed,
-              "students": {s: ratios(s, data) for s in args.students}}
+              "students": {}}
+    drives: dict[str, dict] = {}  # one teacher drive per world the students were trained in (their views differ)
+    for s in args.students:
+        world = trained_world(read_checkpoint(s))
+        key = json.dumps(world, sort_keys=True)
+        if key not in drives:
+            drives[key] = teacher_steps(args.steps, args.num_envs, args.seed, args.teacher, world)
+        result["students"][s] = ratios(s, drives[key])
     for s, rows in result["students"].items():
         for name, r in rows.items():
             print(f"{Path(s).name:44s} {name:14s} {r['steps']:6d} steps  median log rho {r['median_log_rho']:7.2f}  "

@@ -202,9 +202,11 @@ def cmd_learner(args: argparse.Namespace) -> int:
 
     session = session_config_from_args(args, listens=True)
     try:
-        spec = env_policy_spec(args.env, parse_kv(getattr(args, "env_kwarg", None), "--env-kwarg"))
+        env_kwargs = parse_kv(getattr(args, "env_kwarg", None), "--env-kwarg")
+        spec = env_policy_spec(args.env, env_kwargs)
         hooks = process_hooks("learner/0", args.heartbeat)
-        return run_learner(learner_config_from_args(args, session), spec, args.env, hooks)
+        return run_learner(learner_config_from_args(args, session), spec, args.env, hooks,
+                           world=env_kwargs.get("config"))
     # nothing to resume from: say so, never start afresh; --wandb without wandb: say how to install it; an env that
     # cannot be made: say why (the supervisor does not restart a member that exits so)
     except (CheckpointError, FileNotFoundError, WandbMissing, EnvError) as err:

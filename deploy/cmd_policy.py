@@ -71,10 +71,11 @@ def _write_policy_only(model, ckpt: dict, out: str) -> int:
 
     import torch
 
-    from policy.checkpoint import load_policy, policy_payload, trained_env
+    from policy.checkpoint import load_policy, policy_payload, trained_env, trained_world
 
     env = trained_env(ckpt)
-    payload = policy_payload(model, str(ckpt.get("algo", "?")), int(ckpt["version"]), env=env)
+    payload = policy_payload(model, str(ckpt.get("algo", "?")), int(ckpt["version"]), env=env,
+                             world=trained_world(ckpt))
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     torch.save(payload, out)
     check, _ = load_policy(out)

@@ -25,6 +25,31 @@ def _config(args) -> dict | None:
         raise SystemExit(f"tadpo: cannot read world config {args.config}: {err}") from None
 
 
+def _merged(base: dict, over: dict) -> dict:
+    """``over`` on top of ``base``, nested dicts merged key by key."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def eval_world(args, controller) -> dict | None:
+    """The world a policy is evaluated in: the overrides it was trained under (its checkpoint's ``world``), with
+    ``--config`` on top; then a clear error when the policy's observation fields do not fit that world's view."""
+    from sim.spec import observation_space
+
+    world = _merged(getattr(controller, "world", None) or {}, _config(args) or {}) or None
+    spec = getattr(getattr(controller, "inner", controller), "spec", None)
+    if spec is not None:
+        space = observation_space(getattr(controller, "view", "student"), world)
+        have = {k: tuple(s.shape) for k, s in space.spaces.items()}
+        bad = {k: f"{tuple(f.shape)} vs {have.get(k)}" for k, f in spec.obs.items() if have.get(k) != tuple(f.shape)}
+        if bad:
+            raise SystemExit(f"tadpo: the policy does not fit this world's {controller.view} view (policy vs world: "
+                             f"{bad}); pass the world config it was trained under with --config")
+    return world
+
+
 def _add_world_args(p: argparse.ArgumentParser, split_default: str = "test") -> None:
     p.add_argument("--split", choices=SPLITS, default=split_default,
                    help=f"task split (default {split_default}); the splits' seeds are disjoint (extra: the teacher's "
@@ -133,6 +158,7 @@ def cmd_eval(args) -> int:
         print(f"tadpo: --start-jitter: {err}", file=sys.stderr)
         return 2
     controller, name = make_controller(args)
+    world = eval_world(args, controller)
     total = eval_episodes(args.split, args.categories, args.tasks_dir, args.max_tasks, args.episodes_per_task)
 
     def report(ep):
@@ -145,7 +171,7 @@ def cmd_eval(args) -> int:
     try:
         with progress_bar(total, f"eval {name}", unit="episode") as bar:
             result = evaluate(controller, name, split=args.split, categories=tuple(args.categories),
-                              tasks_dir=args.tasks_dir, config=_config(args),
+                              tasks_dir=args.tasks_dir, config=world,
                               episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks, progress=report,
                               video_dir=args.video,
                               start_jitter=jitter)

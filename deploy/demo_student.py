@@ -186,8 +186,8 @@ def drive(ckpt: Path, task_id: str, out_dir: Path) -> dict[str, Any]:
     import torch
 
     from policy.eval_controller import load_controller
-    from sim.config import CATEGORIES
-    from sim.env import OffRoadEnv
+    from sim.config import CATEGORIES, WorldConfig
+    from sim.env import OffRoadEnv, split_tasks
     from sim.evaluate import filmed_episode
     from sim.render import task_png
 
@@ -195,19 +195,22 @@ def drive(ckpt: Path, task_id: str, out_dir: Path) -> dict[str, Any]:
     if category not in CATEGORIES:
         raise StageInputError(f"task {task_id!r} is not a test task id (CATEGORY-test-NNN, e.g. slopes-test-000)")
     video, png = out_dir / f"student-{task_id}.mp4", out_dir / f"student-{task_id}.png"
-    env = OffRoadEnv(category=category, view="student", split="test")  # as sim.evaluate builds it: same episode
+    tasks = split_tasks("test", (category,), WorldConfig())
+    if task_id not in {t.id for t in tasks}:  # checked first: loading the policy takes seconds
+        raise StageInputError(f"task {task_id!r} is not in the {category} test split "
+                              f"({tasks[0].id} .. {tasks[-1].id})")
     threads = torch.get_num_threads()
+    # one torch thread: on two busy cores a second one makes each action ~100x slower (0.16 s against 1.5 ms
+    # measured), and the network's init as long again
+    torch.set_num_threads(1)
     try:
-        if task_id not in {t.id for t in env.tasks}:  # checked first: loading the policy takes seconds
-            raise StageInputError(f"task {task_id!r} is not in the {category} test split "
-                                  f"({env.tasks[0].id} .. {env.tasks[-1].id})")
-        # one torch thread: on two busy cores a second one makes each action ~100x slower (0.16 s against 1.5 ms
-        # measured), and the network's init as long again
-        torch.set_num_threads(1)
-        try:
-            controller = load_controller(ckpt)
-        except (OSError, ValueError, KeyError) as err:
-            raise StageInputError(f"cannot load the TADPO student {display_path(ckpt)}: {err}") from None
+        controller = load_controller(ckpt)
+    except (OSError, ValueError, KeyError) as err:
+        torch.set_num_threads(threads)
+        raise StageInputError(f"cannot load the TADPO student {display_path(ckpt)}: {err}") from None
+    # as sim.evaluate builds it (same episode), in the world the student was trained in
+    env = OffRoadEnv(category=category, view="student", split="test", config=controller.world or None)
+    try:
         ep = filmed_episode(env, controller, task_id, 0, video, record_path=True)
         # short enough for the PNG's caption line (640 px): the mode action is said in the stage's output
         extra = f"student {ckpt.stem}: {ep['reason']}, cp {ep['cp']:.2f}, {ep['length']:.0f} steps"

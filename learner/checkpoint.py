@@ -48,7 +48,7 @@ def save_checkpoint(directory: str | Path, *, model, algo, version: int, extra: 
     are removed, the directory is as it was, and the error propagates."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    ckpt = policy_payload(model, algo.name, version, env=str(extra.get("env", "")))
+    ckpt = policy_payload(model, algo.name, version, env=str(extra.get("env", "")), world=extra.get("world"))
     ckpt.update({
         "optimizer": algo.optimizer_state(),
         "hparams": algo.hparams(),

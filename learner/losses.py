@@ -142,7 +142,7 @@ def normalize_delta(delta: torch.Tensor, mode: str, eps: float = 1e-8) -> torch.
 
 def tadpo_loss(logp_pi: torch.Tensor, logp_mu: torch.Tensor, returns: torch.Tensor, v_old: torch.Tensor,
                entropy: torch.Tensor, *, eps_mu: float = 0.5, tad_coef: float = 1.0, ent_coef: float = 0.001,
-               delta_norm: str = "rms") -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+               delta_norm: str = "rms", rho_floor: float = 0.0) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Teacher action distillation loss (thesis eq. 3.1-3.4) on one teacher minibatch; all inputs [B].
 
     logp_pi: log pi_theta(a | s_pi), the STUDENT's log-prob of the TEACHER's action on the student's view, with
@@ -156,19 +156,30 @@ def tadpo_loss(logp_pi: torch.Tensor, logp_mu: torch.Tensor, returns: torch.Tens
 
     min(rho, 1 + eps_mu) is computed as exp(min(logp_pi - logp_mu, log(1 + eps_mu))): the same value and gradient,
     but no overflow to inf (and 0 * inf = NaN in backward) when the student is far more likely than the teacher.
+
+    rho_floor > 0 (not in the thesis; 0 = eq. 3.1): where rho < rho_floor the weight is rho_floor in value and
+    rho_floor x grad log pi in gradient. L_mu's gradient is rho x Delta x grad log pi, so a teacher action the student
+    finds e^-30 times less likely than the teacher does (the first step of a reverse out of a rock) teaches nothing,
+    however good its return; the floor lets such samples pull with a small fixed weight (a self-imitation term on the
+    teacher's better-than-expected actions).
     """
     (B,) = logp_pi.shape
     for name, x in (("logp_mu", logp_mu), ("returns", returns), ("v_old", v_old), ("entropy", entropy)):
         _check(name, x, (B,))
     if eps_mu <= -1.0:
         raise ValueError(f"eps_mu must be > -1, got {eps_mu}")
+    if not 0.0 <= rho_floor < 1.0 + eps_mu:
+        raise ValueError(f"rho_floor must lie in [0, 1 + eps_mu), got {rho_floor}")
     logp_mu, returns, v_old = logp_mu.detach(), returns.detach(), v_old.detach()
 
     log_rho = logp_pi - logp_mu
     delta_raw = returns - v_old
     delta = normalize_delta(delta_raw, delta_norm)
-    rho_clipped = torch.minimum(log_rho, torch.full_like(log_rho, math.log1p(eps_mu))).exp()
-    l_mu = torch.clamp(rho_clipped * delta, min=0.0).mean()
+    rho_w = torch.minimum(log_rho, torch.full_like(log_rho, math.log1p(eps_mu))).exp()
+    floored = log_rho < (math.log(rho_floor) if rho_floor > 0 else -math.inf)
+    if rho_floor > 0:  # value rho_floor, gradient rho_floor x grad log pi
+        rho_w = torch.where(floored, rho_floor * (logp_pi - logp_pi.detach()).exp(), rho_w)
+    l_mu = torch.clamp(rho_w * delta, min=0.0).mean()
     entropy_mean = entropy.mean()
     loss = -(tad_coef * l_mu + ent_coef * entropy_mean)
 
@@ -180,6 +191,7 @@ def tadpo_loss(logp_pi: torch.Tensor, logp_mu: torch.Tensor, returns: torch.Tens
             "losses/tadpo_loss": loss.detach(),
             "tadpo/delta_pos_frac": (delta_raw > 0).float().mean(),
             "tadpo/rho_clip_frac": clipped.float().mean(),
+            "tadpo/rho_floor_frac": floored.float().mean(),
             "tadpo/delta_mean": delta_raw.mean(),
             "tadpo/log_rho_mean": log_rho.mean(),
             # the fraction of samples that carry gradient: Delta > 0 and rho below its clip

@@ -17,6 +17,7 @@ import threading
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -60,8 +61,9 @@ def params_finite(model: torch.nn.Module) -> bool:
 
 
 class LearnerService:
-    def __init__(self, cfg: LearnerConfig, spec: PolicySpec, env_id: str = ""):
+    def __init__(self, cfg: LearnerConfig, spec: PolicySpec, env_id: str = "", world: dict[str, Any] | None = None):
         self.cfg, self.spec, self.env_id = cfg, spec, env_id
+        self.world = dict(world or {})  # the env's world config overrides: checkpoints carry them to evaluation
         if cfg.torch_threads > 0:
             torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
@@ -127,7 +129,8 @@ class LearnerService:
         on, the failure is counted in the stats, and the next period tries again."""
         try:
             path = save_checkpoint(self.cfg.checkpoint_dir, model=self.model, algo=self.algo, version=self.version,
-                                   extra={"counters": dict(self.counters), "env": self.env_id},
+                                   extra={"counters": dict(self.counters), "env": self.env_id,
+                                          "world": self.world},
                                    keep=self.cfg.keep_checkpoints)
         except (OSError, RuntimeError) as err:  # torch.save reports a full disk as a RuntimeError of its zip writer
             self.counters["checkpoint_errors"] += 1
@@ -163,7 +166,7 @@ class LearnerService:
 
     def _write_candidate(self, path: Path) -> None:
         """The policy of this version, in the format `tadpo eval` loads (no optimizer: a few hundred KiB)."""
-        torch.save(policy_payload(self.model, self.algo.name, self.version, env=self.env_id), path)
+        torch.save(policy_payload(self.model, self.algo.name, self.version, env=self.env_id, world=self.world), path)
 
     def _best_tick(self, record: RunRecord) -> None:
         """Read an evaluation that has finished, start the next when due: never waits for the child."""
@@ -421,7 +424,9 @@ class LearnerService:
         return last_stats_t, prev
 
 
-def run_learner(cfg: LearnerConfig, spec: PolicySpec, env_id: str = "", hooks: ProcessHooks | None = None) -> int:
-    """``hooks``: the process's stop flag and stats probe (deploy/process.py); none in-process."""
-    return LearnerService(cfg, spec, env_id).run(hooks)
+def run_learner(cfg: LearnerConfig, spec: PolicySpec, env_id: str = "", hooks: ProcessHooks | None = None,
+                world: dict[str, Any] | None = None) -> int:
+    """``hooks``: the process's stop flag and stats probe (deploy/process.py); none in-process. ``world``: the
+    env's world config overrides, written into every checkpoint."""
+    return LearnerService(cfg, spec, env_id, world).run(hooks)
 

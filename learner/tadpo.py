@@ -44,6 +44,7 @@ class TADPOConfig(PPOConfig):
     teacher_batch_size: int = 0  # teacher samples per TADPO minibatch; 0 = batch_size
     delta_norm: str = "rms"  # Delta rescaling that keeps its sign: none | rms | std
     v_old: str = "snapshot"  # V_old: snapshot = encoder+critic at the start of the update; current = at the step
+    rho_floor: float = 0.0  # weight floor under rho in L_mu (learner.losses.tadpo_loss; 0 = the thesis' eq. 3.1)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -57,6 +58,8 @@ class TADPOConfig(PPOConfig):
             raise ValueError(f"v_old must be one of {V_OLD}, got {self.v_old!r}")
         if self.teacher_batch_size < 0:
             raise ValueError("teacher_batch_size must be >= 0")
+        if not 0.0 <= self.rho_floor < 1.0 + self.eps_mu:
+            raise ValueError(f"rho_floor must lie in [0, 1 + eps_mu), got {self.rho_floor}")
 
 
 class TADPO(PPO):
@@ -132,7 +135,8 @@ class TADPO(PPO):
         v_old = self._v_old(tb, len(teacher))
         loss, metrics = tadpo_loss(logp_pi, tb["logp_mu"], tb["returns"], v_old, gaussian_entropy(std),
                                    eps_mu=self.cfg.eps_mu, tad_coef=self.cfg.tad_coef,
-                                   ent_coef=self.cfg.teacher_ent_coef, delta_norm=self.cfg.delta_norm)
+                                   ent_coef=self.cfg.teacher_ent_coef, delta_norm=self.cfg.delta_norm,
+                                   rho_floor=self.cfg.rho_floor)
         acc.add(metrics)
         acc.add({"tadpo/teacher_version_mean": float(np.mean(tb["version"].numpy()))})
         acc.count("charts/tadpo_minibatches")

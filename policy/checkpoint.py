@@ -3,7 +3,8 @@ state), read by actors (teacher policies), export and evaluation.
 
 A checkpoint is a ``torch.save`` of a dict of tensors and plain values only, loaded with ``weights_only=True``:
 ``{"format": "tadpo-checkpoint", "format_version": 1, "model": state_dict, "spec": PolicySpec.to_dict(),
-"net": NetConfig.to_dict(), "algo": str, "version": int, "env": str (trained on; "" when unknown), ...}``.
+"net": NetConfig.to_dict(), "algo": str, "version": int, "env": str (trained on; "" when unknown),
+"world": str (JSON of the world config overrides it was trained under, "{}" for the defaults), ...}``.
 """
 
 from __future__ import annotations
@@ -80,11 +81,26 @@ def trained_env(ckpt: dict[str, Any]) -> str:
     return str(env)
 
 
-def policy_payload(model: ActorCritic, algo: str, version: int, env: str = "") -> dict[str, Any]:
+def trained_world(ckpt: dict[str, Any]) -> dict[str, Any]:
+    """The world config overrides a checkpoint's policy was trained under ({} = the defaults; also for checkpoints
+    written before the ``world`` entry). Evaluation builds its worlds with them: an observation option such as
+    ``obs.student_stall_input`` changes the policy's input."""
+    raw = ckpt.get("world") or "{}"
+    try:
+        world = json.loads(raw) if isinstance(raw, str) else raw
+    except ValueError:
+        raise ValueError(f"checkpoint world entry is not JSON: {raw[:80]!r}") from None
+    if not isinstance(world, dict):
+        raise ValueError(f"checkpoint world entry must be a JSON object, got {type(world).__name__}")
+    return world
+
+
+def policy_payload(model: ActorCritic, algo: str, version: int, env: str = "",
+                   world: dict[str, Any] | None = None) -> dict[str, Any]:
     """The policy part of a checkpoint dict; ``env`` is the id of the env it was trained on (evaluation reads the
-    view from it)."""
+    view from it), ``world`` its world config overrides (env kwarg ``config``; None for the defaults)."""
     return {
         "format": FORMAT, "format_version": FORMAT_VERSION, "model": model.state_dict(),
         "spec": model.spec.to_dict(), "net": model.cfg.to_dict(), "algo": algo, "version": int(version),
-        "env": str(env),
+        "env": str(env), "world": json.dumps(world or {}, sort_keys=True),
     }

@@ -3,7 +3,7 @@
 ``load_controller(path)`` takes a learner checkpoint (policy.checkpoint format) or a file written by
 ``tadpo export``; the controller acts with the MODE of the policy's distribution (the mean, clipped to the action
 box), as thesis 5.4 evaluates. ``sim.evaluate`` reads its ``view`` (``trained_view``: the one its training env shows,
-"student" when unknown) and ``name``.
+"student" when unknown), ``world`` (the world config overrides it was trained under) and ``name``.
 """
 
 from __future__ import annotations
@@ -20,8 +20,10 @@ from policy.spec import PolicySpec
 class PolicyController:
     """Callable and ``act``: one observation dict of numpy arrays -> float32 action [A]."""
 
-    def __init__(self, module: torch.nn.Module, spec: PolicySpec, name: str, view: str = "student"):
+    def __init__(self, module: torch.nn.Module, spec: PolicySpec, name: str, view: str = "student",
+                 world: dict[str, Any] | None = None):
         self.module, self.spec, self.name, self.view = module, spec, name, view
+        self.world = dict(world or {})  # the world config overrides it was trained under (policy.checkpoint)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         missing = set(self.spec.obs) - set(obs)
@@ -60,7 +62,7 @@ def trained_view(ckpt: dict[str, Any]) -> str:
 def load_controller(path: str | Path, view: str | None = None) -> PolicyController:
     """A controller from a checkpoint or an exported model; ``view`` overrides the checkpoint's own
     (``trained_view``)."""
-    from policy.checkpoint import read_checkpoint
+    from policy.checkpoint import read_checkpoint, trained_world
     from policy.export import is_exported, load_exported, trace_mode_policy
     from policy.networks import ActorCritic, NetConfig
 
@@ -76,4 +78,4 @@ def load_controller(path: str | Path, view: str | None = None) -> PolicyControll
     model.load_state_dict(ckpt["model"])
     model.eval()
     name = f"policy {path.name} ({ckpt.get('algo', '?')} v{ckpt['version']})"
-    return PolicyController(trace_mode_policy(model), spec, name, view or trained_view(ckpt))
+    return PolicyController(trace_mode_policy(model), spec, name, view or trained_view(ckpt), trained_world(ckpt))

@@ -122,6 +122,13 @@ class ObsConfig:
     teacher_waypoints: int = 5  # upcoming dense waypoints in the teacher's vector
     student_waypoint_scale_m: float = 40.0  # body-frame waypoint coordinates divided by this
     teacher_waypoint_scale_m: float = 10.0
+    # The student's proprio gets a 9th entry, "stalled": seconds since the car last moved faster than stall_speed_ms,
+    # over stall_cap_s and capped at 1. A memoryless policy pressed against a rock sees the same view every step and
+    # cannot tell 0.1 s of pinning from 1 s; a teacher that backs out after 1 s (teacher.recovery) then demonstrates
+    # a decision the student cannot observe. Off by default: it changes the student's observation space.
+    student_stall_input: bool = False
+    stall_speed_ms: float = 0.5
+    stall_cap_s: float = 2.0
 
 
 @dataclass(frozen=True)

@@ -206,6 +206,7 @@ class OffRoadEnv(gym.Env):
         self._stuck_steps = self.cfg.stuck_steps
         self._prev_action = np.zeros(2, np.float32)
         self._update_pose()
+        self._last_moving = 0  # the step the car was last faster than obs.stall_speed_ms ("stalled" proprio entry)
         self._d0 = max(float(np.linalg.norm(self._xy - self._goal)), 1e-6)
         self._min_goal_d = self._d0
         self._path_m = 0.0
@@ -337,6 +338,8 @@ class OffRoadEnv(gym.Env):
         collided, dv = self._physics()
         self._update_pose()
         self._t += 1
+        if math.hypot(self._qvel[0], self._qvel[1]) > self.cfg.obs.stall_speed_ms:
+            self._last_moving = self._t
         self._path_m += math.hypot(self._xy[0] - prev_xy[0], self._xy[1] - prev_xy[1])
         goal_d = math.hypot(self._xy[0] - self._goal[0], self._xy[1] - self._goal[1])
         self._min_goal_d = min(self._min_goal_d, goal_d)
@@ -451,15 +454,18 @@ class OffRoadEnv(gym.Env):
         return {
             "map": np.concatenate(maps, axis=0),
             "depth": np.concatenate(depths, axis=0),
-            "proprio": self._proprio(),
+            "proprio": self._proprio(view),
             "waypoints": np.array(wps, dtype=np.float32),
         }
 
-    def _proprio(self) -> np.ndarray:
+    def _proprio(self, view: str) -> np.ndarray:
         vb = self._R.T @ self._qvel[0:3]
-        p = np.array([vb[0] / 10, vb[1] / 10, vb[2] / 10, self._qvel[5], self._roll, self._pitch,
-                      self._prev_action[0], self._prev_action[1]], dtype=np.float32)
-        return np.minimum(np.maximum(p, -10.0), 10.0)
+        values = [vb[0] / 10, vb[1] / 10, vb[2] / 10, self._qvel[5], self._roll, self._pitch,
+                  self._prev_action[0], self._prev_action[1]]
+        o = self.cfg.obs
+        if view == "student" and o.student_stall_input:
+            values.append(min(1.0, (self._t - self._last_moving) * self._dt / o.stall_cap_s))
+        return np.minimum(np.maximum(np.array(values, dtype=np.float32), -10.0), 10.0)
 
     # ------------------------------------------------------------------------------------------------ extras
 

@@ -5,14 +5,21 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from sim.config import VIEWS, WorldConfig
+from sim.config import VIEWS, ObsConfig, WorldConfig
 
 PROPRIO = ("vx/10", "vy/10", "vz/10", "yaw_rate", "roll", "pitch", "prev_throttle", "prev_steer")
+STALLED = "stalled"  # the student's 9th proprio entry with ObsConfig.student_stall_input
 MAP_CHANNELS = ("elevation", "obstacle", "friction")  # per frame; frames stacked oldest first
 
 
+def proprio_fields(view: str, obs: ObsConfig) -> tuple[str, ...]:
+    """The names of a view's proprio entries, in order."""
+    return PROPRIO + ((STALLED,) if view == "student" and obs.student_stall_input else ())
+
+
 def observation_space(view: str, config: dict | WorldConfig | None = None) -> spaces.Dict:
-    """The Dict space of a view: map [3F, P, P] uint8, depth [F, H, W] uint8, proprio [8], waypoints [2K]."""
+    """The Dict space of a view: map [3F, P, P] uint8, depth [F, H, W] uint8, proprio [8] (the student's [9] with
+    ``obs.student_stall_input``), waypoints [2K]."""
     if view not in VIEWS:
         raise ValueError(f"unknown view {view!r}; expected one of {VIEWS}")
     o = WorldConfig.from_dict(config).obs
@@ -21,7 +28,7 @@ def observation_space(view: str, config: dict | WorldConfig | None = None) -> sp
     return spaces.Dict({
         "map": spaces.Box(0, 255, (len(MAP_CHANNELS) * o.frames, px, px), np.uint8),
         "depth": spaces.Box(0, 255, (o.frames, o.depth_h, o.depth_w), np.uint8),
-        "proprio": spaces.Box(-10.0, 10.0, (len(PROPRIO),), np.float32),
+        "proprio": spaces.Box(-10.0, 10.0, (len(proprio_fields(view, o)),), np.float32),
         "waypoints": spaces.Box(-10.0, 10.0, (2 * k,), np.float32),
     })
 

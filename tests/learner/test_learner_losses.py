@@ -205,6 +205,36 @@ def test_tadpo_negative_delta_contributes_nothing():
     torch.testing.assert_close(logp_pi.grad, torch.zeros(3))
 
 
+def test_tadpo_rho_floor_lets_an_unlikely_good_action_pull():
+    # log rho = (-30, 0, -30): rho = (9e-14, 1, 9e-14); Delta = (2, 2, -1); floor .05, eps_mu .5, no normalisation
+    # without the floor: l_mu = (2 * 9e-14 + 2 + 0) / 3, the gradient on sample 0 is rho * Delta / 3 = 6e-14: nothing
+    # with it: sample 0 weighs .05 in value (l_mu = (.1 + 2 + 0) / 3 = .7) and -.05 * 2 / 3 in gradient; sample 2
+    # (Delta < 0) stays out, floored or not; sample 1 (rho = 1) is as without the floor
+    logp_mu = t([30.0, 0.0, 30.0])
+    args = (logp_mu, t([2.0, 2.0, -1.0]), torch.zeros(3), torch.zeros(3))
+    plain = torch.zeros(3, requires_grad=True)
+    loss, m = tadpo_loss(plain, *args, ent_coef=0.0, delta_norm="none")
+    loss.backward()
+    assert abs(float(plain.grad[0])) < 1e-12 and float(m["tadpo/rho_floor_frac"]) == 0.0
+    floored = torch.zeros(3, requires_grad=True)
+    loss, m = tadpo_loss(floored, *args, ent_coef=0.0, delta_norm="none", rho_floor=0.05)
+    loss.backward()
+    assert float(m["losses/l_mu"]) == pytest.approx(0.7)
+    assert float(m["tadpo/rho_floor_frac"]) == pytest.approx(2 / 3)
+    torch.testing.assert_close(floored.grad, t([-0.05 * 2 / 3, -2 / 3, 0.0]))
+
+
+def test_tadpo_rho_floor_must_lie_below_the_clip():
+    from learner.tadpo import TADPOConfig
+
+    z = torch.zeros(2)
+    for bad in (-0.1, 1.5, 2.0):
+        with pytest.raises(ValueError, match="rho_floor"):
+            tadpo_loss(z, z, z, z, z, eps_mu=0.5, rho_floor=bad)
+        with pytest.raises(ValueError, match="rho_floor"):
+            TADPOConfig(eps_mu=0.5, rho_floor=bad)
+
+
 # ------------------------------------------------------------------------------------------------ KL, BC, DAgger
 def test_gaussian_kl_hand_value():
     # p = N(0, 1), q = N(1, 2) per dim: log 2 + (1 + 1)/(2*4) - .5 = .69315 + .25 - .5 = .44315; two dims: .88629

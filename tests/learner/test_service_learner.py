@@ -86,6 +86,19 @@ def test_checkpoint_and_resume_restore_version_weights_optimizer_and_rng(tmp_pat
     assert r.algo.optimizer_state()["state"].keys() == s.algo.optimizer_state()["state"].keys()
 
 
+def test_checkpoints_and_best_candidates_carry_the_env_s_world_config(tmp_path):
+    from policy.checkpoint import trained_world
+
+    world = {"obs": {"student_stall_input": True}}
+    s = LearnerService(LearnerConfig(algo="trivial", checkpoint_dir=str(tmp_path)), SPEC, "test-env", world=world)
+    assert s.checkpoint()
+    assert trained_world(torch.load(tmp_path / "latest.pt", weights_only=True)) == world
+    s._write_candidate(tmp_path / "candidate.pt")
+    assert trained_world(torch.load(tmp_path / "candidate.pt", weights_only=True)) == world
+    service(tmp_path / "plain").checkpoint()
+    assert trained_world(torch.load(tmp_path / "plain" / "latest.pt", weights_only=True)) == {}
+
+
 def test_resume_refuses_a_checkpoint_of_another_spec(tmp_path):
     service(tmp_path).checkpoint()
     other = PolicySpec(obs={"obs": ObsField((4,), "float32")}, action_low=(-1.0,), action_high=(1.0,))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 import torch
 
@@ -70,3 +72,51 @@ def test_a_policy_only_export_drops_the_learner_state_and_serves_as_a_teacher(tm
 
     with pytest.raises(ValueError, match="cannot resume"):  # a policy-only file is refused by --resume, clearly
         load_resume(resume_dir)
+
+
+# ----------------------------------------------------------------------------- the world a policy was trained in
+STALL = {"obs": {"student_stall_input": True}}
+
+
+def _offroad_checkpoint(tmp_path, world):
+    from sim.spec import action_space, observation_space
+
+    model = ActorCritic(PolicySpec.from_spaces(observation_space("student", world), action_space()))
+    return save_checkpoint(tmp_path / "run", model=model, algo=TrivialAlgorithm(model), version=1,
+                           extra={"env": "tadpo/OffRoad-mixed-student-v0", "world": world})
+
+
+def test_a_checkpoint_carries_its_world_through_a_policy_only_export(tmp_path):
+    from deploy.cli import main
+    from policy.checkpoint import trained_world
+
+    full = _offroad_checkpoint(tmp_path, STALL)
+    assert trained_world(torch.load(full, weights_only=True)) == STALL
+    out = tmp_path / "policy.pt"
+    assert main(["export", str(full), str(out), "--policy-only"]) == 0
+    assert load_controller(out).world == STALL
+    assert trained_world({}) == {}  # written before the entry: the defaults
+    with pytest.raises(ValueError, match="world entry"):
+        trained_world({"world": "[1, 2"})
+
+
+def test_eval_builds_the_checkpoint_s_world_and_refuses_a_policy_that_does_not_fit(tmp_path, capsys):
+    import argparse
+
+    from deploy.cli import main
+    from deploy.cmd_sim import eval_world
+
+    ckpt = _offroad_checkpoint(tmp_path, STALL)
+    ctl = load_controller(ckpt)
+    assert eval_world(argparse.Namespace(config=None), ctl) == STALL
+    over = tmp_path / "over.json"
+    over.write_text('{"obs": {"stall_cap_s": 3.0}}')
+    assert eval_world(argparse.Namespace(config=str(over)), ctl) == {
+        "obs": {"student_stall_input": True, "stall_cap_s": 3.0}}  # --config goes on top, key by key
+    over.write_text('{"obs": {"student_stall_input": false}}')
+    with pytest.raises(SystemExit, match=r"does not fit.*proprio.*\(9,\) vs \(8,\)"):
+        main(["eval", "--controller", "policy", "--checkpoint", str(ckpt), "--config", str(over), "--quiet"])
+    js = tmp_path / "eval.json"
+    assert main(["eval", "--controller", "policy", "--checkpoint", str(ckpt), "--categories", "obstacles",
+                 "--max-tasks", "1", "--quiet", "--json", str(js)]) == 0
+    assert json.loads(js.read_text())["categories"]["obstacles"]["episodes"] == 1
