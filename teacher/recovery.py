@@ -104,6 +104,7 @@ class Recovering:
     def __init__(self, inner, cfg: RecoveryConfig = DEFAULT_RECOVERY, hit_radius_m: float = CostConfig.hit_radius_m):
         self.inner = inner
         self.view = getattr(inner, "view", "student")
+        self.world = getattr(inner, "world", {})
         self.name = f"{getattr(inner, 'name', 'controller')} + recovery"
         self.maps = ObstacleMaps()
         self.recovery = PinnedRecovery(cfg, hit_radius_m)
