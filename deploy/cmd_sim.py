@@ -64,7 +64,8 @@ def _add_controller_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("scripted", "policy"), default="scripted",
                    help="scripted: pure pursuit over the sparse waypoints (no learning); policy: a checkpoint loaded "
                         "by policy.load_controller(CKPT), acting with the mode of its distribution")
-    p.add_argument("--checkpoint", metavar="CKPT", help="policy checkpoint (with --controller policy)")
+    p.add_argument("--checkpoint", metavar="CKPT", help="policy checkpoint (with --controller policy); its worlds are "
+                   "built with the world config it was trained under, --config on top")
     p.add_argument("--view", choices=("student", "teacher"), help="the view the policy acts on (default: the view of "
                    "the env it was trained on, read from the checkpoint; a teacher sees the dense waypoints)")
     p.add_argument("--recovery", action="store_true",

@@ -33,7 +33,9 @@ FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
 # the best TADPO arm, PPO on the same footing, the first seed-0 arms, then the teacher TADPO follows; a row is shown
 # when the table has it
 SHOWN = {"tadpo-mu0.25-vnorm-worlds": "TADPO (value_norm, 250 worlds)",
-         "ppo-vnorm-worlds": "PPO (value_norm, 250 worlds)", "ppo-vnorm": "PPO (value_norm, 50 worlds)",
+         "tadpo-mu0.25-vnorm-worlds-rec-stall": "TADPO (+ stall input, rho floor)",
+         "ppo-vnorm-worlds": "PPO (value_norm, 250 worlds)", "ppo-bc-vnorm-worlds": "PPO+BC (value_norm, 250 worlds)",
+         "dagger-vnorm-worlds": "DAgger (value_norm, 250 worlds)", "ppo-vnorm": "PPO (value_norm, 50 worlds)",
          "tadpo": "TADPO (first arms: 50 worlds)", "ppo": "PPO (first arms)", "ppo-bc": "PPO+BC (first arms)",
          "dagger": "DAgger (first arms)", "mppi-teacher": "MPPI + Teacher (teacher.pt)",
          "mppi-teacher-rec": "MPPI + Teacher + recovery"}
