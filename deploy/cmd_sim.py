@@ -35,19 +35,24 @@ def _merged(base: dict, over: dict) -> dict:
 
 def eval_world(args, controller) -> dict | None:
     """The world a policy is evaluated in: the overrides it was trained under (its checkpoint's ``world``), with
-    ``--config`` on top; then a clear error when the policy's observation fields do not fit that world's view."""
+    ``--config`` on top."""
+    return _merged(getattr(controller, "world", None) or {}, _config(args) or {}) or None
+
+
+def check_fits(controller, world: dict | None) -> None:
+    """A clear error when a policy's observation fields do not fit ``world``'s view (instead of a shape error in
+    torch at the first action)."""
     from sim.spec import observation_space
 
-    world = _merged(getattr(controller, "world", None) or {}, _config(args) or {}) or None
     spec = getattr(getattr(controller, "inner", controller), "spec", None)
-    if spec is not None:
-        space = observation_space(getattr(controller, "view", "student"), world)
-        have = {k: tuple(s.shape) for k, s in space.spaces.items()}
-        bad = {k: f"{tuple(f.shape)} vs {have.get(k)}" for k, f in spec.obs.items() if have.get(k) != tuple(f.shape)}
-        if bad:
-            raise SystemExit(f"tadpo: the policy does not fit this world's {controller.view} view (policy vs world: "
-                             f"{bad}); pass the world config it was trained under with --config")
-    return world
+    if spec is None:
+        return
+    space = observation_space(getattr(controller, "view", "student"), world)
+    have = {k: tuple(s.shape) for k, s in space.spaces.items()}
+    bad = {k: f"{tuple(f.shape)} vs {have.get(k)}" for k, f in spec.obs.items() if have.get(k) != tuple(f.shape)}
+    if bad:
+        raise SystemExit(f"tadpo: the policy does not fit this world's {controller.view} view (policy vs world: "
+                         f"{bad}); pass the world config it was trained under with --config")
 
 
 def _add_world_args(p: argparse.ArgumentParser, split_default: str = "test") -> None:
@@ -161,6 +166,8 @@ def cmd_eval(args) -> int:
     controller, name = make_controller(args)
     world = eval_world(args, controller)
     total = eval_episodes(args.split, args.categories, args.tasks_dir, args.max_tasks, args.episodes_per_task)
+    if total is not None:  # else a task directory that cannot be read: the evaluation says why, first
+        check_fits(controller, world)
 
     def report(ep):
         bar.set_postfix_str(f"{ep['task']} sr {ep['sr']:.0f}", refresh=False)
