@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "deploy"))
 from fleet_utils import endpoint, free_port, kill_group, stop, tadpo  # noqa: E402
 
@@ -32,6 +34,7 @@ def test_an_actor_at_an_address_where_nothing_listens_says_so_again_and_again(tm
         kill_group(actor)
 
 
+@pytest.mark.slow  # about 17 s of processes
 def test_an_actor_on_another_run_than_the_learner_is_told_to_check_its_run(tmp_path):
     port = free_port()
     learner = tadpo("learner", "--run", "right", "--env", "Pendulum-v1", "--algo", "trivial", "--listen",

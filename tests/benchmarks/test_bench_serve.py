@@ -12,7 +12,8 @@ import pytest
 from benchmarks.netns import ROOT
 
 
-@pytest.mark.parametrize("tls", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["tcp", "tls"])
+@pytest.mark.slow  # about 16 s a transport
+@pytest.mark.parametrize("tls", [False, True], ids=["tcp", "tls"])
 def test_bench_serve_reports_paced_and_back_to_back_round_trips(tmp_path, tls):
     out = tmp_path / "serve.json"
     subprocess.run([sys.executable, "-m", "deploy.cli", "bench", "serve", "--seconds", "1", "--hz", "20", "--json",

@@ -90,6 +90,7 @@ def test_benches_show_a_bar_on_a_terminal(name, tmp_path):
     assert re.search(BAR.format(n=total, unit=unit), shown), shown[-500:]
 
 
+@pytest.mark.slow  # about 20 s; the other bar tests stay in CI
 def test_teacher_dense_and_eval_show_a_bar_on_a_terminal(tmp_path):
     cfg = tmp_path / "world.json"  # 10-step episodes: the planner drives ten real-time plans per task
     cfg.write_text(json.dumps({"episode": {"min_time_s": 1.0, "min_avg_speed_ms": 1000.0}}))

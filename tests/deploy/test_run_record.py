@@ -9,6 +9,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 from fleet_utils import ROOT, endpoint, free_port, kill_group, tadpo
 
 from learner.record import read_scalars
@@ -16,6 +17,7 @@ from learner.record import read_scalars
 ENV = "Pendulum-v1"
 
 
+@pytest.mark.slow  # about 31 s of fleet; the service-level record tests stay in CI
 def test_a_short_run_leaves_config_stats_episodes_and_tensorboard_events(tmp_path):
     run_dir, log = tmp_path / "run", tmp_path / "run.log"
     fleet = tadpo("run", "--run", "record", "--env", ENV, "--algo", "trivial", "--students", "1", "--num-envs", "2",
