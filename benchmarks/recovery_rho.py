@@ -55,12 +55,11 @@ def split_masks(mu_mean: np.ndarray) -> dict[str, np.ndarray]:
     return {"own": ~back, "reverse": back, "reverse onset": back & ~np.concatenate([[False], back[:-1]])}
 
 
-def ratios(student: str, data: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
-    """Per split: steps, median log rho, share with rho > 0.1, the student's mean throttle there."""
-    from policy.checkpoint import load_policy
+def ratios(model, data: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Per split: steps, median log rho, share with rho > 0.1, the student's mean throttle there (``model``: a
+    student ActorCritic)."""
     from policy.networks import gaussian_log_prob, obs_to_torch
 
-    model, _ = load_policy(student)
     with torch.no_grad():
         mean, std, _ = model(obs_to_torch(data["obs"]))
         log_pi = gaussian_log_prob(torch.from_numpy(data["actions"]), mean, std).numpy()
@@ -84,18 +83,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, help="write the figures here")
     args = ap.parse_args(argv)
-    from policy.checkpoint import read_checkpoint, trained_world
+    from policy.checkpoint import load_policy, trained_world
 
     torch.set_num_threads(1)
     result = {"teacher": args.teacher, "steps": args.steps, "num_envs": args.num_envs, "seed": args.seed,
               "students": {}}
     drives: dict[str, dict] = {}  # one teacher drive per world the students were trained in (their views differ)
     for s in args.students:
-        world = trained_world(read_checkpoint(s))
+        model, ckpt = load_policy(s)
+        world = trained_world(ckpt)
         key = json.dumps(world, sort_keys=True)
         if key not in drives:
             drives[key] = teacher_steps(args.steps, args.num_envs, args.seed, args.teacher, world)
-        result["students"][s] = ratios(s, drives[key])
+        result["students"][s] = ratios(model, drives[key])
     for s, rows in result["students"].items():
         for name, r in rows.items():
             print(f"{Path(s).name:44s} {name:14s} {r['steps']:6d} steps  median log rho {r['median_log_rho']:7.2f}  "

@@ -205,21 +205,22 @@ def drive(ckpt: Path, task_id: str, out_dir: Path) -> dict[str, Any]:
     # one torch thread: on two busy cores a second one makes each action ~100x slower (0.16 s against 1.5 ms
     # measured), and the network's init as long again
     torch.set_num_threads(1)
+    env = None
     try:
-        controller = load_controller(ckpt)
-    except (OSError, ValueError, KeyError) as err:
-        torch.set_num_threads(threads)
-        raise StageInputError(f"cannot load the TADPO student {display_path(ckpt)}: {err}") from None
-    # as sim.evaluate builds it (same episode), in the world the student was trained in
-    env = OffRoadEnv(category=category, view="student", split="test", config=controller.world or None)
-    try:
+        try:
+            controller = load_controller(ckpt)
+        except (OSError, ValueError, KeyError) as err:
+            raise StageInputError(f"cannot load the TADPO student {display_path(ckpt)}: {err}") from None
+        # as sim.evaluate builds it (same episode), in the world the student was trained in
+        env = OffRoadEnv(category=category, view="student", split="test", config=controller.world or None)
         ep = filmed_episode(env, controller, task_id, 0, video, record_path=True)
         # short enough for the PNG's caption line (640 px): the mode action is said in the stage's output
         extra = f"student {ckpt.stem}: {ep['reason']}, cp {ep['cp']:.2f}, {ep['length']:.0f} steps"
         task_png(env.task, png, path=ep["path"], px=PNG_PX, extra=extra, terrain=env.world.terrain,
                  path_color=GOAL_BGR if ep["sr"] >= 1.0 else FAIL_BGR)
     finally:
-        env.close()
+        if env is not None:
+            env.close()
         torch.set_num_threads(threads)
     return {**ep, "png": str(png)}
 

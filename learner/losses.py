@@ -176,7 +176,7 @@ def tadpo_loss(logp_pi: torch.Tensor, logp_mu: torch.Tensor, returns: torch.Tens
     delta_raw = returns - v_old
     delta = normalize_delta(delta_raw, delta_norm)
     rho_w = torch.minimum(log_rho, torch.full_like(log_rho, math.log1p(eps_mu))).exp()
-    floored = log_rho < (math.log(rho_floor) if rho_floor > 0 else -math.inf)
+    floored = log_rho < math.log(rho_floor) if rho_floor > 0 else torch.zeros_like(log_rho, dtype=torch.bool)
     if rho_floor > 0:  # value rho_floor, gradient rho_floor x grad log pi
         rho_w = torch.where(floored, rho_floor * (logp_pi - logp_pi.detach()).exp(), rho_w)
     l_mu = torch.clamp(rho_w * delta, min=0.0).mean()

@@ -338,7 +338,8 @@ class OffRoadEnv(gym.Env):
         collided, dv = self._physics()
         self._update_pose()
         self._t += 1
-        if math.hypot(self._qvel[0], self._qvel[1]) > self.cfg.obs.stall_speed_ms:
+        o = self.cfg.obs
+        if o.student_stall_input and math.hypot(self._qvel[0], self._qvel[1]) > o.stall_speed_ms:
             self._last_moving = self._t
         self._path_m += math.hypot(self._xy[0] - prev_xy[0], self._xy[1] - prev_xy[1])
         goal_d = math.hypot(self._xy[0] - self._goal[0], self._xy[1] - self._goal[1])
