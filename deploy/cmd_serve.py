@@ -7,6 +7,9 @@ import argparse
 from deploy.session_args import add_run_arg, add_session_args, session_config_from_args
 
 SERVE_ENDPOINT = "tcp/127.0.0.1:7448"  # beside a learner's 7447 on the same machine
+# a server's stop is a queryable undeclared and a session closed, a second's work; one that hangs past this (in one CI
+# run it waited out the test's 30-s SIGKILL) writes its stacks to the log and exits with 1
+STOP_GRACE_S = 15.0
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -18,7 +21,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
                         datefmt="%H:%M:%S")
     args.listen = args.listen or [SERVE_ENDPOINT]
-    hooks = process_hooks("serve")
+    hooks = process_hooks("serve", stop_grace_s=STOP_GRACE_S)
     return serve(session_config_from_args(args, listens=True), args.run, args.checkpoint, hooks.stop)
 
 

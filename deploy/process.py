@@ -7,8 +7,10 @@ once. In-process users (tests, benchmarks) pass no hooks and stop through the fl
 
 from __future__ import annotations
 
+import faulthandler
 import logging
 import signal
+import sys
 import threading
 from typing import Any
 
@@ -46,9 +48,13 @@ def fix_mmap_threshold(nbytes: int = 128 * 1024) -> bool:
         return False
 
 
-def process_hooks(name: str, heartbeat: str | None = None) -> ProcessHooks:
+def process_hooks(name: str, heartbeat: str | None = None, stop_grace_s: float | None = None) -> ProcessHooks:
     """Signals to a stop flag (from the main thread only, where Python delivers them) and the memory probe, which
-    also touches the ``heartbeat`` file where one is given (deploy/health.py: a liveness probe reads its age)."""
+    also touches the ``heartbeat`` file where one is given (deploy/health.py: a liveness probe reads its age).
+
+    With ``stop_grace_s``, a process still alive that long after its first signal writes every thread's stack to
+    stderr and exits with code 1: a stop that hangs (in a session's close, say) is then ended and shows where it hung,
+    instead of waiting for its supervisor's SIGKILL and leaving nothing to read."""
     from deploy.health import heartbeat_probe
     from deploy.memtrace import trace_probe
 
@@ -61,6 +67,8 @@ def process_hooks(name: str, heartbeat: str | None = None) -> ProcessHooks:
             raise KeyboardInterrupt
         log.info("%s: got %s, stopping", name, signal.Signals(signum).name)
         hooks.stop.set()
+        if stop_grace_s is not None:
+            faulthandler.dump_traceback_later(stop_grace_s, exit=True, file=sys.stderr)
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, on_signal)

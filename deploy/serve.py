@@ -32,13 +32,16 @@ class PolicyServer:
         self.key = keys.policy_act(run)
         self.served = self.errors = 0
         self._queryable = session.declare_queryable(self.key, zenoh.handlers.FifoChannel(256))
+        # recv through the handler, not the queryable: a thread blocked in Queryable.recv holds a borrow of it, and
+        # undeclare from another thread then fails ("Already borrowed") and the server could not stop
+        self._queries = self._queryable.handler
         self._thread = threading.Thread(target=self._serve, name="policy-server", daemon=True)
         self._thread.start()
 
     def _serve(self) -> None:
         while True:
             try:
-                query = self._queryable.recv()
+                query = self._queries.recv()
             except zenoh.ZError:  # undeclared: the server is closing
                 return
             try:

@@ -1,5 +1,6 @@
-"""deploy/process.py: the allocator setting actor processes start with."""
+"""deploy/process.py: the allocator setting actor processes start with, and the stop watchdog."""
 
+import signal
 import subprocess
 import sys
 
@@ -30,3 +31,38 @@ else:
     in_heap = {m: subprocess.run([sys.executable, "-c", code, m], capture_output=True, text=True,
                                  check=True).stdout.strip() for m in ("default", "fixed")}
     assert in_heap == {"default": "1", "fixed": "0"}, in_heap
+
+
+def test_a_stop_that_hangs_past_its_grace_leaves_the_stacks_and_exits_with_1():
+    code = """
+import time
+from deploy.process import process_hooks
+hooks = process_hooks("hanger", stop_grace_s=1.0)
+print("ready", flush=True)
+hooks.stop.wait()
+time.sleep(60)  # a close that never returns
+"""
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    proc.send_signal(signal.SIGTERM)
+    rc = proc.wait(timeout=20)  # 60 s without the grace
+    stderr = proc.stderr.read()
+    assert rc == 1, stderr
+    assert "Timeout" in stderr and "line 7 in <module>" in stderr, stderr  # the sleep (the string opens with a newline)
+
+
+def test_without_a_grace_a_stop_takes_as_long_as_it_takes():
+    code = """
+import time
+from deploy.process import process_hooks
+hooks = process_hooks("patient")
+print("ready", flush=True)
+hooks.stop.wait()
+time.sleep(2)
+print("closed", flush=True)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=20) == 0
+    assert proc.stdout.read().strip() == "closed"

@@ -32,8 +32,9 @@ def server(tmp_path):
         assert proc.poll() is None, log.read_text()
         time.sleep(0.2)
     yield ckpt, endpoint(port)
-    stop(proc)
+    rc = stop(proc)
     kill_group(proc)
+    assert rc == 0, log.read_text()[-3000:]  # SIGTERM stops it cleanly (a hang ends after its grace, stacks in the log)
 
 
 def test_the_example_client_gets_the_policys_mode_action(server, tmp_path):
