@@ -18,7 +18,9 @@ TASKS = str(ROOT / "teacher" / "tasks" / "train")
 
 
 def _cfg(**kw) -> RecordConfig:
-    base = dict(tasks_dir=TASKS, categories=("obstacles",), drives=2, max_steps=12, ids=("obstacles-train-000",))
+    # the real-time budget: these tests check the format and the replay, not the planner (nrt costs 4x the time)
+    base = dict(tasks_dir=TASKS, categories=("obstacles",), drives=2, max_steps=12, ids=("obstacles-train-000",),
+                budget="rt")
     return RecordConfig(**{**base, **kw})
 
 

@@ -27,7 +27,7 @@ TASKS = str(ROOT / "teacher" / "tasks" / "train")
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("pool")
-    record(RecordConfig(tasks_dir=TASKS, categories=("obstacles",), drives=2, max_steps=20,
+    record(RecordConfig(tasks_dir=TASKS, categories=("obstacles",), drives=2, max_steps=20, budget="rt",
                         ids=("obstacles-train-001",)), root)
     return root
 
