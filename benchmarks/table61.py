@@ -440,11 +440,14 @@ def table(args: argparse.Namespace) -> int:
     return 0
 
 
-def band(ax, curves: list[tuple[list[float], list[float]]], label: str, color: str, marker: str = "") -> None:
+def band(ax, curves: list[tuple[list[float], list[float]]], label: str, color: str, marker: str = "",
+         smooth: int = 1) -> None:
     """One arm's curve: the line of a single seed, or the mean over seeds with their min-max band (each seed
-    interpolated on a grid up to where the shortest one ends)."""
+    interpolated on a grid up to where the shortest one ends); ``smooth``: each seed's running mean over that many
+    points first (the training-episode sr is a noisy last-50 mean)."""
     import numpy as np
 
+    curves = [(x, running_mean(y, smooth)) for x, y in curves]
     if len(curves) == 1 or marker:  # points (segment ends) stay points: each seed its own line
         for i, (x, y) in enumerate(curves):
             ax.plot(x, y, label=label if i == 0 else None, color=color, marker=marker, alpha=1.0 if i == 0 else 0.5)
@@ -453,6 +456,16 @@ def band(ax, curves: list[tuple[list[float], list[float]]], label: str, color: s
     ys = np.array([np.interp(grid, x, y) for x, y in curves])
     ax.plot(grid, ys.mean(0), label=f"{label} ({len(curves)} seeds)", color=color)
     ax.fill_between(grid, ys.min(0), ys.max(0), color=color, alpha=0.2)
+
+
+def running_mean(y: list[float], k: int) -> list[float]:
+    """The mean of each point and the ``k - 1`` before it (fewer at the start): same length, no lag beyond k."""
+    import numpy as np
+
+    c = np.cumsum(np.concatenate([[0.0], np.asarray(y, np.float64)]))
+    i = np.arange(1, len(y) + 1)
+    lo = np.maximum(i - max(1, k), 0)
+    return ((c[i] - c[lo]) / (i - lo)).tolist()
 
 
 def training_curves(recs: list[dict[str, Any]], cat: str, x_of) -> dict[str, list]:
@@ -495,22 +508,36 @@ def pyplot():
     return plt
 
 
-def curve_figure(curves_of, title: str, ylabel: str, out: Path, marker: str = "") -> None:
+def curve_figure(curves_of, title: str, ylabel: str, out: Path, marker: str = "", arms: tuple[str, ...] = (),
+                 smooth: int = 1) -> None:
+    """Two rows (against student samples, against wall clock) of one panel per category, a curve per arm (only
+    ``arms`` where given, in that order), the legend beside the panels."""
     plt = pyplot()
     fig, axes = plt.subplots(2, len(CATEGORIES), figsize=(4.2 * len(CATEGORIES), 6.4), sharey=True)
-    colors: dict[str, str] = {}
+    palette = plt.get_cmap("tab10" if 0 < len(arms) <= 10 else "tab20")
+    colors: dict[str, Any] = {arm: palette(i) for i, arm in enumerate(arms)}
     for row, (xlabel, x_of) in enumerate(AXES):
         for ax, cat in zip(axes[row], CATEGORIES, strict=True):
-            for arm, curves in sorted(curves_of(cat, x_of).items()):
-                color = colors.setdefault(arm, f"C{len(colors)}")
-                band(ax, curves, arm, color, marker)
+            curves = curves_of(cat, x_of)
+            for arm in arms or sorted(curves):
+                if arm in curves:
+                    band(ax, curves[arm], arm, colors.setdefault(arm, palette(len(colors) % 20)), marker, smooth)
             ax.set_title(cat, fontsize=9)
             ax.set_xlabel(xlabel)
             ax.grid(alpha=0.3)
         axes[row][0].set_ylabel(ylabel)
-    axes[0][-1].legend(fontsize=7)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    for ax in axes.flat:  # every arm once, wherever it first has data
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    legend_in = 0.06 * max(map(len, labels), default=0) + 0.5  # about what a 7-pt label takes, and its line
+    width = fig.get_figwidth()
+    fig.set_figwidth(width + legend_in)
+    fig.legend(handles, labels, loc="center right", fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, width / (width + legend_in), 1))
     fig.savefig(out, dpi=110)
     plt.close(fig)
     print(f"wrote {out}")
@@ -544,12 +571,20 @@ def diag(args: argparse.Namespace) -> int:
     return 0
 
 
+# the methods of the table on one footing (value_norm, 250 worlds; TADPO at teacher std 0.25): the headline figure
+HEADLINE = ("tadpo-mu0.25-vnorm-worlds", "ppo-vnorm-worlds", "ppo-bc-vnorm-worlds", "dagger-vnorm-worlds")
+
+
 def plot(args: argparse.Namespace) -> int:
     """Each arm's sr per category against student samples and wall clock, mean and min-max over seeds: the
-    student's training episodes (--out) and the test split at each segment's policy (--test-out)."""
+    headline methods' training episodes (--headline-out), every arm's (--out), and the test split at each segment's
+    policy (--test-out)."""
     recs = run_records()
-    curve_figure(lambda cat, x_of: training_curves(recs, cat, x_of),
-                 "Table 6.1 arms: the student's training episodes (benchmarks/records/table61)",
+    training = lambda cat, x_of: training_curves(recs, cat, x_of)  # noqa: E731
+    curve_figure(training, "Table 6.1 on one footing (value_norm, 250 worlds): the student's training episodes, "
+                 "mean and min-max over seeds", "training-episode sr (last 50, 5-point mean)", args.headline_out,
+                 arms=HEADLINE, smooth=5)
+    curve_figure(training, "Table 6.1 arms: the student's training episodes (benchmarks/records/table61)",
                  "training-episode sr (last 50)", args.out)
     curve_figure(test_curves, "Table 6.1 arms: test split (31 tasks, mode action) at each segment's policy",
                  "test sr", args.test_out, marker="o")
@@ -577,6 +612,7 @@ def main(argv: list[str] | None = None) -> int:
     tb = sub.add_parser("table", help="the table: Markdown on stdout, JSON with --json")
     tb.add_argument("--json", type=Path)
     pl = sub.add_parser("plot", help="the arms' training curves (PNG; matplotlib from the bench extra)")
+    pl.add_argument("--headline-out", type=Path, default=Path("docs/img/table61_headline.png"))
     pl.add_argument("--out", type=Path, default=Path("docs/img/table61_curves.png"))
     pl.add_argument("--test-out", type=Path, default=Path("docs/img/table61_test_curves.png"))
     dg = sub.add_parser("diag", help="TADPO's diagnostics over training from the monitor lines in runs/ (PNG)")

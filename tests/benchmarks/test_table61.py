@@ -69,6 +69,39 @@ def test_the_mean_row_averages_the_seeds_and_keeps_each_seeds_sr():
     assert "0.38 (0.25, 0.50)" in t61.mean_markdown(means)
 
 
+def test_the_running_mean_averages_each_point_with_the_ones_before_it():
+    assert t61.running_mean([0.0, 1.0, 2.0, 3.0], 2) == [0.0, 0.5, 1.5, 2.5]
+    assert t61.running_mean([4.0, 0.0], 1) == [4.0, 0.0]
+    assert t61.running_mean([], 5) == []
+
+
+def test_plot_draws_the_headline_methods_and_every_arm(dirs, monkeypatch, tmp_path):
+    snapshots = tmp_path / "snapshots"
+    snapshots.mkdir()
+    monkeypatch.setattr(t61, "SNAPSHOTS", snapshots)
+    drawn: list[tuple[str, tuple]] = []  # (label, the rest of band's arguments) of every curve drawn
+    real_band = t61.band
+
+    def band(ax, curves, label, *rest):
+        drawn.append((label, rest))
+        real_band(ax, curves, label, *rest)
+
+    monkeypatch.setattr(t61, "band", band)
+    timeline = [{"t_s": 60.0 * i, "student_samples": 1000.0 * i, **{f"student_sr_{c}": 0.1 * i for c in t61.CATEGORIES}}
+                for i in range(6)]
+    for arm in ("ppo-vnorm-worlds", "some-ablation"):
+        (t61.RECORDS / f"{arm}_s0.json").write_text(json.dumps({"arm": arm, "seed": 0, "timeline": timeline}))
+    out = {k: tmp_path / f"{k}.png" for k in ("headline", "all", "test")}
+    args = t61.argparse.Namespace(headline_out=out["headline"], out=out["all"], test_out=out["test"])
+    assert t61.plot(args) == 0
+    assert all(p.stat().st_size > 10_000 for p in out.values())
+    panels = 2 * len(t61.CATEGORIES)
+    # the headline figure: only its methods (ppo-vnorm-worlds here), smoothed; then every arm, as recorded
+    assert [label for label, _ in drawn[:panels]] == ["ppo-vnorm-worlds"] * panels
+    assert all(a[-1] == 5 for _, a in drawn[:panels])
+    assert sorted({label for label, _ in drawn[panels:]}) == ["ppo-vnorm-worlds", "some-ablation"]
+
+
 def test_a_snapshot_eval_reuses_the_final_eval_of_the_last_segment(dirs, monkeypatch):
     monkeypatch.setattr(t61, "SNAPSHOTS", dirs / "RECORDS" / "snapshots")
     seg = {"wall_s": 900.0, "version_end": 10, "student_samples_end": 40960, "end_utc": "T1"}
