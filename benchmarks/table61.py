@@ -42,6 +42,12 @@ TRAIN_TASKS = "teacher/tasks/train"  # the 50 tasks every arm trains on (tadpo-w
 SNAPSHOTS = RECORDS / "snapshots"  # test-split evals of each segment's policy: A_sS.segK.eval.json
 TADPO = [sys.executable, "-m", "deploy.cli"]  # the CLI of this interpreter, whatever is on PATH
 CATEGORIES = ("slopes", "obstacles", "hybrid")
+# the methods of the table on one footing (value_norm, 250 worlds; TADPO at teacher std 0.25): the headline table
+# and figure; the first is the method, the second the baseline of the "+ 0.4" target
+HEADLINE = ("tadpo-mu0.25-vnorm-worlds", "ppo-vnorm-worlds", "ppo-bc-vnorm-worlds", "dagger-vnorm-worlds")
+# the other target: 0.9 x "MPPI + Teacher" for the teacher the first arm's teacher actors run (teacher.pt, no
+# recovery), measured as the arms are (5 starts a task)
+TEACHER_ROW = Path("docs/figures/teacher_starts_test.json")
 DIAGNOSTICS = ("tadpo/delta_pos_frac", "tadpo/rho_clip_frac", "tadpo/share", "losses/explained_variance",
                "losses/clipfrac", "losses/approx_kl", "losses/grad_norm", "tadpo/grad_norm",
                "losses/value_scale")  # the learner's stats kept in the timeline, plotted by `diag`
@@ -287,6 +293,54 @@ def second_eval(args: argparse.Namespace) -> int:
     if args.json:
         args.json.write_text(json.dumps({"command": f"python -m benchmarks.table61 {args.cmd}", "eval": list(extra),
                                          "rows": rows}, indent=1) + "\n")
+    return 0
+
+
+def headline_rows(arms: tuple[str, ...] = HEADLINE) -> list[dict[str, Any]]:
+    """Per arm (finished seeds with both evaluations): the five-start test sr and the train sr per category, mean
+    and per seed, and the student samples trained."""
+    rows = []
+    for arm in arms:
+        seeds = []
+        for rec in sorted(run_records([arm]), key=lambda r: r["seed"]):
+            ev = {k: RECORDS / SECOND_EVALS[k][0] / f"{rec['name']}.eval.json" for k in ("starts", "fit")}
+            if rec.get("done") and all(p.is_file() for p in ev.values()):
+                sr = {k: {c: category_cells(json.loads(p.read_text()))[0][c]["sr"] for c in CATEGORIES}
+                      for k, p in ev.items()}
+                seeds.append({"seed": rec["seed"], "samples": rec["timeline"][-1]["student_samples"], **sr})
+        if seeds:
+            mean = {k: {c: sum(s[k][c] for s in seeds) / len(seeds) for c in CATEGORIES} for k in ("starts", "fit")}
+            rows.append({"method": arm, "seeds": seeds, **mean,
+                         "samples": sum(s["samples"] for s in seeds) / len(seeds)})
+    return rows
+
+
+def headline(args: argparse.Namespace) -> int:
+    """The four methods on one footing, five starts a test task, and how far the first is from both targets."""
+    rows = headline_rows()
+    trio = lambda d: " / ".join(f"{d[c]:.2f}" for c in CATEGORIES)  # noqa: E731
+    lines = ["| method | seeds | test sr, 5 starts: mean | per seed | train sr (the 50): mean | student samples |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        per_seed = "; ".join(trio(s["starts"]) for s in r["seeds"])
+        lines.append(f"| {r['method']} | {len(r['seeds'])} | {trio(r['starts'])} | {per_seed} | {trio(r['fit'])} | "
+                     f"{r['samples'] / 1e3:.0f} k |")
+    by = {r["method"]: r for r in rows}
+    targets = {}
+    if TEACHER_ROW.is_file():
+        teacher = category_cells(json.loads(TEACHER_ROW.read_text()))[0]
+        targets["0.9 x mppi-teacher"] = {c: 0.9 * teacher[c]["sr"] for c in CATEGORIES}
+    if HEADLINE[1] in by:
+        targets[f"{HEADLINE[1]} + 0.4"] = {c: by[HEADLINE[1]]["starts"][c] + 0.4 for c in CATEGORIES}
+    gaps = {name: {c: by[HEADLINE[0]]["starts"][c] - t[c] for c in CATEGORIES} for name, t in targets.items()
+            if HEADLINE[0] in by}
+    for name, t in targets.items():
+        lines.append(f"\ntarget {name}: {trio(t)}" + (f"; {HEADLINE[0]} stands {trio(gaps[name])} from it"
+                                                      if name in gaps else ""))
+    print("\n".join(lines))
+    if args.json:
+        args.json.write_text(json.dumps({"command": "python -m benchmarks.table61 headline", "rows": rows,
+                                         "targets": targets, "gaps": gaps}, indent=1) + "\n")
     return 0
 
 
@@ -571,10 +625,6 @@ def diag(args: argparse.Namespace) -> int:
     return 0
 
 
-# the methods of the table on one footing (value_norm, 250 worlds; TADPO at teacher std 0.25): the headline figure
-HEADLINE = ("tadpo-mu0.25-vnorm-worlds", "ppo-vnorm-worlds", "ppo-bc-vnorm-worlds", "dagger-vnorm-worlds")
-
-
 def plot(args: argparse.Namespace) -> int:
     """Each arm's sr per category against student samples and wall clock, mean and min-max over seeds: the
     headline methods' training episodes (--headline-out), every arm's (--out), and the test split at each segment's
@@ -611,6 +661,8 @@ def main(argv: list[str] | None = None) -> int:
         se.add_argument("--json", type=Path, help=f"write the rows here (e.g. docs/figures/table61_{cmd}.json)")
     tb = sub.add_parser("table", help="the table: Markdown on stdout, JSON with --json")
     tb.add_argument("--json", type=Path)
+    hl = sub.add_parser("headline", help="the methods on one footing: five-start test sr, train sr, the targets")
+    hl.add_argument("--json", type=Path, help="write the rows here (e.g. docs/figures/table61_headline.json)")
     pl = sub.add_parser("plot", help="the arms' training curves (PNG; matplotlib from the bench extra)")
     pl.add_argument("--headline-out", type=Path, default=Path("docs/img/table61_headline.png"))
     pl.add_argument("--out", type=Path, default=Path("docs/img/table61_curves.png"))
@@ -619,8 +671,8 @@ def main(argv: list[str] | None = None) -> int:
     dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
-    return {"train": train, "eval": eval_all, "fit": second_eval, "starts": second_eval, "table": table, "plot": plot,
-            "diag": diag}[args.cmd](args)
+    return {"train": train, "eval": eval_all, "fit": second_eval, "starts": second_eval, "table": table,
+            "headline": headline, "plot": plot, "diag": diag}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -102,6 +102,35 @@ def test_plot_draws_the_headline_methods_and_every_arm(dirs, monkeypatch, tmp_pa
     assert sorted({label for label, _ in drawn[panels:]}) == ["ppo-vnorm-worlds", "some-ablation"]
 
 
+def _eval_json(path: Path, sr: float) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cell = {"sr": sr, "cp": 0.5, "ms": 3.0, "episodes": 5, "ti": 0.001}
+    path.write_text(json.dumps({"categories": {c: cell for c in t61.CATEGORIES}}))
+
+
+def test_the_headline_averages_finished_seeds_and_measures_both_targets(dirs, monkeypatch, tmp_path, capsys):
+    method, baseline = t61.HEADLINE[:2]
+    for arm, seed, starts, done in ((method, 0, 0.2, True), (method, 1, 0.4, True), (method, 2, 0.9, False),
+                                    (baseline, 0, 0.1, True)):
+        name = f"{arm}_s{seed}"
+        (t61.RECORDS / f"{name}.json").write_text(json.dumps({"arm": arm, "seed": seed, "name": name, "done": done,
+                                                              "timeline": [{"student_samples": 1000.0 * (seed + 1)}]}))
+        _eval_json(t61.RECORDS / "test_starts" / f"{name}.eval.json", starts)
+        _eval_json(t61.RECORDS / "train_split" / f"{name}.eval.json", 2 * starts)
+    monkeypatch.setattr(t61, "TEACHER_ROW", tmp_path / "teacher.json")
+    _eval_json(t61.TEACHER_ROW, 0.5)
+    out = tmp_path / "headline.json"
+    assert t61.main(["headline", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    first = res["rows"][0]
+    assert first["method"] == method and [s["seed"] for s in first["seeds"]] == [0, 1]  # the unfinished seed is out
+    assert first["starts"]["hybrid"] == pytest.approx(0.3) and first["fit"]["slopes"] == pytest.approx(0.6)
+    assert first["samples"] == 1500.0
+    assert res["gaps"]["0.9 x mppi-teacher"]["obstacles"] == pytest.approx(0.3 - 0.45)
+    assert res["gaps"][f"{baseline} + 0.4"]["slopes"] == pytest.approx(0.3 - 0.5)
+    assert "| 2 | 0.30 / 0.30 / 0.30 | 0.20 / 0.20 / 0.20; 0.40 / 0.40 / 0.40 |" in capsys.readouterr().out
+
+
 def test_a_snapshot_eval_reuses_the_final_eval_of_the_last_segment(dirs, monkeypatch):
     monkeypatch.setattr(t61, "SNAPSHOTS", dirs / "RECORDS" / "snapshots")
     seg = {"wall_s": 900.0, "version_end": 10, "student_samples_end": 40960, "end_utc": "T1"}
