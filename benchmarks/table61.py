@@ -562,6 +562,26 @@ def pyplot():
     return plt
 
 
+def fig_handles(axes) -> tuple[list, list[str]]:
+    """Every labelled line of these axes once, in the order first drawn."""
+    handles, labels = [], []
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    return handles, labels
+
+
+def legend_beside(fig, handles: list, labels: list[str]) -> None:
+    """The legend to the right of the panels, the figure widened for it (a legend inside covers a panel's data)."""
+    legend_in = 0.06 * max(map(len, labels), default=0) + 0.5  # about what a 7-pt label takes, and its line
+    width = fig.get_figwidth()
+    fig.set_figwidth(width + legend_in)
+    fig.legend(handles, labels, loc="center right", fontsize=7)
+    fig.tight_layout(rect=(0, 0, width / (width + legend_in), 1))
+
+
 def curve_figure(curves_of, title: str, ylabel: str, out: Path, marker: str = "", arms: tuple[str, ...] = (),
                  smooth: int = 1) -> None:
     """Two rows (against student samples, against wall clock) of one panel per category, a curve per arm (only
@@ -580,18 +600,8 @@ def curve_figure(curves_of, title: str, ylabel: str, out: Path, marker: str = ""
             ax.set_xlabel(xlabel)
             ax.grid(alpha=0.3)
         axes[row][0].set_ylabel(ylabel)
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    for ax in axes.flat:  # every arm once, wherever it first has data
-        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
-            if lab not in labels:
-                handles.append(h)
-                labels.append(lab)
-    legend_in = 0.06 * max(map(len, labels), default=0) + 0.5  # about what a 7-pt label takes, and its line
-    width = fig.get_figwidth()
-    fig.set_figwidth(width + legend_in)
-    fig.legend(handles, labels, loc="center right", fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0, width / (width + legend_in), 1))
+    legend_beside(fig, *fig_handles(axes.flat))
     fig.savefig(out, dpi=110)
     plt.close(fig)
     print(f"wrote {out}")
@@ -617,9 +627,8 @@ def diag(args: argparse.Namespace) -> int:
         if key.endswith("grad_norm") and ax.has_data():
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
-    fig.legend(loc="upper right", fontsize=7)
     fig.suptitle(f"Table 6.1: learner diagnostics of runs/table61/{args.arms}", fontsize=10)
-    fig.tight_layout()
+    legend_beside(fig, *fig_handles(axes.flat))
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out}")
     return 0
