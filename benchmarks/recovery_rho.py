@@ -56,8 +56,9 @@ def split_masks(mu_mean: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def ratios(model, data: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
-    """Per split: steps, median log rho, share with rho > 0.1, the student's mean throttle there (``model``: a
-    student ActorCritic)."""
+    """Per split: steps, median log rho, share with rho > 0.1, the student's mean throttle there, and how far the
+    student's mean action is from the teacher's (mean |pi mean - mu mean| per action: how much of the teacher got
+    in) (``model``: a student ActorCritic)."""
     from policy.networks import gaussian_log_prob, obs_to_torch
 
     with torch.no_grad():
@@ -69,7 +70,8 @@ def ratios(model, data: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
         if sel.any():
             out[name] = {"steps": int(sel.sum()), "median_log_rho": float(np.median(log_rho[sel])),
                          "share_rho_over_0.1": float(np.mean(log_rho[sel] > np.log(0.1))),
-                         "student_mean_throttle": float(mean[torch.from_numpy(sel)][:, 0].mean())}
+                         "student_mean_throttle": float(mean[torch.from_numpy(sel)][:, 0].mean()),
+                         "mean_abs_error": np.abs(mean.numpy()[sel] - data["mu_mean"][sel]).mean(0).round(4).tolist()}
     return out
 
 
@@ -99,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     for s, rows in result["students"].items():
         for name, r in rows.items():
             print(f"{Path(s).name:44s} {name:14s} {r['steps']:6d} steps  median log rho {r['median_log_rho']:7.2f}  "
-                  f"rho > 0.1: {r['share_rho_over_0.1']:.2f}  student throttle {r['student_mean_throttle']:+.2f}")
+                  f"rho > 0.1: {r['share_rho_over_0.1']:.2f}  student throttle {r['student_mean_throttle']:+.2f}  "
+                  f"|pi - mu| of the means {r['mean_abs_error']}")
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))
     return 0

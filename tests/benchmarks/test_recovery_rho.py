@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from benchmarks import recovery_rho
 from teacher.recovery import DEFAULT_RECOVERY
@@ -30,3 +31,21 @@ def test_a_short_run_scores_the_teacher_s_own_steps_for_a_student(tmp_path):
     rows = json.loads(out.read_text())["students"][student]
     own = rows["own"]
     assert own["steps"] > 100 and -30.0 < own["median_log_rho"] < 5.0
+
+
+class _Constant(torch.nn.Module):
+    """A policy whose Gaussian is the same in every state: mean (0.5, -0.2), std 0.2."""
+
+    def forward(self, obs):
+        n = obs["x"].shape[0]
+        return torch.tensor([[0.5, -0.2]]).repeat(n, 1), torch.full((n, 2), 0.2), torch.zeros(n)
+
+
+def test_ratios_say_how_far_the_student_mean_is_from_the_teacher_s():
+    mu_mean = np.array([[0.3, 0.0], [0.7, -0.2], [DEFAULT_RECOVERY.throttle, 1.0]], np.float32)
+    data = {"obs": {"x": np.zeros((3, 1), np.float32)}, "actions": mu_mean.copy(), "mu_mean": mu_mean,
+            "logp_mu": np.zeros(3, np.float32)}
+    rows = recovery_rho.ratios(_Constant(), data)
+    assert rows["own"]["steps"] == 2 and rows["own"]["mean_abs_error"] == pytest.approx([0.2, 0.1])
+    assert rows["reverse"]["mean_abs_error"] == pytest.approx([0.5 - DEFAULT_RECOVERY.throttle, 1.2])
+    assert rows["own"]["student_mean_throttle"] == pytest.approx(0.5)
