@@ -35,6 +35,7 @@ FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
 SHOWN = {"tadpo-mu0.25-vnorm-worlds": "TADPO (value_norm, 250 worlds)",
          "tadpo-mu0.25-vnorm-worlds-rec-stall": "TADPO (+ stall input, rho floor)",
          "ppo-vnorm-worlds": "PPO (value_norm, 250 worlds)", "ppo-bc-vnorm-worlds": "PPO+BC (value_norm, 250 worlds)",
+         "ppo-bc-mu0.25-vnorm-worlds": "PPO+BC (teacher std 0.25)",
          "dagger-vnorm-worlds": "DAgger (value_norm, 250 worlds)", "ppo-vnorm": "PPO (value_norm, 50 worlds)",
          "tadpo": "TADPO (first arms: 50 worlds)", "ppo": "PPO (first arms)", "ppo-bc": "PPO+BC (first arms)",
          "dagger": "DAgger (first arms)", "mppi-teacher": "MPPI + Teacher (teacher.pt)",
