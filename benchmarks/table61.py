@@ -1,5 +1,6 @@
 """Table 6.1 on our world: every arm through the real fleet, in resumable segments, then one table.
 
+    python -m benchmarks.table61 arm --arm tadpo --seed 0 --budget-min 45      # train, evaluate, every figure
     python -m benchmarks.table61 train --arm tadpo --seed 0 --budget-min 45    # run again to continue
     python -m benchmarks.table61 eval                                          # every finished arm, test split
     python -m benchmarks.table61 table --json docs/figures/table61.json       # the table, Markdown on stdout
@@ -221,6 +222,28 @@ def train(args: argparse.Namespace) -> int:
     rec["done"] = spent_s(rec) >= rec["budget_s"] - 30
     save_record(rec)
     return 0
+
+
+FIGURES = Path("docs/figures")
+
+
+def arm(args: argparse.Namespace) -> int:
+    """One arm and seed end to end: ``train`` (or its next segment), and once its budget is spent its evaluations
+    (test split, train split, five starts) and every figure regenerated (docs/figures/table61*.json, the curves)."""
+    rc = train(args)
+    if rc != 0 or not load_record(arm_name(args.arm, args.seed)).get("done"):
+        return rc  # an unfinished arm is evaluated when a later call finishes it
+    only = argparse.Namespace(arms=[args.arm], force=False, json=None)
+    eval_all(only)
+    for cmd in ("fit", "starts"):
+        second_eval(argparse.Namespace(**vars(only), cmd=cmd))
+    for cmd in ("fit", "starts"):  # again over every arm (nothing left to evaluate): the whole JSON
+        second_eval(argparse.Namespace(arms=None, force=False, cmd=cmd, json=FIGURES / f"table61_{cmd}.json"))
+    table(argparse.Namespace(json=FIGURES / "table61.json"))
+    headline(argparse.Namespace(json=FIGURES / "table61_headline.json"))
+    return plot(argparse.Namespace(headline_out=Path("docs/img/table61_headline.png"),
+                                   out=Path("docs/img/table61_curves.png"),
+                                   test_out=Path("docs/img/table61_test_curves.png")))
 
 
 def evaluate(ckpt: Path | None, out: Path, controller: str = "policy", extra: tuple[str, ...] = (),
@@ -486,7 +509,7 @@ def table(args: argparse.Namespace) -> int:
     for r in rows:
         r.pop("timeline")
     means = mean_rows(rows)
-    rows += reference_rows(Path("docs/figures"))
+    rows += reference_rows(FIGURES)
     print(mean_markdown(means) + "\n\n" + markdown(rows))
     if args.json:
         args.json.write_text(json.dumps({"equal_student_samples": common, "rows": rows, "means": means}, indent=1)
@@ -654,11 +677,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.table61", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
-    t = sub.add_parser("train", help="train one arm and seed for (the rest of) its budget")
-    t.add_argument("--arm", required=True, help=f"a recipe in {RECIPES}")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--budget-min", type=float, default=45.0, help="wall clock of training per arm (default 45)")
-    t.add_argument("--segment-min", type=float, default=1e9, help="stop after this many minutes of this call")
+    for cmd, what in (("train", "train one arm and seed for (the rest of) its budget"),
+                      ("arm", "train one arm and seed, then (once finished) evaluate it and redo the figures")):
+        t = sub.add_parser(cmd, help=what)
+        t.add_argument("--arm", required=True, help=f"a recipe in {RECIPES}")
+        t.add_argument("--seed", type=int, default=0)
+        t.add_argument("--budget-min", type=float, default=45.0, help="wall clock of training per arm (default 45)")
+        t.add_argument("--segment-min", type=float, default=1e9, help="stop after this many minutes of this call")
     e = sub.add_parser("eval", help="evaluate every arm's policy on the test split")
     e.add_argument("--arms", nargs="*", help="only these arms")
     e.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
@@ -680,7 +705,7 @@ def main(argv: list[str] | None = None) -> int:
     dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
-    return {"train": train, "eval": eval_all, "fit": second_eval, "starts": second_eval, "table": table,
+    return {"train": train, "arm": arm, "eval": eval_all, "fit": second_eval, "starts": second_eval, "table": table,
             "headline": headline, "plot": plot, "diag": diag}[args.cmd](args)
 
 

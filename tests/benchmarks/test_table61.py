@@ -131,6 +131,35 @@ def test_the_headline_averages_finished_seeds_and_measures_both_targets(dirs, mo
     assert "| 2 | 0.30 / 0.30 / 0.30 | 0.20 / 0.20 / 0.20; 0.40 / 0.40 / 0.40 |" in capsys.readouterr().out
 
 
+def test_arm_evaluates_a_finished_arm_then_redoes_every_figure_and_an_unfinished_one_not(dirs, monkeypatch):
+    calls: list[tuple] = []
+    done = {"v": False}
+
+    def train(args):
+        t61.save_record({**t61.load_record(t61.arm_name(args.arm, args.seed)), "arm": args.arm, "seed": args.seed,
+                         "done": done["v"]})
+        return 0
+
+    monkeypatch.setattr(t61, "train", train)
+    def step(name):  # each later step only says it ran, with what (they are tested on their own above and below)
+        def run(a):
+            calls.append((name, getattr(a, "cmd", None), getattr(a, "arms", None), str(getattr(a, "json", None))))
+            return 0
+        return run
+
+    for name in ("eval_all", "second_eval", "table", "headline", "plot"):
+        monkeypatch.setattr(t61, name, step(name))
+    assert t61.main(["arm", "--arm", "ppo", "--seed", "1"]) == 0
+    assert calls == []  # not finished: nothing to evaluate yet
+    done["v"] = True
+    assert t61.main(["arm", "--arm", "ppo", "--seed", "1"]) == 0
+    assert [c[:3] for c in calls] == [("eval_all", None, ["ppo"]), ("second_eval", "fit", ["ppo"]),
+                                      ("second_eval", "starts", ["ppo"]), ("second_eval", "fit", None),
+                                      ("second_eval", "starts", None), ("table", None, None),
+                                      ("headline", None, None), ("plot", None, None)]
+    assert calls[3][3] == "docs/figures/table61_fit.json" and calls[5][3] == "docs/figures/table61.json"
+
+
 def test_a_snapshot_eval_reuses_the_final_eval_of_the_last_segment(dirs, monkeypatch):
     monkeypatch.setattr(t61, "SNAPSHOTS", dirs / "RECORDS" / "snapshots")
     seg = {"wall_s": 900.0, "version_end": 10, "student_samples_end": 40960, "end_utc": "T1"}
