@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from deploy.common import SPLITS, eval_episodes, progress_bar, say, write_eval_result
+from deploy.common import SPLITS, eval_episodes, parse_kv, progress_bar, say, write_eval_result
 
 CATS = ("obstacles", "slopes", "hybrid")
 
@@ -50,11 +50,19 @@ def cmd_dense(args) -> int:
         print("tadpo: --retries must be >= 0, and with --eval-json it must be 0 (the eval row is one drive per task)",
               file=sys.stderr)
         return 2
+    from protocol.options import from_dict
     from sim.config import WorldConfig
+    from teacher.cost import CostConfig
 
     cfg = WorldConfig.from_dict(_config(args))
+    try:
+        args.cost_overrides = parse_kv(args.cost, "--cost")
+        cost = from_dict(CostConfig, args.cost_overrides, "--cost")
+    except (ValueError, TypeError) as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 2
     for split in ("train", "test") if args.split == "all" else (args.split,):
-        rc = _dense_split(args, split, cfg)
+        rc = _dense_split(args, split, cfg, cost)
         if rc:
             return rc
     return 0
@@ -81,7 +89,7 @@ def _show_dense_row(row: dict) -> None:
         f"wall {row['wall_s']:.0f} s")
 
 
-def _dense_split(args, split: str, cfg) -> int:
+def _dense_split(args, split: str, cfg, cost) -> int:
     from sim.tasks import TaskFileError, generate_split, load_tasks, save_tasks
     from teacher.dense import densify, report
 
@@ -105,6 +113,8 @@ def _dense_split(args, split: str, cfg) -> int:
         save_tasks(merged, out, split)
         full = report([rows[t.id] for t in merged if t.id in rows], args.spacing, args.planner, args.budget)
         full["not_driven"] = [t.id for t in merged if t.id not in rows]
+        if args.cost_overrides:  # what this run's planner cost changed (a resumed run should pass the same)
+            full["cost"] = args.cost_overrides
         rpath.write_text(json.dumps(full, indent=1) + "\n")
         return full
 
@@ -132,7 +142,7 @@ def _dense_split(args, split: str, cfg) -> int:
 
     with progress_bar(len(chosen), f"dense {split}", unit="task") as bar:  # minutes a task: time left matters
         densify(chosen, spacing_m=args.spacing, planner=args.planner, budget=args.budget, seed=args.seed,
-                config=cfg, on_task=task_done, workers=args.workers, retries=args.retries)
+                config=cfg, on_task=task_done, workers=args.workers, retries=args.retries, cost=cost)
     full = write()
     for c, m in full["categories"].items():
         print(f"{split} {c:9s}: reached {m['reached']}/{m['tasks']} ({m['reach_rate']:.2f}); failed: "
@@ -255,8 +265,6 @@ def cmd_fit(args) -> int:
     else:
         torch.manual_seed(args.seed)
         spec = PolicySpec.from_spaces(observation_space("teacher", WorldConfig()), action_space())
-        from deploy.common import parse_kv
-
         model = ActorCritic(spec, NetConfig.from_dict(parse_kv(args.net, "--net")))
     cfg = BCConfig(lr=args.lr, epochs=args.epochs, batch_size=args.batch_size, loss=args.loss, seed=args.seed)
     print(f"behaviour cloning on {len(data)} states of {len(np.unique(data.group))} drives from "
@@ -344,6 +352,9 @@ def _register_dense(tsub) -> None:
     d.add_argument("--retries", type=int, default=0, help="drive a failed task again with the next seeds, up to this "
                    "many times (default 0); the report row names the seed that drove it. Not with --eval-json: a "
                    "best-of-several drive is not the planner's row")
+    d.add_argument("--cost", action="append", metavar="KEY=VALUE", help="a planner cost weight (teacher/cost.py "
+                   "CostConfig), repeatable, e.g. --cost slip_factor=5; unknown keys are refused; recorded in "
+                   "dense_report.json")
     d.add_argument("--eval-json", metavar="FILE", help="also write this run's episodes as a `tadpo teacher eval` "
                    "result (the drive is the planner's eval episode: same controller, seed and tasks)")
     d.set_defaults(func=cmd_dense)

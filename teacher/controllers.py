@@ -124,5 +124,5 @@ class PlannerController:
 
 
 def make_controller(kind: str, budget: str, env, seed: int = 0, route: str = "sparse",
-                    track: bool = True) -> PlannerController:
-    return PlannerController(env, make_planner(kind, budget, seed), route=route, track=track)
+                    track: bool = True, cost: CostConfig | None = None) -> PlannerController:
+    return PlannerController(env, make_planner(kind, budget, seed, cost=cost), route=route, track=track)

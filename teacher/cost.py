@@ -41,6 +41,12 @@ class CostConfig:
     max_grade: float = 0.45  # rise over run
     grade_weight: float = 40.0  # extra cost per metre: grade_weight * (grade - 0.15)^2
     sand_factor: float = 0.5  # extra cost per metre on sand (mu < 0.6)
+    # extra cost per metre on an edge the route would CLIMB steeper than slip_grade_per_mu x mu (of the lower-friction
+    # cell; heights blurred over 1.5 cells): a sandy climb the tyres cannot make, while the same slope downhill stays
+    # cheap. 0 = off (the default). Session 3's isotropic slip edges (100 per metre at 0.45 mu, both ways) sent the
+    # cost-to-go on long detours that the stuck rule ended (docs/RESULTS.md ## Planners); this is the uphill-only form.
+    slip_factor: float = 0.0
+    slip_grade_per_mu: float = 0.5  # about 0.8 x the calibrated traction (0.643 mu g): sand (mu 0.35) over 0.18
     w_lateral: float = 0.0  # per m^2 of route distance beyond lateral_free_m (off by default: the corridor rules)
     lateral_free_m: float = 10.0
     band_m: float = 50.0  # the cost-to-go is computed within this of the route (beyond: a flat high value)
@@ -106,7 +112,8 @@ class CostMap(ObstacleField):
         route_dist = self._route_distance()
         per_m = self._cell_costs(terrain, dist, route_dist, cfg)
         band = route_dist <= cfg.band_m
-        fields = [geodesic(per_m, self.cell, self._cell_of(w), band) for w in self.waypoints]
+        climb = self._climb_limits(terrain, cfg) if cfg.slip_factor > 0 else None
+        fields = [geodesic(per_m, self.cell, self._cell_of(w), band, climb) for w in self.waypoints]
         # D_k(p) = geodesic(p -> w_k) + the rest of the route from w_k: continuous where a rollout switches from
         # waypoint k to k + 1 at w_k
         rest = 0.0
@@ -134,6 +141,12 @@ class CostMap(ObstacleField):
             d = np.linalg.norm(P[:, None, :] - r[None, k0:k0 + 64], axis=2)
             best = np.minimum(best, d.min(1))
         return best.reshape(self.n, self.n)
+
+    @staticmethod
+    def _climb_limits(terrain: Terrain, cfg: CostConfig) -> tuple[np.ndarray, np.ndarray, float]:
+        """(blurred heights, the steepest climb each cell's friction allows, slip cost per metre) for geodesic."""
+        h = cv2.GaussianBlur(terrain.heights.astype(np.float64), (0, 0), 1.5)
+        return h, cfg.slip_grade_per_mu * terrain.friction.astype(np.float64), float(cfg.slip_factor)
 
     def _cell_costs(self, terrain: Terrain, fine_dist: np.ndarray, route_dist: np.ndarray,
                     cfg: CostConfig) -> np.ndarray:
@@ -184,16 +197,20 @@ class CostMap(ObstacleField):
         return int(np.argmin(d))
 
 
-def geodesic(per_m: np.ndarray, cell: float, goal: tuple[int, int], mask: np.ndarray | None = None) -> np.ndarray:
+def geodesic(per_m: np.ndarray, cell: float, goal: tuple[int, int], mask: np.ndarray | None = None,
+             climb: tuple[np.ndarray, np.ndarray, float] | None = None) -> np.ndarray:
     """Dijkstra over the 8-connected grid from ``goal`` (row, col): [n, n] float32 metres-weighted distance; an edge
     costs its length times the mean of its two cells' per-metre costs. Cells outside ``mask`` are not expanded and get
-    the largest distance found plus 100."""
+    the largest distance found plus 100. ``climb`` = (heights, max climb grade, factor) [n, n], [n, n], float: an
+    edge travelled uphill (towards the goal) steeper than the lower of its two cells' max grade costs factor x its
+    length more; downhill and level edges do not."""
     n = per_m.shape[0]
     dist = np.full(n * n, np.inf)
     flat = per_m.ravel().astype(np.float64)
     inside = np.ones(n * n, bool) if mask is None else mask.ravel().copy()
-    inside[goal[0] * n + goal[1]] = True
     g = goal[0] * n + goal[1]
+    inside[g] = True
+    h, limit, slip = (None, None, 0.0) if climb is None else (climb[0].ravel(), climb[1].ravel(), climb[2])
     dist[g] = 0.0
     heap = [(0.0, g)]
     steps = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
@@ -211,6 +228,9 @@ def geodesic(per_m: np.ndarray, cell: float, goal: tuple[int, int], mask: np.nda
                 if not inside[j]:
                     continue
                 nd = d + ln * (ck + flat[j])
+                # the route is driven from j to k: a climb when k is higher
+                if slip and (h[k] - h[j]) > 2.0 * ln * min(limit[j], limit[k]):
+                    nd += 2.0 * ln * slip
                 if nd < dist[j]:
                     dist[j] = nd
                     heapq.heappush(heap, (nd, j))

@@ -33,11 +33,12 @@ def dense_from_path(path_xy: np.ndarray, goal_xy, spacing_m: float = 6.0) -> np.
 
 def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", budget: str = "nrt", seed: int = 0,
             config=None, on_task: Callable[[Task, dict, dict], None] | None = None,
-            workers: int = 1, retries: int = 0) -> tuple[list[Task], dict]:
+            workers: int = 1, retries: int = 0, cost=None) -> tuple[list[Task], dict]:
     """Drive each task once and return the tasks with dense waypoints and a report (with the episodes in
     sim.evaluate's format: the same closed loop as `tadpo teacher eval --budget nrt`, so on the test split it is that
     row too). Each drive's planner is seeded from (``seed``, the task's seed), so a task's drive is the same whatever
-    the order, the ``workers`` (processes, one per core) or the subset driven. A drive that fails is driven again
+    the order, the ``workers`` (processes, one per core) or the subset driven; ``cost``: the planner's CostConfig
+    (default: its defaults). A drive that fails is driven again
     with seed + 1, seed + 2, ... up to ``retries`` times (restarts: the dense waypoints are made offline, so a planner
     may try again; its eval episodes are then no longer a single-drive planner row). ``on_task`` hears each task as
     it ends (in the order they end)."""
@@ -48,7 +49,7 @@ def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", bu
     from teacher.workers import job_results
 
     opts = {"tasks": tasks, "spacing_m": spacing_m, "planner": planner, "budget": budget, "seed": seed,
-            "config": config, "retries": retries}
+            "config": config, "retries": retries, "cost": cost}
     out, rows, episodes = [], [], []
     try:
         with job_results(_drive_task, [t.id for t in tasks], workers, partial(_init_worker, opts)) as results:
@@ -100,7 +101,8 @@ def _drive_task(task_id: str) -> tuple[Task, dict, dict]:
     if task.category not in _WORKER:
         env = OffRoadEnv(category=task.category, tasks=[t for t in o["tasks"] if t.category == task.category],
                          config=o["config"])
-        _WORKER[task.category] = (env, make_controller(o["planner"], o["budget"], env, seed=o["seed"]))
+        _WORKER[task.category] = (env, make_controller(o["planner"], o["budget"], env, seed=o["seed"],
+                                                       cost=o["cost"]))
     env, ctrl = _WORKER[task.category]
     t0 = time.perf_counter()
     for attempt in range(1 + o["retries"]):

@@ -72,3 +72,25 @@ def test_the_cli_refuses_retries_with_an_eval_json(tmp_path, capsys):
             "--eval-json", str(tmp_path / "e.json")]
     assert main(argv) == 2
     assert "--eval-json it must be 0" in capsys.readouterr().err and not (tmp_path / "d").exists()
+
+
+def test_cost_overrides_reach_the_planner_and_the_report_and_an_unknown_one_is_refused(tmp_path, capsys):
+    import json
+
+    from deploy.cli import main
+    from sim.env import OffRoadEnv
+    from teacher.controllers import make_controller
+    from teacher.cost import CostConfig
+
+    env = OffRoadEnv(category="obstacles", split="test")
+    assert make_controller("mppi", "rt", env, cost=CostConfig(slip_factor=5.0)).planner.cost_cfg.slip_factor == 5.0
+    env.close()
+    cfg = tmp_path / "world.json"
+    cfg.write_text(json.dumps(SHORT))
+    argv = ["teacher", "dense", "--split", "test", "--budget", "rt", "--config", str(cfg), "--categories",
+            "obstacles", "--max-tasks", "1", "--out", str(tmp_path / "dense")]
+    assert main([*argv, "--cost", "slip_factor=5", "--cost", "slip_grade_per_mu=0.4"]) == 0
+    report = json.loads((tmp_path / "dense" / "dense_report.json").read_text())
+    assert report["cost"] == {"slip_factor": 5, "slip_grade_per_mu": 0.4} and len(report["tasks"]) == 1
+    assert main([*argv, "--cost", "slip_facter=5"]) == 2
+    assert "slip_facter" in capsys.readouterr().err
