@@ -227,7 +227,7 @@ def train(args: argparse.Namespace) -> int:
 FIGURES = Path("docs/figures")
 
 
-def arm(args: argparse.Namespace) -> int:
+def train_and_evaluate(args: argparse.Namespace) -> int:
     """One arm and seed end to end: ``train`` (or its next segment), and once its budget is spent its evaluations
     (test split, train split, five starts) and every figure regenerated (docs/figures/table61*.json, the curves)."""
     rc = train(args)
@@ -705,7 +705,7 @@ def main(argv: list[str] | None = None) -> int:
     dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
-    return {"train": train, "arm": arm, "eval": eval_all, "fit": second_eval, "starts": second_eval, "table": table,
+    return {"train": train, "arm": train_and_evaluate, "eval": eval_all, "fit": second_eval, "starts": second_eval, "table": table,
             "headline": headline, "plot": plot, "diag": diag}[args.cmd](args)
 
 
