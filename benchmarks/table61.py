@@ -705,8 +705,8 @@ def main(argv: list[str] | None = None) -> int:
     dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
-    return {"train": train, "arm": train_and_evaluate, "eval": eval_all, "fit": second_eval, "starts": second_eval, "table": table,
-            "headline": headline, "plot": plot, "diag": diag}[args.cmd](args)
+    return {"train": train, "arm": train_and_evaluate, "eval": eval_all, "fit": second_eval, "starts": second_eval,
+            "table": table, "headline": headline, "plot": plot, "diag": diag}[args.cmd](args)
 
 
 if __name__ == "__main__":
