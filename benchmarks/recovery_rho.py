@@ -65,13 +65,14 @@ def ratios(model, data: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
         mean, std, _ = model(obs_to_torch(data["obs"]))
         log_pi = gaussian_log_prob(torch.from_numpy(data["actions"]), mean, std).numpy()
     log_rho = log_pi - data["logp_mu"]
+    mean = mean.numpy()
     out = {}
     for name, sel in split_masks(data["mu_mean"]).items():
         if sel.any():
             out[name] = {"steps": int(sel.sum()), "median_log_rho": float(np.median(log_rho[sel])),
                          "share_rho_over_0.1": float(np.mean(log_rho[sel] > np.log(0.1))),
-                         "student_mean_throttle": float(mean[torch.from_numpy(sel)][:, 0].mean()),
-                         "mean_abs_error": np.abs(mean.numpy()[sel] - data["mu_mean"][sel]).mean(0).round(4).tolist()}
+                         "student_mean_throttle": float(mean[sel, 0].mean()),
+                         "mean_abs_error": np.abs(mean[sel] - data["mu_mean"][sel]).mean(0).round(4).tolist()}
     return out
 
 

@@ -56,13 +56,13 @@ def cmd_dense(args) -> int:
 
     cfg = WorldConfig.from_dict(_config(args))
     try:
-        args.cost_overrides = parse_kv(args.cost, "--cost")
-        cost = from_dict(CostConfig, args.cost_overrides, "--cost")
+        cost_overrides = parse_kv(args.cost, "--cost")
+        cost = from_dict(CostConfig, cost_overrides, "--cost")
     except (ValueError, TypeError) as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 2
     for split in ("train", "test") if args.split == "all" else (args.split,):
-        rc = _dense_split(args, split, cfg, cost)
+        rc = _dense_split(args, split, cfg, cost, cost_overrides)
         if rc:
             return rc
     return 0
@@ -89,7 +89,7 @@ def _show_dense_row(row: dict) -> None:
         f"wall {row['wall_s']:.0f} s")
 
 
-def _dense_split(args, split: str, cfg, cost) -> int:
+def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
     from sim.tasks import TaskFileError, generate_split, load_tasks, save_tasks
     from teacher.dense import densify, report
 
@@ -113,8 +113,8 @@ def _dense_split(args, split: str, cfg, cost) -> int:
         save_tasks(merged, out, split)
         full = report([rows[t.id] for t in merged if t.id in rows], args.spacing, args.planner, args.budget)
         full["not_driven"] = [t.id for t in merged if t.id not in rows]
-        if args.cost_overrides:  # what this run's planner cost changed (a resumed run should pass the same)
-            full["cost"] = args.cost_overrides
+        if cost_overrides:  # what this run's planner cost changed (a resumed run should pass the same)
+            full["cost"] = cost_overrides
         rpath.write_text(json.dumps(full, indent=1) + "\n")
         return full
 
