@@ -44,8 +44,10 @@ SNAPSHOTS = RECORDS / "snapshots"  # test-split evals of each segment's policy: 
 TADPO = [sys.executable, "-m", "deploy.cli"]  # the CLI of this interpreter, whatever is on PATH
 CATEGORIES = ("slopes", "obstacles", "hybrid")
 # the methods of the table on one footing (value_norm, 250 worlds; TADPO at teacher std 0.25): the headline table
-# and figure; the first is the method, the second the baseline of the "+ 0.4" target
-HEADLINE = ("tadpo-mu0.25-vnorm-worlds", "ppo-vnorm-worlds", "ppo-bc-vnorm-worlds", "dagger-vnorm-worlds")
+# and figure; the first is the method, the second the baseline of the "+ 0.4" target; PPO+BC twice, at the
+# teacher's own std and at TADPO's 0.25 (the std its teacher actors sample with, so its demonstrations are TADPO's)
+HEADLINE = ("tadpo-mu0.25-vnorm-worlds", "ppo-vnorm-worlds", "ppo-bc-vnorm-worlds", "ppo-bc-mu0.25-vnorm-worlds",
+            "dagger-vnorm-worlds")
 # the other target: 0.9 x "MPPI + Teacher" for the teacher the first arm's teacher actors run (teacher.pt, no
 # recovery), measured as the arms are (5 starts a task)
 TEACHER_ROW = Path("docs/figures/teacher_starts_test.json")

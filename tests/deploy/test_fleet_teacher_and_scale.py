@@ -83,6 +83,7 @@ def test_scale_changes_a_running_fleet_while_the_learner_trains(tmp_path):
     assert "students: 3" in log.read_text()
 
 
+@pytest.mark.slow  # about 20 s; CI drives a router through network namespaces (test_fleet_multihost.py[router])
 def test_fleet_through_a_router_learner_and_actor_connect_to_it(tmp_path):
     run, port = "routed", free_port()
     log = tmp_path / "routed.log"

@@ -82,7 +82,9 @@ BENCHES = {  # tiny budgets: the bar is under test, not the figures
 }
 
 
-@pytest.mark.parametrize("name", sorted(BENCHES))
+# one bench in CI (they share one bar helper, deploy/common.py); the other three (about 25 s) are slow
+@pytest.mark.parametrize("name", [n if n == "sim" else pytest.param(n, marks=pytest.mark.slow)
+                                  for n in sorted(BENCHES)])
 def test_benches_show_a_bar_on_a_terminal(name, tmp_path):
     argv, total, unit = BENCHES[name]
     rc, out, shown = on_a_terminal(["bench", name, *argv, "--json", str(tmp_path / "b.json")])

@@ -44,11 +44,14 @@ def test_skip_done_resumes_past_the_tasks_the_report_has_driven_failed_ones_too(
     cfg.write_text(json.dumps(SHORT))
     argv = ["teacher", "dense", "--split", "test", "--budget", "rt", "--config", str(cfg), "--categories",
             "obstacles", "--max-tasks", "1", "--out", str(tmp_path / "dense")]
-    assert main(argv) == 0 and main([*argv, "--skip-done"]) == 0
+    # with cost overrides, which the report records (test_cost_overrides_... below checks they reach the planner)
+    cost = ["--cost", "slip_factor=5", "--cost", "slip_grade_per_mu=0.4"]
+    assert main([*argv, *cost]) == 0 and main([*argv, *cost, "--skip-done"]) == 0
     out = capsys.readouterr().out
     assert out.count("test: 1 of 31 tasks to drive") == 2 and out.count("obstacles-test-000 ") == 1  # not redone
     report = json.loads((tmp_path / "dense" / "dense_report.json").read_text())
     assert [r["task"] for r in report["tasks"]] == ["obstacles-test-000", "obstacles-test-001"]
+    assert report["cost"] == {"slip_factor": 5, "slip_grade_per_mu": 0.4}
     assert not any(r["reached"] for r in report["tasks"])  # 10-step drives: both failed, both kept in the report
 
 
@@ -74,9 +77,7 @@ def test_the_cli_refuses_retries_with_an_eval_json(tmp_path, capsys):
     assert "--eval-json it must be 0" in capsys.readouterr().err and not (tmp_path / "d").exists()
 
 
-def test_cost_overrides_reach_the_planner_and_the_report_and_an_unknown_one_is_refused(tmp_path, capsys):
-    import json
-
+def test_cost_overrides_reach_the_planner_and_an_unknown_one_is_refused(tmp_path, capsys):
     from deploy.cli import main
     from sim.env import OffRoadEnv
     from teacher.controllers import make_controller
@@ -85,12 +86,7 @@ def test_cost_overrides_reach_the_planner_and_the_report_and_an_unknown_one_is_r
     env = OffRoadEnv(category="obstacles", split="test")
     assert make_controller("mppi", "rt", env, cost=CostConfig(slip_factor=5.0)).planner.cost_cfg.slip_factor == 5.0
     env.close()
-    cfg = tmp_path / "world.json"
-    cfg.write_text(json.dumps(SHORT))
-    argv = ["teacher", "dense", "--split", "test", "--budget", "rt", "--config", str(cfg), "--categories",
-            "obstacles", "--max-tasks", "1", "--out", str(tmp_path / "dense")]
-    assert main([*argv, "--cost", "slip_factor=5", "--cost", "slip_grade_per_mu=0.4"]) == 0
-    report = json.loads((tmp_path / "dense" / "dense_report.json").read_text())
-    assert report["cost"] == {"slip_factor": 5, "slip_grade_per_mu": 0.4} and len(report["tasks"]) == 1
+    argv = ["teacher", "dense", "--split", "test", "--budget", "rt", "--categories", "obstacles", "--max-tasks", "1",
+            "--out", str(tmp_path / "dense")]
     assert main([*argv, "--cost", "slip_facter=5"]) == 2
     assert "slip_facter" in capsys.readouterr().err

@@ -99,6 +99,7 @@ def test_planner_avoids_obstacles_and_reaches_goal(kind):
     assert np.all(np.abs(near[:, 1] - 100.0) > 1.2)  # went around the barrel, not through it
 
 
+@pytest.mark.slow  # about 15 s; the tracking MPPI of the tests above and below reaches its goals in CI
 def test_mppi_first_action_only_reaches_goal():
     env, task = _env([(30.0, 100.0), (90.0, 110.0)], [barrel(55.0, 105.0)])
     ep = run_episode(env, make_controller("mppi", "rt", env, track=False), task.id)
