@@ -15,8 +15,9 @@ checkpoint (a fresh optimizer: the record says so), else from scratch. After eve
 (benchmarks/records/table61/ARM_sSEED.json: the command, each segment's UTC times, wall clock, load average, learner
 version, student samples trained, teacher steps, and a timeline of training-episode sr per category) and the policy
 (ARM_sSEED.pt, a few MB) are written there, ready to commit. `eval` runs `tadpo eval` (mode action, 31 test tasks) on
-each policy, and each segment's policy snapshot (runs/table61/A_sS/policy_segK.pt) into
-benchmarks/records/table61/snapshots/ (the test-split learning curve); `table` joins those with the planner and teacher
+each policy, and each segment's policy snapshot (runs/table61/A_sS/policy_segK.pt) and the kept learner checkpoint
+nearest every 15 minutes of training (runs/table61/A_sS/ckpt-vN.pt) into benchmarks/records/table61/snapshots/ (the
+test-split learning curve); `table` joins those with the planner and teacher
 rows of docs/figures into the Table 6.1 layout, with a row per method of the mean over seeds; `plot` draws the
 training-episode and test-split curves against student samples and wall clock, with seed bands.
 """
@@ -41,6 +42,12 @@ RECORDS = Path("benchmarks/records/table61")
 RUNS = Path("runs/table61")
 TRAIN_TASKS = "teacher/tasks/train"  # the 50 tasks every arm trains on (tadpo-worlds and dagger-worlds: more)
 SNAPSHOTS = RECORDS / "snapshots"  # test-split evals of each segment's policy: A_sS.segK.eval.json
+# and of the learner checkpoints nearest every HISTORY_EVERY_MIN of training (A_sS.vNNNNNN.eval.json): the run keeps
+# its last HISTORY_KEEP checkpoints (one each checkpoint_every_min, 5 in the recipes: two hours of them, 7 MB each,
+# in runs/ only)
+HISTORY_KEEP = 24
+HISTORY_EVERY_MIN = 15.0
+SNAPSHOT_NAME = re.compile(r"^(?P<run>.+_s\d+)\.(seg\d+|v\d+)\.eval\.json$")
 TADPO = [sys.executable, "-m", "deploy.cli"]  # the CLI of this interpreter, whatever is on PATH
 CATEGORIES = ("slopes", "obstacles", "hybrid")
 # the methods of the table on one footing (value_norm, 250 worlds; TADPO at teacher std 0.25): the headline table
@@ -93,7 +100,7 @@ def fleet_command(arm: str, seed: int, duration_s: int, start: list[str]) -> lis
     name = arm_name(arm, seed)
     return [*TADPO, "run", "--config", str(recipe), "--run", f"t61{re.sub(r'[^a-z0-9]', '', name)}",
             "--seed", str(seed), "--checkpoint-dir", str(RUNS / name), "--duration", str(duration_s),
-            "--endpoint", f"tcp/127.0.0.1:{port_of(name)}", *start]
+            "--endpoint", f"tcp/127.0.0.1:{port_of(name)}", "--keep-checkpoints", str(HISTORY_KEEP), *start]
 
 
 def start_mode(name: str) -> tuple[str, list[str]]:
@@ -275,6 +282,7 @@ def eval_all(args: argparse.Namespace) -> int:
         rec["eval_of"] = last
         save_record(rec)
     eval_snapshots(args)
+    eval_history(args)
     scripted = RECORDS / "scripted.eval.json"
     if not scripted.is_file() or args.force:
         evaluate(None, scripted, controller="scripted")
@@ -393,6 +401,45 @@ def eval_snapshots(args: argparse.Namespace) -> None:
             else:
                 continue
             out.write_text(json.dumps({**res, "snapshot": snapshot_point(rec, k)}, indent=1) + "\n")
+
+
+def history_points(rec: dict[str, Any], kept: list[Path], every_min: float = HISTORY_EVERY_MIN
+                   ) -> list[tuple[Path, dict[str, Any]]]:
+    """Of the kept learner checkpoints (ckpt-vNNNNNN.pt), the one nearest each ``every_min`` mark of the run's
+    training wall clock (within half a mark), with where it stands (version, student samples and wall clock: the
+    record's first timeline row at or past its version). A mark within a minute of a segment's end is that segment's
+    snapshot's, and a checkpoint past the timeline (a segment not yet in the record) stands nowhere yet."""
+    timeline = [r for r in rec.get("timeline", []) if r.get("version") is not None]
+    ends = [snapshot_point(rec, k)["t_s"] for k in range(len(rec.get("segments", [])))]
+    stands = []
+    for path in kept:
+        m = re.fullmatch(r"ckpt-v(\d+)\.pt", path.name)
+        row = next((r for r in timeline if m and r["version"] >= int(m[1])), None)
+        if row is not None:
+            stands.append((path, {"version": int(m[1]), "student_samples": row.get("student_samples"),
+                                  "t_s": row["t_s"]}))
+    points: list[tuple[Path, dict[str, Any]]] = []
+    mark = every_min * 60.0
+    while ends and mark < ends[-1] - 60.0:
+        near = [sp for sp in stands if abs(sp[1]["t_s"] - mark) <= every_min * 30.0]
+        if near and all(abs(mark - e) > 60.0 for e in ends):
+            best = min(near, key=lambda sp: abs(sp[1]["t_s"] - mark))
+            if best not in points:
+                points.append(best)
+        mark += every_min * 60.0
+    return points
+
+
+def eval_history(args: argparse.Namespace) -> None:
+    """Each run's history points (``history_points``) with no test-split eval yet (``--force``: all)."""
+    for rec in run_records(args.arms):
+        for ckpt, point in history_points(rec, sorted((RUNS / rec["name"]).glob("ckpt-v*.pt"))):
+            out = SNAPSHOTS / f"{rec['name']}.v{point['version']:06d}.eval.json"
+            if out.is_file() and not args.force:
+                continue
+            print(f"{rec['name']}: evaluating {ckpt.name} ({point['t_s'] / 60:.0f} min) on the test split", flush=True)
+            res = evaluate(ckpt, out)
+            out.write_text(json.dumps({**res, "snapshot": point}, indent=1) + "\n")
 
 
 def category_cells(res: dict[str, Any]) -> tuple[dict[str, dict[str, float]], float]:
@@ -559,13 +606,14 @@ def training_curves(recs: list[dict[str, Any]], cat: str, x_of) -> dict[str, lis
 
 
 def test_curves(cat: str, x_of) -> dict[str, list]:
-    """Per arm, one (x, test-split sr) curve per seed from the segment snapshots' evals."""
+    """Per arm, one (x, test-split sr) curve per seed from the snapshots' evals (segment ends and history points),
+    in the order trained."""
     by_run: dict[str, list] = {}
     for path in sorted(SNAPSHOTS.glob("*.eval.json")):
-        res = json.loads(path.read_text())
-        if cat in res["categories"] and res["snapshot"].get("student_samples") is not None:
-            by_run.setdefault(path.name.split(".seg")[0], []).append(
-                (x_of(res["snapshot"]), res["categories"][cat]["sr"], res["snapshot"]["segment"]))
+        name, res = SNAPSHOT_NAME.match(path.name), json.loads(path.read_text())
+        if name and cat in res["categories"] and res["snapshot"].get("student_samples") is not None:
+            by_run.setdefault(name["run"], []).append(
+                (x_of(res["snapshot"]), res["categories"][cat]["sr"], res["snapshot"]["t_s"]))
     out: dict[str, list] = {}
     for name, pts in by_run.items():
         pts.sort(key=lambda p: p[2])
@@ -670,8 +718,8 @@ def plot(args: argparse.Namespace) -> int:
                  arms=HEADLINE, smooth=5)
     curve_figure(training, "Table 6.1 arms: the student's training episodes (benchmarks/records/table61)",
                  "training-episode sr (last 50)", args.out)
-    curve_figure(test_curves, "Table 6.1 arms: test split (31 tasks, mode action) at each segment's policy",
-                 "test sr", args.test_out, marker="o")
+    curve_figure(test_curves, "Table 6.1 arms: test split (31 tasks, mode action) at each segment's policy and "
+                 f"every {HISTORY_EVERY_MIN:.0f} min of training", "test sr", args.test_out, marker="o")
     return 0
 
 

@@ -261,3 +261,31 @@ def test_a_failing_segment_stops_the_arm_and_says_why(dirs, capsys):
     assert "NoSuchWorld" in capsys.readouterr().err
     rec = json.loads((t61.RECORDS / "bad_s0.json").read_text())
     assert rec["segments"][0]["returncode"] != 0 and not rec.get("done")
+
+
+def _history_rec(*walls: float) -> dict:
+    timeline = [{"t_s": 60.0 * i, "version": 3 * i, "student_samples": 1000.0 * i} for i in range(46)]
+    return {"segments": [{"wall_s": w} for w in walls], "timeline": timeline}
+
+
+def test_history_points_take_the_checkpoint_nearest_each_15_minutes_and_leave_segment_ends_to_their_snapshots():
+    kept = [Path(f"ckpt-v{v:06d}.pt") for v in (15, 44, 90, 132, 999)] + [Path("latest.pt")]
+    points = t61.history_points(_history_rec(2700.0), kept)
+    # marks at 15 and 30 min; 45 min is the segment's end, and v999 stands past the timeline
+    assert [(p.name, pt["t_s"], pt["student_samples"]) for p, pt in points] == [
+        ("ckpt-v000044.pt", 900.0, 15000.0), ("ckpt-v000090.pt", 1800.0, 30000.0)]
+    assert [p.name for p, _ in t61.history_points(_history_rec(1800.0, 900.0), kept)] == ["ckpt-v000044.pt"]
+    assert t61.history_points(_history_rec(2700.0), [Path("ckpt-v000132.pt")]) == []  # none within 7.5 min of one
+
+
+def test_test_curves_join_segment_and_history_snapshots_in_training_order(dirs, monkeypatch, tmp_path):
+    monkeypatch.setattr(t61, "SNAPSHOTS", tmp_path / "snapshots")
+    for name, sr, t in (("tadpo-mu0.25_s0.seg0", 0.5, 2700.0), ("tadpo-mu0.25_s0.v000044", 0.25, 900.0),
+                        ("tadpo-mu0.25_s1.seg0", 0.75, 2700.0)):
+        path = t61.SNAPSHOTS / f"{name}.eval.json"
+        _eval_json(path, sr)
+        path.write_text(json.dumps({**json.loads(path.read_text()),
+                                    "snapshot": {"t_s": t, "student_samples": 10 * t, "version": 1}}))
+    (t61.SNAPSHOTS / "notes.eval.json").write_text("{}")  # not a snapshot's name: skipped
+    curves = t61.test_curves("slopes", lambda p: p["t_s"])
+    assert curves == {"tadpo-mu0.25": [([900.0, 2700.0], [0.25, 0.5]), ([2700.0], [0.75])]}
