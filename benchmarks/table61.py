@@ -329,20 +329,36 @@ def second_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+PINNED_CONTACT_STEPS = 100  # a "stuck" end after this many steps in contact: pinned against an obstacle
+
+
+def pinned_share(res: dict[str, Any]) -> dict[str, float]:
+    """Per category, the share of an evaluation's episodes that ended pinned (stuck, in contact for at least
+    PINNED_CONTACT_STEPS steps): the failure every teacher-guided student has in common."""
+    share = {}
+    for c in CATEGORIES:
+        eps = [e for e in res["episodes"] if e["category"] == c]
+        pinned = sum(e["reason"] == "stuck" and e["collisions"] >= PINNED_CONTACT_STEPS for e in eps)
+        share[c] = pinned / len(eps) if eps else float("nan")
+    return share
+
+
 def headline_rows(arms: tuple[str, ...] = HEADLINE) -> list[dict[str, Any]]:
-    """Per arm (finished seeds with both evaluations): the five-start test sr and the train sr per category, mean
-    and per seed, and the student samples trained."""
+    """Per arm (finished seeds with both evaluations): the five-start test sr, the share of those episodes that
+    ended pinned and the train sr per category, mean and per seed, and the student samples trained."""
     rows = []
     for arm in arms:
         seeds = []
         for rec in sorted(run_records([arm]), key=lambda r: r["seed"]):
             ev = {k: RECORDS / SECOND_EVALS[k][0] / f"{rec['name']}.eval.json" for k in ("starts", "fit")}
             if rec.get("done") and all(p.is_file() for p in ev.values()):
-                sr = {k: {c: category_cells(json.loads(p.read_text()))[0][c]["sr"] for c in CATEGORIES}
-                      for k, p in ev.items()}
-                seeds.append({"seed": rec["seed"], "samples": rec["timeline"][-1]["student_samples"], **sr})
+                res = {k: json.loads(p.read_text()) for k, p in ev.items()}
+                sr = {k: {c: category_cells(r)[0][c]["sr"] for c in CATEGORIES} for k, r in res.items()}
+                seeds.append({"seed": rec["seed"], "samples": rec["timeline"][-1]["student_samples"], **sr,
+                              "pinned": pinned_share(res["starts"])})
         if seeds:
-            mean = {k: {c: sum(s[k][c] for s in seeds) / len(seeds) for c in CATEGORIES} for k in ("starts", "fit")}
+            mean = {k: {c: sum(s[k][c] for s in seeds) / len(seeds) for c in CATEGORIES}
+                    for k in ("starts", "fit", "pinned")}
             rows.append({"method": arm, "seeds": seeds, **mean,
                          "samples": sum(s["samples"] for s in seeds) / len(seeds)})
     return rows
@@ -352,12 +368,12 @@ def headline(args: argparse.Namespace) -> int:
     """The four methods on one footing, five starts a test task, and how far the first is from both targets."""
     rows = headline_rows()
     trio = lambda d: " / ".join(f"{d[c]:.2f}" for c in CATEGORIES)  # noqa: E731
-    lines = ["| method | seeds | test sr, 5 starts: mean | per seed | train sr (the 50): mean | student samples |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| method | seeds | test sr, 5 starts: mean | per seed | ended pinned, 5 starts: mean | "
+             "train sr (the 50): mean | student samples |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         per_seed = "; ".join(trio(s["starts"]) for s in r["seeds"])
-        lines.append(f"| {r['method']} | {len(r['seeds'])} | {trio(r['starts'])} | {per_seed} | {trio(r['fit'])} | "
-                     f"{r['samples'] / 1e3:.0f} k |")
+        lines.append(f"| {r['method']} | {len(r['seeds'])} | {trio(r['starts'])} | {per_seed} | {trio(r['pinned'])} | "
+                     f"{trio(r['fit'])} | {r['samples'] / 1e3:.0f} k |")
     by = {r["method"]: r for r in rows}
     targets = {}
     if TEACHER_ROW.is_file():

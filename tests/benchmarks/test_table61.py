@@ -102,10 +102,10 @@ def test_plot_draws_the_headline_methods_and_every_arm(dirs, monkeypatch, tmp_pa
     assert sorted({label for label, _ in drawn[panels:]}) == ["ppo-vnorm-worlds", "some-ablation"]
 
 
-def _eval_json(path: Path, sr: float) -> None:
+def _eval_json(path: Path, sr: float, episodes: list | None = None) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     cell = {"sr": sr, "cp": 0.5, "ms": 3.0, "episodes": 5, "ti": 0.001}
-    path.write_text(json.dumps({"categories": {c: cell for c in t61.CATEGORIES}}))
+    path.write_text(json.dumps({"categories": {c: cell for c in t61.CATEGORIES}, "episodes": episodes or []}))
 
 
 def test_the_headline_averages_finished_seeds_and_measures_both_targets(dirs, monkeypatch, tmp_path, capsys):
@@ -115,7 +115,10 @@ def test_the_headline_averages_finished_seeds_and_measures_both_targets(dirs, mo
         name = f"{arm}_s{seed}"
         (t61.RECORDS / f"{name}.json").write_text(json.dumps({"arm": arm, "seed": seed, "name": name, "done": done,
                                                               "timeline": [{"student_samples": 1000.0 * (seed + 1)}]}))
-        _eval_json(t61.RECORDS / "test_starts" / f"{name}.eval.json", starts)
+        _eval_json(t61.RECORDS / "test_starts" / f"{name}.eval.json", starts,
+                   # a stuck end in contact for 150 steps is pinned, one for 20 (seed 1's) is not
+                   episodes=[{"category": c, "reason": r, "collisions": n} for c in t61.CATEGORIES
+                             for r, n in (("stuck", 150 if seed == 0 else 20), ("goal", 0), ("rollover", 300))])
         _eval_json(t61.RECORDS / "train_split" / f"{name}.eval.json", 2 * starts)
     monkeypatch.setattr(t61, "TEACHER_ROW", tmp_path / "teacher.json")
     _eval_json(t61.TEACHER_ROW, 0.5)
@@ -126,9 +129,11 @@ def test_the_headline_averages_finished_seeds_and_measures_both_targets(dirs, mo
     assert first["method"] == method and [s["seed"] for s in first["seeds"]] == [0, 1]  # the unfinished seed is out
     assert first["starts"]["hybrid"] == pytest.approx(0.3) and first["fit"]["slopes"] == pytest.approx(0.6)
     assert first["samples"] == 1500.0
+    assert first["pinned"]["obstacles"] == pytest.approx((1 / 3 + 0) / 2)
     assert res["gaps"]["0.9 x mppi-teacher"]["obstacles"] == pytest.approx(0.3 - 0.45)
     assert res["gaps"][f"{baseline} + 0.4"]["slopes"] == pytest.approx(0.3 - 0.5)
-    assert "| 2 | 0.30 / 0.30 / 0.30 | 0.20 / 0.20 / 0.20; 0.40 / 0.40 / 0.40 |" in capsys.readouterr().out
+    assert "| 2 | 0.30 / 0.30 / 0.30 | 0.20 / 0.20 / 0.20; 0.40 / 0.40 / 0.40 | 0.17 / 0.17 / 0.17 |" in \
+        capsys.readouterr().out
 
 
 def test_arm_evaluates_a_finished_arm_then_redoes_every_figure_and_an_unfinished_one_not(dirs, monkeypatch):
