@@ -2,6 +2,7 @@
 
     python -m benchmarks.table61 arm --arm tadpo --seed 0 --budget-min 45      # train, evaluate, every figure
     python -m benchmarks.table61 train --arm tadpo --seed 0 --budget-min 45    # run again to continue
+    python -m benchmarks.table61 extend --arm tadpo --seed 0                   # then arm --arm tadpo-long ... 135
     python -m benchmarks.table61 eval                                          # every finished arm, test split
     python -m benchmarks.table61 table --json docs/figures/table61.json       # the table, Markdown on stdout
     python -m benchmarks.table61 fit --json docs/figures/table61_fit.json     # train sr beside test sr
@@ -230,6 +231,38 @@ def train(args: argparse.Namespace) -> int:
             return seg["returncode"]
     rec["done"] = spent_s(rec) >= rec["budget_s"] - 30
     save_record(rec)
+    return 0
+
+
+def extend(args: argparse.Namespace) -> int:
+    """A trained arm and seed continued under a longer budget as an arm of its own (ARM-long unless --to): its
+    record, run directory and policy copied under the new name and its recipe copied (or, if NEW has one, found
+    equal), so that `train --arm NEW --budget-min M` resumes where the equal-budget table left it, the optimizer
+    and sample count with it, and the table keeps its equal-budget row."""
+    src, new = arm_name(args.arm, args.seed), args.to or f"{args.arm}-long"
+    dst = arm_name(new, args.seed)
+    rec = load_record(src)
+    recipe, new_recipe = RECIPES / f"{args.arm}.json", RECIPES / f"{new}.json"
+    if not rec["segments"]:
+        raise SystemExit(f"{src}: no segment recorded in {RECORDS}: train it first")
+    if (RECORDS / f"{dst}.json").is_file():
+        raise SystemExit(f"{dst}: already recorded; `train --arm {new} --seed {args.seed}` continues it")
+    if new_recipe.is_file() and json.loads(new_recipe.read_text()) != json.loads(recipe.read_text()):
+        raise SystemExit(f"{new_recipe} is not {recipe}: an extension continues the same recipe")
+    if not new_recipe.is_file():
+        shutil.copyfile(recipe, new_recipe)
+    if (RUNS / src).is_dir():  # latest.pt: the next segment resumes (optimizer, counters) rather than init-from
+        shutil.copytree(RUNS / src, RUNS / dst, symlinks=True)
+    if "policy" in rec:
+        shutil.copyfile(rec["policy"], RECORDS / f"{dst}.pt")
+        rec["policy"] = str(RECORDS / f"{dst}.pt")
+    for snap in SNAPSHOTS.glob(f"{src}.*.eval.json"):  # its test-split curve so far, not evaluated again
+        shutil.copyfile(snap, SNAPSHOTS / snap.name.replace(src, dst, 1))
+    rec.pop("eval_of", None)
+    rec.update(name=dst, arm=new, done=False, extended_from=src)
+    save_record(rec)
+    print(f"{dst}: {src}'s {spent_s(rec) / 60:.0f} min copied ({start_mode(dst)[0]} next); continue it with "
+          f"`python -m benchmarks.table61 arm --arm {new} --seed {args.seed} --budget-min M`")
     return 0
 
 
@@ -750,6 +783,10 @@ def main(argv: list[str] | None = None) -> int:
         t.add_argument("--seed", type=int, default=0)
         t.add_argument("--budget-min", type=float, default=45.0, help="wall clock of training per arm (default 45)")
         t.add_argument("--segment-min", type=float, default=1e9, help="stop after this many minutes of this call")
+    ex = sub.add_parser("extend", help="continue a trained arm and seed under a longer budget, as an arm of its own")
+    ex.add_argument("--arm", required=True, help="the trained arm")
+    ex.add_argument("--seed", type=int, default=0)
+    ex.add_argument("--to", help="the new arm's name (default: ARM-long)")
     e = sub.add_parser("eval", help="evaluate every arm's policy on the test split")
     e.add_argument("--arms", nargs="*", help="only these arms")
     e.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
@@ -771,8 +808,8 @@ def main(argv: list[str] | None = None) -> int:
     dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
-    return {"train": train, "arm": train_and_evaluate, "eval": eval_all, "fit": second_eval, "starts": second_eval,
-            "table": table, "headline": headline, "plot": plot, "diag": diag}[args.cmd](args)
+    return {"train": train, "arm": train_and_evaluate, "extend": extend, "eval": eval_all, "fit": second_eval,
+            "starts": second_eval, "table": table, "headline": headline, "plot": plot, "diag": diag}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -294,3 +294,33 @@ def test_test_curves_join_segment_and_history_snapshots_in_training_order(dirs, 
     (t61.SNAPSHOTS / "notes.eval.json").write_text("{}")  # not a snapshot's name: skipped
     curves = t61.test_curves("slopes", lambda p: p["t_s"])
     assert curves == {"tadpo-mu0.25": [([900.0, 2700.0], [0.25, 0.5]), ([2700.0], [0.75])]}
+
+
+def test_extend_continues_a_trained_arm_as_one_of_its_own_and_refuses_to_overwrite(dirs, monkeypatch, capsys):
+    monkeypatch.setattr(t61, "SNAPSHOTS", dirs / "snapshots")
+    _eval_json(t61.SNAPSHOTS / "tadpo_s1.seg0.eval.json", 0.5)
+    _eval_json(t61.SNAPSHOTS / "tadpo_s10.seg0.eval.json", 0.5)  # another seed's
+    recipe = {"algo": "tadpo", "students": 1}
+    (t61.RECIPES / "tadpo.json").write_text(json.dumps(recipe))
+    (t61.RUNS / "tadpo_s1").mkdir()
+    (t61.RUNS / "tadpo_s1" / "latest.pt").write_bytes(b"ckpt")
+    (t61.RECORDS / "tadpo_s1.pt").write_bytes(b"policy")
+    rec = {"name": "tadpo_s1", "arm": "tadpo", "seed": 1, "done": True, "eval_of": "x", "timeline": [],
+           "segments": [{"wall_s": 2700.0}], "policy": str(t61.RECORDS / "tadpo_s1.pt")}
+    t61.save_record(rec)
+    assert t61.main(["extend", "--arm", "tadpo", "--seed", "1"]) == 0
+    new = t61.load_record("tadpo-long_s1")
+    assert (new["arm"], new["done"], new["extended_from"], "eval_of" in new) == ("tadpo-long", False, "tadpo_s1", False)
+    assert new["policy"] == str(t61.RECORDS / "tadpo-long_s1.pt") and Path(new["policy"]).read_bytes() == b"policy"
+    assert json.loads((t61.RECIPES / "tadpo-long.json").read_text()) == recipe
+    assert t61.start_mode("tadpo-long_s1")[0] == "resume"  # the copied run directory's latest.pt
+    assert sorted(p.name for p in t61.SNAPSHOTS.glob("tadpo-long*")) == ["tadpo-long_s1.seg0.eval.json"]
+    assert t61.load_record("tadpo_s1") == rec  # the equal-budget row is untouched
+    assert "45 min copied (resume next)" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="already recorded"):
+        t61.main(["extend", "--arm", "tadpo", "--seed", "1"])
+    (t61.RECIPES / "tadpo-other.json").write_text(json.dumps({**recipe, "students": 2}))
+    with pytest.raises(SystemExit, match="an extension continues the same recipe"):
+        t61.main(["extend", "--arm", "tadpo", "--seed", "1", "--to", "tadpo-other"])
+    with pytest.raises(SystemExit, match="no segment recorded"):
+        t61.main(["extend", "--arm", "tadpo", "--seed", "7"])
