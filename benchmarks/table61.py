@@ -170,7 +170,7 @@ def run_segment(arm: str, seed: int, duration_s: int) -> dict[str, Any]:
     log_path, mon_path = out / f"segment{k}.log", out / f"segment{k}.mon.jsonl"
     seg = {"segment": k, "mode": mode, "command": " ".join(["tadpo", *cmd[len(TADPO):]]), "start_utc": utc(),
            "load_avg_start": os.getloadavg()[0], "software": software()}
-    t0 = time.time()
+    t0, cpu0 = time.time(), children_cpu_s()
     with open(log_path, "w") as log, open(mon_path, "w") as mon:
         fleet = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True)
         time.sleep(3.0)
@@ -181,9 +181,21 @@ def run_segment(arm: str, seed: int, duration_s: int) -> dict[str, Any]:
         finally:
             monitor.terminate()
             monitor.wait(timeout=30)
-    seg.update(end_utc=utc(), wall_s=round(time.time() - t0, 1), load_avg_end=os.getloadavg()[0],
-               returncode=fleet.returncode, actor_steps=actor_steps(log_path.read_text()))
+    wall_s, cpu_s = time.time() - t0, children_cpu_s() - cpu0
+    seg.update(end_utc=utc(), wall_s=round(wall_s, 1), load_avg_end=os.getloadavg()[0],
+               returncode=fleet.returncode, actor_steps=actor_steps(log_path.read_text()),
+               # equal wall clock is equal compute only if nothing else ran: the fleet's own share of the machine
+               cpu_s=round(cpu_s, 1), cpu_share=round(cpu_s / (wall_s * (os.cpu_count() or 1)), 3))
     return seg
+
+
+def children_cpu_s() -> float:
+    """CPU seconds (user + system) of every finished child process and the children they waited for: a fleet's
+    supervisor waits for its learner and actors, so after it exits this includes the whole fleet."""
+    import resource
+
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
 
 
 def finish_segment(rec: dict[str, Any], seg: dict[str, Any]) -> None:

@@ -235,6 +235,16 @@ def test_an_unknown_arm_names_the_known_ones(dirs):
         t61.fleet_command("tadpo", 0, 60, [])
 
 
+def test_children_cpu_counts_a_finished_child_and_its_own_children():
+    import subprocess
+    import sys
+
+    before = t61.children_cpu_s()
+    grandchild = "import subprocess, sys; subprocess.run([sys.executable, '-c', 'sum(range(2 * 10 ** 7))'])"
+    subprocess.run([sys.executable, "-c", grandchild], check=True)
+    assert t61.children_cpu_s() - before > 0.2  # the grandchild's sum: about 0.4 s, two startups 0.1
+
+
 def test_two_arms_get_different_ports():
     assert t61.port_of("ppo_s0") != t61.port_of("tadpo_s0")
 
@@ -255,6 +265,7 @@ def test_two_real_segments_make_one_record_and_a_policy(dirs, capsys):
     assert 0 < v0 < v1  # the second segment continued the first's versions
     assert rec["timeline"][-1]["t_s"] > rec["segments"][0]["wall_s"] - 5  # the timeline is over both segments
     assert (t61.RECORDS / "pend_s0.pt").is_file()
+    assert all(s["cpu_s"] > 0 and 0 < s["cpu_share"] <= 1 for s in rec["segments"])
 
 
 @pytest.mark.slow
