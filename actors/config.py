@@ -44,9 +44,10 @@ class ActorConfig:
     teacher_std: float = option(0.0, "a teacher (or DAgger labeller) checkpoint: mu's std instead of the policy's own "
                                 "(0: its own; teacher.pt drives with 0.1). A wider mu lets pi / mu of a student near "
                                 "1 without its std collapsing to the teacher's")
-    teacher_recovery: bool = option(False, "teacher role: the planners' pinned-car recovery in front of the teacher "
-                                    "(teacher.recovery.RecoveringTeacher: 1 s pinned against an obstacle -> 1.5 s of "
-                                    "reverse; mu's mean is the reverse then, so logp_mu stays exact)")
+    teacher_recovery: bool = option(False, "the planners' pinned-car recovery in front of the teacher, and of a "
+                                    "student's DAgger labeller (teacher.recovery.RecoveringTeacher: 1 s pinned "
+                                    "against an obstacle -> 1.5 s of reverse; mu's mean, or the label, is the reverse "
+                                    "then, so logp_mu stays exact); a student without a labeller ignores it")
     replay_rate: float = option(1500.0, "teacher --teacher demos:DIR: at most this many recorded steps/s (1500: about "
                                 "one simulator core)")
     preload_worlds: bool = option(False, "build every task's world when the actor starts (off-road: about 40 ms "

@@ -238,17 +238,24 @@ def _run_actor(args: argparse.Namespace) -> int:
         from teacher.pool import run_demo_pool
 
         return run_demo_pool(cfg, cfg.teacher[len("demos:"):], hooks=process_hooks(name, args.heartbeat))
+    return run_actor(cfg, teacher_for_actor(cfg), process_hooks(name, args.heartbeat))
+
+
+def teacher_for_actor(cfg: ActorConfig) -> object | None:
+    """A teacher actor's mu or a student's DAgger labeller when it is more than the checkpoint that actors/ loads
+    itself: a planner, or any teacher behind the pinned-car recovery (``teacher_recovery``; a student without a
+    labeller has nothing to put it in front of)."""
     teacher = None
-    if cfg.teacher in PLANNER_TEACHERS:  # a teacher actor's mu, or a student's DAgger labeller
+    if cfg.teacher in PLANNER_TEACHERS:
         from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
 
         teacher = make_planner_teacher(cfg.teacher, num_envs=cfg.num_envs, seed=cfg.seed)
-    if cfg.role == "teacher" and cfg.teacher_recovery:
+    if cfg.teacher_recovery and cfg.teacher:
         from actors.policy_teacher import CheckpointTeacher
         from teacher.recovery import RecoveringTeacher
 
         teacher = RecoveringTeacher(teacher or CheckpointTeacher(cfg.teacher, cfg.teacher_std), cfg.num_envs)
-    return run_actor(cfg, teacher, process_hooks(name, args.heartbeat))
+    return teacher
 
 
 def cmd_run(args: argparse.Namespace) -> int:

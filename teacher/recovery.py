@@ -134,7 +134,8 @@ class Recovering:
 class RecoveringTeacher:
     """A teacher actor's mu (actors.policy_teacher.Teacher) with ``PinnedRecovery`` per env: while an env's car backs
     out, mu's mean there is the reverse action and its std the teacher's, so the actor samples around the reverse and
-    ``logp_mu`` stays exact for what it sampled (a student's pi / mu is then measured against the mu that drove)."""
+    ``logp_mu`` stays exact for what it sampled (a student's pi / mu is then measured against the mu that drove).
+    As a student's DAgger labeller it labels the student's own pinned states with the reverse, whoever drives."""
 
     def __init__(self, inner, num_envs: int, cfg: RecoveryConfig = DEFAULT_RECOVERY,
                  hit_radius_m: float = CostConfig.hit_radius_m):
@@ -142,18 +143,31 @@ class RecoveringTeacher:
         self.name, self.version = f"{inner.name} + recovery", inner.version
         self.maps = ObstacleMaps(keep=max(32, 2 * num_envs))
         self._rec = [PinnedRecovery(cfg, hit_radius_m) for _ in range(num_envs)]
+        self._checked = False
 
     def check(self, envs) -> None:
         self.inner.check(envs)
+        self._check_envs(envs)
+
+    def check_space(self, observation_space, action_space, env_id: str) -> None:
+        """A labeller's check (the student's envs carry the teacher view apart); the envs are checked at the first
+        label, which is when a labeller first sees them."""
+        if hasattr(self.inner, "check_space"):
+            self.inner.check_space(observation_space, action_space, env_id)
+
+    def _check_envs(self, envs) -> None:
         if envs.num_envs != self.num_envs:
             raise ValueError(f"recovering teacher made for {self.num_envs} envs, got {envs.num_envs}")
         require_offroad_envs(envs, "the recovery")
+        self._checked = True
 
     def reset(self, env_index: int) -> None:
         self.inner.reset(env_index)
         self._rec[env_index].reset()
 
     def distribution(self, obs: dict[str, np.ndarray], envs) -> tuple[np.ndarray, np.ndarray]:
+        if not self._checked:
+            self._check_envs(envs)
         mean, std = self.inner.distribution(obs, envs)
         mean = np.array(mean, np.float32)  # a copy: the inner teacher's arrays stay its own
         for i, env in enumerate(envs.envs):

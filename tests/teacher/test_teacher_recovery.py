@@ -162,3 +162,44 @@ def test_recorded_drives_refuse_the_recovery():
 
     with pytest.raises(ValueError, match="replayed, not driven"):
         ActorConfig(env_id="x", role="teacher", teacher="demos:/tmp/none", teacher_recovery=True)
+
+
+def test_as_a_dagger_labeller_it_labels_the_students_pinned_states_with_the_reverse():
+    """Through the real student rollout (actors.rollout.StudentRollout, the fence world's student view): where the
+    car has been pinned for a second, the DAgger label is the reverse action, the teacher's own mean elsewhere; an env
+    that is not off-road is refused at the first label."""
+    from actors.envs import VecEnv
+    from actors.rollout import StudentRollout
+    from policy.networks import ActorCritic, NetConfig
+    from policy.spec import PolicySpec
+    from teacher.recovery import RecoveringTeacher
+
+    task, terrain = _fence()
+    envs = VecEnv("tadpo/OffRoad-obstacles-student-v0", 1, 0, {"tasks": [task], "terrains": {task.id: terrain}})
+    labeller = RecoveringTeacher(PushOnTeacher(), num_envs=1)
+    rollout = StudentRollout(envs, chunk_steps=64, seed=0, labeller=labeller, beta=lambda version: 1.0)  # it drives
+    rollout.set_policy(ActorCritic(PolicySpec.from_spaces(envs.observation_space, envs.action_space), NetConfig()), 0)
+    chunk = next(c for _ in range(64) for c in rollout.step().chunks)
+    labels = chunk.fields["teacher_mean"][:, 0]  # [T, E, A] -> env 0
+    back = labels[:, 0] == DEFAULT_RECOVERY.throttle
+    assert labeller.recoveries >= 1 and back.sum() >= DEFAULT_RECOVERY.steps
+    assert np.array_equal(labels[~back], np.tile(FULL_AHEAD, ((~back).sum(), 1)))
+    np.testing.assert_array_equal(chunk.fields["actions"][back, 0], labels[back])  # the labeller drove its reverse
+    envs.close()
+    pendulum = VecEnv("Pendulum-v1", 1, 0, {})
+    with pytest.raises(ValueError, match="not a tadpo off-road env"):
+        RecoveringTeacher(PushOnTeacher(), num_envs=1).distribution({}, pendulum)
+    pendulum.close()
+
+
+def test_a_student_puts_the_recovery_in_front_of_its_labeller_only_when_it_has_one():
+    from actors.config import ActorConfig
+    from deploy.cmd_fleet import teacher_for_actor
+    from teacher.recovery import RecoveringTeacher
+
+    ckpt = "teacher/checkpoints/teacher.pt"
+    student = dict(env_id="tadpo/OffRoad-obstacles-student-v0", role="student", num_envs=2)
+    labeller = teacher_for_actor(ActorConfig(**student, teacher=ckpt, teacher_recovery=True))
+    assert isinstance(labeller, RecoveringTeacher) and labeller.num_envs == 2
+    assert teacher_for_actor(ActorConfig(**student, teacher_recovery=True)) is None  # PPO's students: no labeller
+    assert teacher_for_actor(ActorConfig(**student, teacher=ckpt)) is None  # actors/ loads the plain checkpoint
