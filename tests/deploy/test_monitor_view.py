@@ -28,3 +28,19 @@ def test_monitor_piped_to_a_file_writes_no_escape_codes(tmp_path):
                           text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert done.stdout.count("--- ") == 2 and "\x1b" not in done.stdout
+
+
+def test_a_monitor_stopped_by_sigterm_exits_0_after_its_last_frame(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "monitor.out"
+    with open(out, "w") as f:
+        proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "monitor", "--run", "quiet", "--interval", "0.2",
+                                 "--connect", endpoint(free_port())], cwd=ROOT, stdout=f, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 60
+        while "--- " not in out.read_text() and time.monotonic() < deadline:  # running: a frame is out
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0, out.read_text()  # not 143, the default action's
+    assert "Traceback" not in out.read_text()
