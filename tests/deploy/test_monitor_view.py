@@ -1,5 +1,5 @@
 """The terminal view redraws in place (no whole-screen clear: no flicker) and writes plain text off a terminal; a
-real `tadpo monitor` piped to a file writes no escape codes."""
+real `tadpo monitor` piped to a file writes no escape codes, and SIGTERM stops it with exit 0."""
 
 from __future__ import annotations
 
@@ -22,15 +22,7 @@ def test_off_a_terminal_frames_are_plain_blocks():
     assert "\x1b" not in out and out.startswith("--- ") and out.endswith("learner v3\nactors 2\n")
 
 
-def test_monitor_piped_to_a_file_writes_no_escape_codes(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "deploy.cli", "monitor", "--run", "quiet", "--count", "2",
-                           "--interval", "0.2", "--connect", endpoint(free_port())], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.count("--- ") == 2 and "\x1b" not in done.stdout
-
-
-def test_a_monitor_stopped_by_sigterm_exits_0_after_its_last_frame(tmp_path):
+def test_monitor_piped_to_a_file_writes_no_escape_codes_and_sigterm_stops_it_cleanly(tmp_path):
     import signal
     import time
 
@@ -39,8 +31,9 @@ def test_a_monitor_stopped_by_sigterm_exits_0_after_its_last_frame(tmp_path):
         proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "monitor", "--run", "quiet", "--interval", "0.2",
                                  "--connect", endpoint(free_port())], cwd=ROOT, stdout=f, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + 60
-        while "--- " not in out.read_text() and time.monotonic() < deadline:  # running: a frame is out
+        while out.read_text().count("--- ") < 2 and time.monotonic() < deadline:
             time.sleep(0.1)
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=30) == 0, out.read_text()  # not 143, the default action's
-    assert "Traceback" not in out.read_text()
+        proc.send_signal(signal.SIGTERM)  # as a supervisor or a script stops it
+        assert proc.wait(timeout=30) == 0, out.read_text()  # not -15: subscribers undeclared, as on Ctrl-C
+    text = out.read_text()
+    assert text.count("--- ") >= 2 and "\x1b" not in text and "Traceback" not in text
