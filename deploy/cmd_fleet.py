@@ -308,15 +308,12 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
 def cmd_router(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
-    import signal
-    import threading
-
+    from deploy.process import sigterm_event
     from protocol.session import open_session
 
     args.mode = "router"
     cfg = session_config_from_args(args, listens=True)  # TLS flags and $TADPO_ENDPOINT like every process
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop = sigterm_event()
     with open_session(cfg):
         print(f"zenoh router listening on {', '.join(cfg.listen)}; Ctrl-C to stop", flush=True)
         try:

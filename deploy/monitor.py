@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import collections
 import json
-import signal
 import sys
 import threading
 import time
@@ -17,6 +16,7 @@ from typing import IO, Any
 
 import zenoh
 
+from deploy.process import sigterm_event
 from deploy.session_args import session_config_from_args
 from protocol import keys
 from protocol.codec import DecodeError, decode
@@ -192,15 +192,6 @@ def _start_web(args: argparse.Namespace, view: FleetView, session):
     return web
 
 
-def stop_on_sigterm() -> threading.Event:
-    """An event that SIGTERM sets (in the main thread only: signals go there), so that a monitor stopped the way a
-    supervisor or a script stops a process undeclares its subscribers and exits 0, as it does on Ctrl-C."""
-    stop = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    return stop
-
-
 def run_monitor(args: argparse.Namespace) -> int:
     episode_log = open(args.episodes, "a", buffering=1) if args.episodes else None  # noqa: SIM115 (closed below)
     view = FleetView(episode_log)
@@ -211,7 +202,7 @@ def run_monitor(args: argparse.Namespace) -> int:
             session.declare_subscriber(keys.episodes_all(args.run), view.on_episode),
         ]
         web = _start_web(args, view, session)
-        n, stop = 0, stop_on_sigterm()
+        n, stop = 0, sigterm_event()
         try:
             while (not args.count or n < args.count) and not stop.wait(args.interval):
                 n += 1

@@ -48,6 +48,16 @@ def fix_mmap_threshold(nbytes: int = 128 * 1024) -> bool:
         return False
 
 
+def sigterm_event() -> threading.Event:
+    """An event that SIGTERM sets (from the main thread only, where signals arrive; elsewhere it is never set), for a
+    command that is no fleet member (a viewer, a router) and stops as it does on Ctrl-C: its own loop sees the event,
+    closes what it opened and exits 0, instead of being killed by the default action."""
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    return stop
+
+
 def process_hooks(name: str, heartbeat: str | None = None, stop_grace_s: float | None = None) -> ProcessHooks:
     """Signals to a stop flag (from the main thread only, where Python delivers them) and the memory probe, which
     also touches the ``heartbeat`` file where one is given (deploy/health.py: a liveness probe reads its age).
