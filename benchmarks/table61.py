@@ -474,8 +474,8 @@ def history_points(rec: dict[str, Any], kept: list[Path], every_min: float = HIS
     ends = [snapshot_point(rec, k)["t_s"] for k in range(len(rec.get("segments", [])))]
     stands = []
     for path in kept:
-        m = re.fullmatch(r"ckpt-v(\d+)\.pt", path.name)
-        row = next((r for r in timeline if m and r["version"] >= int(m[1])), None)
+        m = re.fullmatch(r"ckpt-v(\d+)\.pt", path.name)  # learner/checkpoint.py's kept name
+        row = next((r for r in timeline if r["version"] >= int(m[1])), None) if m else None
         if row is not None:
             stands.append((path, {"version": int(m[1]), "student_samples": row.get("student_samples"),
                                   "t_s": row["t_s"]}))
