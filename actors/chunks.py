@@ -120,13 +120,17 @@ class TeacherEpisodes:
         self.chunk_steps, self.gamma, self.max_episode_steps = chunk_steps, gamma, max_episode_steps
 
     def add(self, student_obs: dict[str, np.ndarray], actions: np.ndarray, logp_mu: np.ndarray,
-            mu_mean: np.ndarray, mu_std: np.ndarray, rewards: np.ndarray) -> None:
-        """One step of every env; arrays [E, ...]."""
+            mu_mean: np.ndarray, mu_std: np.ndarray, rewards: np.ndarray,
+            recovery: np.ndarray | None = None) -> None:
+        """One step of every env; arrays [E, ...]. ``recovery`` [E] bool: the step's mu was the pinned-car
+        recovery's (a teacher that marks does so at every step: the chunks then carry a ``recovery`` field)."""
         for i, ep in enumerate(self.episodes):
             row = {f"obs/{k}": v[i] for k, v in student_obs.items()}
             row.update(actions=np.asarray(actions[i], np.float32), logp_mu=np.float32(logp_mu[i]),
                        mu_mean=np.asarray(mu_mean[i], np.float32), mu_std=np.asarray(mu_std[i], np.float32),
                        rewards=np.float32(rewards[i]))
+            if recovery is not None:
+                row["recovery"] = np.bool_(recovery[i])
             ep.append(row)
 
     def pending_steps(self, env: int) -> int:
@@ -154,7 +158,7 @@ class TeacherEpisodes:
         trunc = np.zeros((T, 1), bool)
         if last:
             term[-1, 0], trunc[-1, 0] = terminated, not terminated
-        return {
+        fields = {
             "obs": {k[len("obs/"):]: v for k, v in rows.items() if k.startswith("obs/")},
             "actions": rows["actions"], "logp_mu": rows["logp_mu"], "mu_mean": rows["mu_mean"],
             "mu_std": rows["mu_std"], "rewards": rows["rewards"],
@@ -162,6 +166,9 @@ class TeacherEpisodes:
             "terminated": term,
             "truncated": trunc,
         }
+        if "recovery" in rows:
+            fields["recovery"] = rows["recovery"]
+        return fields
 
     def finish(self, env: int, terminated: bool, bootstrap: float = 0.0) -> list[dict[str, Any]]:
         """End env ``env``'s episode: returns its chunks (field dicts of shape [T, 1, ...], T <= chunk_steps)."""

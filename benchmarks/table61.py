@@ -7,6 +7,7 @@
     python -m benchmarks.table61 table --json docs/figures/table61.json       # the table, Markdown on stdout
     python -m benchmarks.table61 fit --json docs/figures/table61_fit.json     # train sr beside test sr
     python -m benchmarks.table61 starts --json docs/figures/table61_starts.json   # test sr from 5 starts a task
+    python -m benchmarks.table61 docs          # the headline in docs/RESULTS.md, the table in README.md, rewritten
 
 An arm is a `tadpo run --config` recipe in benchmarks/recipes/table61/ARM.json (one learner, one student actor with
 8 envs, teacher actors where the method needs them). `train` runs it for at most ``--segment-min`` minutes at a time
@@ -37,6 +38,8 @@ from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
+
+from deploy.demo_student import committed_rows, markdown_table
 
 RECIPES = Path("benchmarks/recipes/table61")
 RECORDS = Path("benchmarks/records/table61")
@@ -411,6 +414,15 @@ def headline_rows(arms: tuple[str, ...] = HEADLINE) -> list[dict[str, Any]]:
 
 def headline(args: argparse.Namespace) -> int:
     """The four methods on one footing, five starts a test task, and how far the first is from both targets."""
+    text, payload = headline_table()
+    print(text)
+    if args.json:
+        args.json.write_text(json.dumps(payload, indent=1) + "\n")
+    return 0
+
+
+def headline_table() -> tuple[str, dict[str, Any]]:
+    """The headline as Markdown, and as the JSON `headline --json` writes."""
     rows = headline_rows()
     trio = lambda d: " / ".join(f"{d[c]:.2f}" for c in CATEGORIES)  # noqa: E731
     lines = ["| method | seeds | test sr, 5 starts: mean | per seed | ended pinned, 5 starts: mean | "
@@ -431,10 +443,27 @@ def headline(args: argparse.Namespace) -> int:
     for name, t in targets.items():
         lines.append(f"\ntarget {name}: {trio(t)}" + (f"; {HEADLINE[0]} stands {trio(gaps[name])} from it"
                                                       if name in gaps else ""))
-    print("\n".join(lines))
-    if args.json:
-        args.json.write_text(json.dumps({"command": "python -m benchmarks.table61 headline", "rows": rows,
-                                         "targets": targets, "gaps": gaps}, indent=1) + "\n")
+    return "\n".join(lines), {"command": "python -m benchmarks.table61 headline", "rows": rows, "targets": targets,
+                              "gaps": gaps}
+
+
+# the generated blocks of the docs: (file, marker, what fills it)
+DOC_BLOCKS = (("docs/RESULTS.md", "headline", lambda: headline_table()[0]),
+              ("README.md", "table61", lambda: markdown_table(*committed_rows())))
+
+
+def refresh_docs(args: argparse.Namespace) -> int:
+    """Rewrite each generated block (between ``<!-- NAME -->`` and ``<!-- /NAME -->``) from the committed figures:
+    the headline in docs/RESULTS.md, the demo's table in README.md. The prose around them stays the author's."""
+    for path, name, make in DOC_BLOCKS:
+        doc = Path(path)
+        text = doc.read_text()
+        start, end = f"<!-- {name} -->\n", f"<!-- /{name} -->"
+        if text.count(start) != 1 or text.count(end) != 1 or text.index(start) > text.index(end):
+            raise SystemExit(f"{path}: needs one {start.strip()} ... {end} block, in that order")
+        head, rest = text.split(start)
+        doc.write_text(head + start + make() + "\n" + end + rest.split(end, 1)[1])
+        print(f"{path}: <!-- {name} --> rewritten")
     return 0
 
 
@@ -810,6 +839,8 @@ def main(argv: list[str] | None = None) -> int:
         se.add_argument("--json", type=Path, help=f"write the rows here (e.g. docs/figures/table61_{cmd}.json)")
     tb = sub.add_parser("table", help="the table: Markdown on stdout, JSON with --json")
     tb.add_argument("--json", type=Path)
+    sub.add_parser("docs", help="rewrite the generated blocks of docs/RESULTS.md (the headline) and README.md (the "
+                   "demo's table) from the committed figures")
     hl = sub.add_parser("headline", help="the methods on one footing: five-start test sr, train sr, the targets")
     hl.add_argument("--json", type=Path, help="write the rows here (e.g. docs/figures/table61_headline.json)")
     pl = sub.add_parser("plot", help="the arms' training curves (PNG; matplotlib from the bench extra)")
@@ -821,7 +852,8 @@ def main(argv: list[str] | None = None) -> int:
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
     return {"train": train, "arm": train_and_evaluate, "extend": extend, "eval": eval_all, "fit": second_eval,
-            "starts": second_eval, "table": table, "headline": headline, "plot": plot, "diag": diag}[args.cmd](args)
+            "starts": second_eval, "table": table, "headline": headline, "docs": refresh_docs, "plot": plot,
+            "diag": diag}[args.cmd](args)
 
 
 if __name__ == "__main__":

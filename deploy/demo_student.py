@@ -34,6 +34,7 @@ FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
 # when the table has it
 SHOWN = {"tadpo-mu0.25-vnorm-worlds": "TADPO (value_norm, 250 worlds)",
          "tadpo-mu0.25-vnorm-worlds-rec-stall": "TADPO (+ stall input, rho floor)",
+         "tadpo-mu0.25-vnorm-worlds-rec-stall-rbc": "TADPO (+ stall input, recovery BC)",
          "ppo-vnorm-worlds": "PPO (value_norm, 250 worlds)", "ppo-bc-vnorm-worlds": "PPO+BC (value_norm, 250 worlds)",
          "ppo-bc-mu0.25-vnorm-worlds": "PPO+BC (teacher std 0.25)",
          "dagger-vnorm-worlds": "DAgger (value_norm, 250 worlds)",
@@ -151,6 +152,26 @@ def format_table(rows: list[dict[str, Any]], starts: dict[str, dict[str, float]]
     return "\n".join(lines)
 
 
+def committed_rows(table_path: Path = TABLE) -> tuple[list[dict[str, Any]], dict[str, dict[str, float]]]:
+    """The rows the demo prints and their five-start sr, from the committed figures."""
+    table = _read_json(table_path, "python -m benchmarks.table61 table --json docs/figures/table61.json")
+    return shown_rows(table), five_start_sr(_optional_json(STARTS), {
+        m: e for m, path in TEACHER_STARTS.items() if (e := _optional_json(path)) is not None})
+
+
+def markdown_table(rows: list[dict[str, Any]], starts: dict[str, dict[str, float]]) -> str:
+    """``format_table``'s rows as the README's Markdown table."""
+    lines = ["| method (seeds) | " + " | ".join(f"{c} sr / cp" for c in TABLE_CATEGORIES)
+             + " | sr from 5 starts (s / o / h) |", "|---" * (len(TABLE_CATEGORIES) + 2) + "|"]
+    for r in rows:
+        cells = [(f"{m['sr']:.2f} / {m['cp']:.2f}" if "sr" in (m := r["categories"].get(c) or {}) else "-")
+                 for c in TABLE_CATEGORIES]
+        sr = starts.get(r["method"], {})
+        five = " / ".join(f"{sr[c]:.2f}" for c in TABLE_CATEGORIES) if len(sr) == len(TABLE_CATEGORIES) else "-"
+        lines.append(f"| {SHOWN[r['method']]} ({r['seeds']}) | " + " | ".join(cells) + f" | {five} |")
+    return "\n".join(lines)
+
+
 def student_checkpoint(table: dict[str, Any]) -> Path:
     """The committed policy of the first arm of STUDENT_ARMS the table has one for (its lowest seed), else the
     seed-0 TADPO policy."""
@@ -232,8 +253,7 @@ def run_stage(table_path: Path, task_id: str | None, out_dir: Path) -> dict[str,
     table = _read_json(table_path, "python -m benchmarks.table61 table --json docs/figures/table61.json")
     print(f"\nthe committed policies on the test split (Table 6.1, mode action; {display_path(table_path)}, "
           f"five starts: {display_path(STARTS)}):")
-    print(format_table(shown_rows(table), five_start_sr(_optional_json(STARTS), {
-        m: e for m, path in TEACHER_STARTS.items() if (e := _optional_json(path)) is not None})))
+    print(format_table(*committed_rows(table_path)))
     print("  (thesis: TADPO sr 0.75 / 0.85 / 0.67, PPO 0 / 0 / 0)")
     ckpt = student_checkpoint(table)
     eval_path = ckpt.with_name(ckpt.stem + ".eval.json")  # tadpo_s0.pt -> tadpo_s0.eval.json, as table61 names it

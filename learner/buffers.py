@@ -1,7 +1,8 @@
 """Teacher buffer: the most recent N_mu teacher transitions, flattened from streamed teacher chunks.
 
 FIFO by default (fresh teacher data replaces the oldest); ``fill_once`` keeps the first N_mu transitions and ignores
-the rest, as the reference implementation did.
+the rest, as the reference implementation did. Each slot also keeps the chunk's ``recovery`` mark (False where a chunk
+has none), and ``sample_marked`` draws from the marked slots alone: the rare steps a recovering teacher backs out on.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ class TeacherBuffer:
         self._obs: dict[str, np.ndarray] | None = None
         self._data: dict[str, np.ndarray] = {}
         self._versions = np.zeros(capacity, np.int64)
+        self._recovery = np.zeros(capacity, bool)
         self._next = 0
         self.size = 0
         self.added = 0  # transitions ever added
@@ -57,6 +59,8 @@ class TeacherBuffer:
         for k, dst in self._data.items():
             dst[idx] = msg[k].reshape(-1, *dst.shape[1:])[rows]
         self._versions[idx] = msg["version"]
+        marks = msg.get("recovery")
+        self._recovery[idx] = False if marks is None else np.asarray(marks, bool).reshape(-1)[rows]
         self._next = (self._next + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
         self.added += n
@@ -77,9 +81,28 @@ class TeacherBuffer:
             if batch_size > self.size:
                 raise ValueError(f"cannot draw {batch_size} distinct transitions from {self.size}")
             idx = rng.choice(self.size, size=batch_size, replace=False)
+        return self._rows(idx)
+
+    @property
+    def marked(self) -> int:
+        """Slots whose step the recovery drove."""
+        return int(self._recovery[: self.size].sum())
+
+    def sample_marked(self, batch_size: int,
+                      rng: np.random.Generator) -> dict[str, np.ndarray | dict[str, np.ndarray]] | None:
+        """A minibatch as ``sample``'s of the recovery-marked slots only (distinct while there are at least
+        ``batch_size`` of them); None when there are none."""
+        slots = np.flatnonzero(self._recovery[: self.size])
+        if len(slots) == 0:
+            return None
+        return self._rows(rng.choice(slots, size=batch_size, replace=batch_size > len(slots)))
+
+    def _rows(self, idx: np.ndarray) -> dict[str, np.ndarray | dict[str, np.ndarray]]:
+        assert self._obs is not None
         out: dict[str, np.ndarray | dict[str, np.ndarray]] = {k: v[idx] for k, v in self._data.items()}
         out["obs"] = {k: v[idx] for k, v in self._obs.items()}
         out["version"] = self._versions[idx]
+        out["recovery"] = self._recovery[idx]
         out["index"] = idx  # slots: constant while the buffer is not added to (per-update caches key on them)
         return out
 

@@ -121,7 +121,16 @@ class GradientAlgorithm(Algorithm):
 
 def teacher_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator) -> dict[str, Any]:
     """``n`` teacher transitions without replacement (with, if the buffer holds fewer), as torch tensors."""
-    tb = teacher.sample(n, rng, replace=len(teacher) < n)
+    return _as_torch(teacher.sample(n, rng, replace=len(teacher) < n))
+
+
+def marked_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator) -> dict[str, Any] | None:
+    """``n`` of the recovery-marked teacher transitions as torch tensors; None while none is marked."""
+    tb = teacher.sample_marked(n, rng)
+    return None if tb is None else _as_torch(tb)
+
+
+def _as_torch(tb: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in tb.items() if k != "obs"}
     out["obs"] = obs_to_torch(tb["obs"])  # type: ignore[arg-type]
     return out

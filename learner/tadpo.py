@@ -26,8 +26,8 @@ import numpy as np
 import torch
 
 from learner.buffers import TeacherBuffer
-from learner.gradient import MetricAccumulator, minibatches, teacher_minibatch
-from learner.losses import DELTA_NORMS, tadpo_loss
+from learner.gradient import MetricAccumulator, marked_minibatch, minibatches, teacher_minibatch
+from learner.losses import DELTA_NORMS, bc_kl_loss, tadpo_loss
 from learner.ppo import PPO, PPOConfig, StudentBatch
 from policy.networks import ActorCritic, gaussian_entropy, gaussian_log_prob
 from protocol.codec import Message
@@ -45,6 +45,11 @@ class TADPOConfig(PPOConfig):
     delta_norm: str = "rms"  # Delta rescaling that keeps its sign: none | rms | std
     v_old: str = "snapshot"  # V_old: snapshot = encoder+critic at the start of the update; current = at the step
     rho_floor: float = 0.0  # weight floor under rho in L_mu (learner.losses.tadpo_loss; 0 = the thesis' eq. 3.1)
+    # not in the thesis (0 = off): each TADPO step also adds recovery_bc_coef * KL(pi || mu) on recovery_batch_size
+    # teacher steps that the pinned-car recovery drove (teacher_recovery marks them), since L_mu weighs the decision
+    # to back out by rho ~ e^-30 and so cannot teach it (docs/METHOD.md, "Recovery BC")
+    recovery_bc_coef: float = 0.0
+    recovery_batch_size: int = 64
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -60,6 +65,9 @@ class TADPOConfig(PPOConfig):
             raise ValueError("teacher_batch_size must be >= 0")
         if not 0.0 <= self.rho_floor < 1.0 + self.eps_mu:
             raise ValueError(f"rho_floor must lie in [0, 1 + eps_mu), got {self.rho_floor}")
+        if self.recovery_bc_coef < 0.0 or self.recovery_batch_size < 1:
+            raise ValueError(f"need recovery_bc_coef >= 0 and recovery_batch_size >= 1, got {self.recovery_bc_coef} "
+                             f"and {self.recovery_batch_size}")
 
 
 class TADPO(PPO):
@@ -140,6 +148,24 @@ class TADPO(PPO):
         acc.add(metrics)
         acc.add({"tadpo/teacher_version_mean": float(np.mean(tb["version"].numpy()))})
         acc.count("charts/tadpo_minibatches")
+        extra = self._recovery_loss(teacher, acc)
+        if extra is not None:
+            loss = loss + extra
         stepped = self._step(loss, self._distill_params, acc, norm_key="tadpo/grad_norm")
         assert all(p.grad is None for p in self._critic_params), "a TADPO step reached the critic"
         return stepped
+
+    def _recovery_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator) -> torch.Tensor | None:
+        """recovery_bc_coef * KL(pi || mu) on marked teacher steps (encoder + actor, as L_mu); None when off or
+        while no step is marked (counted)."""
+        if self.cfg.recovery_bc_coef == 0.0:
+            return None
+        rb = marked_minibatch(teacher, self.cfg.recovery_batch_size, self.teacher_rng)
+        if rb is None:
+            acc.count("tadpo/recovery_none_marked")
+            return None
+        mean, std = self.model.policy(rb["obs"])
+        loss, metrics = bc_kl_loss(mean, std, rb["mu_mean"], rb["mu_std"], bc_coef=self.cfg.recovery_bc_coef)
+        acc.add({"tadpo/recovery_kl": metrics["losses/bc_kl"],
+                 "tadpo/recovery_marked_frac": teacher.marked / max(1, len(teacher))})
+        return loss

@@ -77,6 +77,8 @@ KINDS: dict[str, tuple[Field, ...]] = {
         Field("mu_std", "array", "teacher Gaussian std (> 0)", dtypes=F32, shape=("T", "E", "A"), finite=True),
         Field("returns", "array", "R: discounted return of the teacher trajectory under the student's reward",
               dtypes=F32, shape=("T", "E"), finite=True),
+        Field("recovery", "array", "the step's mu is the pinned-car recovery's (`teacher_recovery`), not the "
+              "teacher policy's", dtypes=BOOL, shape=("T", "E"), required=False),
     ),
     "weights": (
         Field("version", "int", "policy version, +1 per learner update; 0 = initial weights"),

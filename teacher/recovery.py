@@ -144,6 +144,9 @@ class RecoveringTeacher:
         self.maps = ObstacleMaps(keep=max(32, 2 * num_envs))
         self._rec = [PinnedRecovery(cfg, hit_radius_m) for _ in range(num_envs)]
         self._checked = False
+        # [E]: which envs' mean the last ``distribution`` took from the recovery (the teacher rollout marks those
+        # steps in its chunks: ``recovery``, for a learner's supervised term on them)
+        self.recovering = np.zeros(num_envs, bool)
 
     def check(self, envs) -> None:
         self.inner.check(envs)
@@ -172,6 +175,7 @@ class RecoveringTeacher:
         mean = np.array(mean, np.float32)  # a copy: the inner teacher's arrays stay its own
         for i, env in enumerate(envs.envs):
             back = self._rec[i].act(state_from_env(env.unwrapped), self.maps.get(env))
+            self.recovering[i] = back is not None
             if back is not None:
                 mean[i] = back
         return mean, std

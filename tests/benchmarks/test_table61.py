@@ -335,3 +335,24 @@ def test_extend_continues_a_trained_arm_as_one_of_its_own_and_refuses_to_overwri
         t61.main(["extend", "--arm", "tadpo", "--seed", "1", "--to", "tadpo-other"])
     with pytest.raises(SystemExit, match="no segment recorded"):
         t61.main(["extend", "--arm", "tadpo", "--seed", "7"])
+
+
+def test_docs_rewrites_each_generated_block_and_refuses_a_doc_without_one(tmp_path, monkeypatch, capsys):
+    doc = tmp_path / "doc.md"
+    doc.write_text("prose before\n<!-- t -->\nold table\n<!-- /t -->\nprose after\n")
+    monkeypatch.setattr(t61, "DOC_BLOCKS", ((str(doc), "t", lambda: "| new |\n|---|"),))
+    assert t61.refresh_docs(None) == 0
+    assert doc.read_text() == "prose before\n<!-- t -->\n| new |\n|---|\n<!-- /t -->\nprose after\n"
+    assert t61.refresh_docs(None) == 0 and doc.read_text().count("| new |") == 1  # twice is once
+    doc.write_text("<!-- /t -->\n<!-- t -->\n")
+    with pytest.raises(SystemExit, match="needs one <!-- t --> ... <!-- /t --> block"):
+        t61.refresh_docs(None)
+
+
+def test_the_committed_docs_show_the_committed_figures():
+    """README's table and RESULTS' headline are what `python -m benchmarks.table61 docs` makes of docs/figures: a
+    figure changed without the docs fails here."""
+    for path, name, make in t61.DOC_BLOCKS:
+        text = (Path(__file__).resolve().parents[2] / path).read_text()
+        block = text.split(f"<!-- {name} -->\n", 1)[1].split(f"<!-- /{name} -->", 1)[0]
+        assert block == make() + "\n", f"{path}: run `python -m benchmarks.table61 docs`"

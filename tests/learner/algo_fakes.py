@@ -95,3 +95,19 @@ def filled_teacher_buffer(spec: PolicySpec, n_chunks: int = 4, capacity: int = 2
     for i in range(n_chunks):
         buf.add(teacher_chunk(spec, seed=100 + i))
     return buf
+
+
+def marked_teacher_chunk(spec: PolicySpec, every: int = 4, reverse: float = -0.8, seed: int = 1) -> Message:
+    """``teacher_chunk`` whose every ``every``-th step the recovery drove: marked ``recovery``, mean ``reverse`` on
+    every action dimension (its action and logp_mu drawn around that mean)."""
+    msg = teacher_chunk(spec, seed=seed)
+    body = {k: msg[k] for k in ("actor", "seq", "version", "obs", "returns", "rewards", "terminated", "truncated")}
+    marks = np.zeros(msg["actions"].shape[:2], bool)
+    marks[::every] = True
+    mean, std = np.array(msg["mu_mean"]), np.array(msg["mu_std"])
+    mean[marks] = reverse
+    actions = (mean + std * np.random.default_rng(seed).standard_normal(mean.shape)).astype(np.float32)
+    logp = (-0.5 * ((actions - mean) / std) ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
+    body.update(actions=_ro(actions), logp_mu=_ro(logp.astype(np.float32)), mu_mean=_ro(mean), mu_std=_ro(std),
+                recovery=_ro(marks))
+    return Message("teacher", body)

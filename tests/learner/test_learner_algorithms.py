@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from algo_fakes import filled_teacher_buffer, small_model, student_chunk, teacher_chunk
+from algo_fakes import filled_teacher_buffer, marked_teacher_chunk, small_model, student_chunk, teacher_chunk
 
 from learner.algorithm import make_algorithm
 from learner.buffers import LabelBuffer, TeacherBuffer
@@ -238,6 +238,50 @@ def test_teacher_buffer_fifo_and_fill_once():
     assert sorted(map(tuple, got.tolist())) == sorted(map(tuple, first_four.tolist()))
     with pytest.raises(ValueError):
         fifo.sample(21, rng, replace=False)
+
+
+def test_teacher_buffer_keeps_recovery_marks_and_draws_from_them_alone():
+    spec = small_model().spec
+    buf = TeacherBuffer(24)
+    rng = np.random.default_rng(0)
+    buf.add(teacher_chunk(spec, seed=0))  # a chunk without marks: none marked, nothing to draw
+    assert buf.marked == 0 and buf.sample_marked(8, rng) is None
+    buf.add(marked_teacher_chunk(spec, every=4))  # 16 steps, 4 marked; the buffer keeps the newest 24 of 32
+    assert buf.marked == 4
+    drawn = buf.sample_marked(8, rng)
+    assert drawn["recovery"].all() and np.all(drawn["mu_mean"] == -0.8)  # only the recovery's steps
+    every = buf.sample(24, rng, replace=False)  # the marks travel with their slots
+    assert np.all(every["mu_mean"][every["recovery"]] == -0.8) and np.all(every["mu_mean"][~every["recovery"]] == 0.5)
+    buf.add(teacher_chunk(spec, seed=1))  # FIFO: 16 unmarked steps overwrite 8 slots, 2 of them marked
+    assert buf.marked == 2
+
+
+def test_tadpo_recovery_bc_pulls_the_actor_to_the_recovery_on_marked_states_only():
+    """L_mu weighs a teacher action by rho; the recovery term does not: with it, the student's mean on the marked
+    states moves to the recovery's reverse; the critic stays out of TADPO steps (the step asserts it)."""
+    def mean_gap(coef):
+        model = small_model(seed=2)
+        buf = TeacherBuffer(64)
+        buf.add(marked_teacher_chunk(model.spec, every=4))
+        algo = make_algorithm("tadpo", model, {**FAST, "p": 0.8, "recovery_bc_coef": coef,
+                                                "recovery_batch_size": 8}, seed=0)
+        for s in range(4):
+            out = algo.update([student_chunk(model, seed=s)], buf)
+        rows = buf.sample_marked(4, np.random.default_rng(0))
+        with torch.no_grad():
+            mean, _ = model.policy({k: torch.from_numpy(v) for k, v in rows["obs"].items()})
+        return float((mean - torch.from_numpy(rows["mu_mean"])).abs().mean()), out
+
+    without, _ = mean_gap(0.0)
+    with_term, out = mean_gap(1.0)
+    assert out["tadpo/recovery_kl"] > 0 and out["tadpo/recovery_marked_frac"] == 0.25
+    assert with_term < without - 0.1  # 0.71 against 0.91 (torch 2.13.0, CPU): deterministic given the seeds
+    model = small_model()
+    algo = make_algorithm("tadpo", model, {**FAST, "p": 0.8, "recovery_bc_coef": 1.0})
+    out = algo.update([student_chunk(model)], filled_teacher_buffer(model.spec))  # no marked step: counted
+    assert out["tadpo/recovery_none_marked"] > 0 and "tadpo/recovery_kl" not in out
+    with pytest.raises(ValueError, match="recovery_bc_coef"):
+        make_algorithm("tadpo", small_model(), {"recovery_bc_coef": -1.0})
 
 
 def test_label_buffer_fifo():

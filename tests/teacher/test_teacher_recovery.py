@@ -135,6 +135,7 @@ def test_a_teacher_actors_mu_backs_out_with_its_own_std_and_its_samples_keep_an_
     from actors.envs import VecEnv
     from actors.rollout import TeacherRollout
     from policy.networks import gaussian_log_prob
+    from protocol.codec import decode, encode
     from teacher.recovery import RecoveringTeacher
 
     task, terrain = _fence()
@@ -152,6 +153,10 @@ def test_a_teacher_actors_mu_backs_out_with_its_own_std_and_its_samples_keep_an_
     assert np.array_equal(means[~back], np.tile(FULL_AHEAD, ((~back).sum(), 1)))  # the teacher's own mean elsewhere
     expect = gaussian_log_prob(torch.from_numpy(acts), torch.from_numpy(means), torch.full(acts.shape, 0.1)).numpy()
     np.testing.assert_allclose(logp, expect, atol=1e-5)
+    np.testing.assert_array_equal(ep.column("recovery"), back)  # each step marked by who drove it
+    chunk = rollout.buf.finish(0, terminated=False)[0]  # on the wire the marks pass the schema, [T, 1] bool
+    msg = decode(encode("teacher", actor="teacher-0", seq=0, version=7, **chunk))
+    np.testing.assert_array_equal(msg["recovery"][:, 0], back)
     with pytest.raises(ValueError, match="made for 2 envs"):
         RecoveringTeacher(PushOnTeacher(), num_envs=2).check(envs)
     envs.close()
