@@ -72,6 +72,9 @@ def ratios(model, data: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
             out[name] = {"steps": int(sel.sum()), "median_log_rho": float(np.median(log_rho[sel])),
                          "share_rho_over_0.1": float(np.mean(log_rho[sel] > np.log(0.1))),
                          "student_mean_throttle": float(mean[sel, 0].mean()),
+                         # a student that backs out where the teacher drives on shows in its "own" share (the
+                         # teacher's own mean throttle is below 0 on 5 % of those steps: docs/RESULTS.md, session 17)
+                         "share_student_throttle_below_-0.5": float(np.mean(mean[sel, 0] < -0.5)),
                          "mean_abs_error": np.abs(mean[sel] - data["mu_mean"][sel]).mean(0).round(4).tolist()}
     return out
 
@@ -102,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     for s, rows in result["students"].items():
         for name, r in rows.items():
             print(f"{Path(s).name:44s} {name:14s} {r['steps']:6d} steps  median log rho {r['median_log_rho']:7.2f}  "
-                  f"rho > 0.1: {r['share_rho_over_0.1']:.2f}  student throttle {r['student_mean_throttle']:+.2f}  "
+                  f"rho > 0.1: {r['share_rho_over_0.1']:.2f}  student throttle {r['student_mean_throttle']:+.2f}"
+                  f" (< -0.5: {r['share_student_throttle_below_-0.5']:.2f})  "
                   f"|pi - mu| of the means {r['mean_abs_error']}")
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))

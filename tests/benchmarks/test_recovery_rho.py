@@ -49,3 +49,4 @@ def test_ratios_say_how_far_the_student_mean_is_from_the_teacher_s():
     assert rows["own"]["steps"] == 2 and rows["own"]["mean_abs_error"] == pytest.approx([0.2, 0.1])
     assert rows["reverse"]["mean_abs_error"] == pytest.approx([0.5 - DEFAULT_RECOVERY.throttle, 1.2])
     assert rows["own"]["student_mean_throttle"] == pytest.approx(0.5)
+    assert rows["own"]["share_student_throttle_below_-0.5"] == 0.0
