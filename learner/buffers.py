@@ -88,11 +88,11 @@ class TeacherBuffer:
         """Slots whose step the recovery drove."""
         return int(self._recovery[: self.size].sum())
 
-    def sample_marked(self, batch_size: int,
-                      rng: np.random.Generator) -> dict[str, np.ndarray | dict[str, np.ndarray]] | None:
-        """A minibatch as ``sample``'s of the recovery-marked slots only (distinct while there are at least
-        ``batch_size`` of them); None when there are none."""
-        slots = np.flatnonzero(self._recovery[: self.size])
+    def sample_marked(self, batch_size: int, rng: np.random.Generator,
+                      marked: bool = True) -> dict[str, np.ndarray | dict[str, np.ndarray]] | None:
+        """A minibatch as ``sample``'s of the recovery-marked slots only (``marked=False``: of the unmarked ones),
+        distinct while there are at least ``batch_size`` of them; None when there are none."""
+        slots = np.flatnonzero(self._recovery[: self.size] == marked)
         if len(slots) == 0:
             return None
         return self._rows(rng.choice(slots, size=batch_size, replace=batch_size > len(slots)))

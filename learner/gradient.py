@@ -124,10 +124,18 @@ def teacher_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator) 
     return _as_torch(teacher.sample(n, rng, replace=len(teacher) < n))
 
 
-def marked_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator) -> dict[str, Any] | None:
-    """``n`` of the recovery-marked teacher transitions as torch tensors; None while none is marked."""
+def marked_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator,
+                     unmarked: int = 0) -> dict[str, Any] | None:
+    """``n`` of the recovery-marked teacher transitions, then ``unmarked`` of the others (as many as there are, up
+    to that), as torch tensors; None while none is marked."""
     tb = teacher.sample_marked(n, rng)
-    return None if tb is None else _as_torch(tb)
+    if tb is None:
+        return None
+    rest = teacher.sample_marked(unmarked, rng, marked=False) if unmarked else None
+    if rest is not None:
+        tb = {k: ({f: np.concatenate([v[f], rest[k][f]]) for f in v} if k == "obs" else np.concatenate([v, rest[k]]))
+              for k, v in tb.items()}
+    return _as_torch(tb)
 
 
 def _as_torch(tb: dict[str, Any]) -> dict[str, Any]:

@@ -50,6 +50,7 @@ class TADPOConfig(PPOConfig):
     # to back out by rho ~ e^-30 and so cannot teach it (docs/METHOD.md, "Recovery BC")
     recovery_bc_coef: float = 0.0
     recovery_batch_size: int = 64
+    recovery_bc_unmarked: int = 0  # unmarked teacher steps in the same term: where NOT to back out (0 = none)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -65,9 +66,9 @@ class TADPOConfig(PPOConfig):
             raise ValueError("teacher_batch_size must be >= 0")
         if not 0.0 <= self.rho_floor < 1.0 + self.eps_mu:
             raise ValueError(f"rho_floor must lie in [0, 1 + eps_mu), got {self.rho_floor}")
-        if self.recovery_bc_coef < 0.0 or self.recovery_batch_size < 1:
-            raise ValueError(f"need recovery_bc_coef >= 0 and recovery_batch_size >= 1, got {self.recovery_bc_coef} "
-                             f"and {self.recovery_batch_size}")
+        if self.recovery_bc_coef < 0.0 or self.recovery_batch_size < 1 or self.recovery_bc_unmarked < 0:
+            raise ValueError(f"need recovery_bc_coef >= 0, recovery_batch_size >= 1 and recovery_bc_unmarked >= 0, "
+                             f"got {self.recovery_bc_coef}, {self.recovery_batch_size}, {self.recovery_bc_unmarked}")
 
 
 class TADPO(PPO):
@@ -156,11 +157,12 @@ class TADPO(PPO):
         return stepped
 
     def _recovery_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator) -> torch.Tensor | None:
-        """recovery_bc_coef * KL(pi || mu) on marked teacher steps (encoder + actor, as L_mu); None when off or
-        while no step is marked (counted)."""
+        """recovery_bc_coef * KL(pi || mu) on marked teacher steps, plus ``recovery_bc_unmarked`` unmarked ones
+        (encoder + actor, as L_mu); None when off or while no step is marked (counted)."""
         if self.cfg.recovery_bc_coef == 0.0:
             return None
-        rb = marked_minibatch(teacher, self.cfg.recovery_batch_size, self.teacher_rng)
+        rb = marked_minibatch(teacher, self.cfg.recovery_batch_size, self.teacher_rng,
+                              unmarked=self.cfg.recovery_bc_unmarked)
         if rb is None:
             acc.count("tadpo/recovery_none_marked")
             return None

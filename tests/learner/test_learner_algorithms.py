@@ -12,6 +12,7 @@ from algo_fakes import filled_teacher_buffer, marked_teacher_chunk, small_model,
 
 from learner.algorithm import make_algorithm
 from learner.buffers import LabelBuffer, TeacherBuffer
+from learner.gradient import marked_minibatch
 from learner.ppo import MetricAccumulator, StudentBatch
 from protocol.codec import Message
 
@@ -252,6 +253,11 @@ def test_teacher_buffer_keeps_recovery_marks_and_draws_from_them_alone():
     assert drawn["recovery"].all() and np.all(drawn["mu_mean"] == -0.8)  # only the recovery's steps
     every = buf.sample(24, rng, replace=False)  # the marks travel with their slots
     assert np.all(every["mu_mean"][every["recovery"]] == -0.8) and np.all(every["mu_mean"][~every["recovery"]] == 0.5)
+    others = buf.sample_marked(8, rng, marked=False)
+    assert not others["recovery"].any() and np.all(others["mu_mean"] == 0.5)
+    both = marked_minibatch(buf, 8, rng, unmarked=6)  # the term's minibatch with the contrast: 8 marked, 6 not
+    assert both["recovery"].tolist() == [True] * 8 + [False] * 6
+    assert both["obs"]["map"].shape[0] == both["actions"].shape[0] == 14
     buf.add(teacher_chunk(spec, seed=1))  # FIFO: 16 unmarked steps overwrite 8 slots, 2 of them marked
     assert buf.marked == 2
 
@@ -280,8 +286,13 @@ def test_tadpo_recovery_bc_pulls_the_actor_to_the_recovery_on_marked_states_only
     algo = make_algorithm("tadpo", model, {**FAST, "p": 0.8, "recovery_bc_coef": 1.0})
     out = algo.update([student_chunk(model)], filled_teacher_buffer(model.spec))  # no marked step: counted
     assert out["tadpo/recovery_none_marked"] > 0 and "tadpo/recovery_kl" not in out
-    with pytest.raises(ValueError, match="recovery_bc_coef"):
-        make_algorithm("tadpo", small_model(), {"recovery_bc_coef": -1.0})
+    buf = TeacherBuffer(64)
+    buf.add(marked_teacher_chunk(model.spec, every=4))
+    algo = make_algorithm("tadpo", model, {**FAST, "p": 0.8, "recovery_bc_coef": 1.0, "recovery_bc_unmarked": 8})
+    assert algo.update([student_chunk(model)], buf)["tadpo/recovery_kl"] > 0  # with the contrast drawn too
+    for bad in ({"recovery_bc_coef": -1.0}, {"recovery_bc_unmarked": -1}):
+        with pytest.raises(ValueError, match="recovery_bc_coef"):
+            make_algorithm("tadpo", small_model(), bad)
 
 
 def test_label_buffer_fifo():
