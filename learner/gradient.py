@@ -126,8 +126,8 @@ def teacher_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator) 
 
 def marked_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator,
                      unmarked: int = 0) -> dict[str, Any] | None:
-    """``n`` of the recovery-marked teacher transitions, then ``unmarked`` of the others (as many as there are, up
-    to that), as torch tensors; None while none is marked."""
+    """``n`` of the recovery-marked teacher transitions, then ``unmarked`` of the others (each part drawn with
+    replacement when it has fewer), as torch tensors; None while none is marked."""
     tb = teacher.sample_marked(n, rng)
     if tb is None:
         return None
