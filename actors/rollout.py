@@ -251,9 +251,8 @@ class TeacherRollout:
         logp = gaussian_log_prob(torch.from_numpy(action), torch.from_numpy(mean), torch.from_numpy(std)).numpy()
         res = envs.step(np.clip(action, envs.action_space.low, envs.action_space.high))
         rewards = np.array([student_reward(info, r) for info, r in zip(res.infos, res.rewards)], np.float32)
-        marks = getattr(self.teacher, "recovering", None)  # a RecoveringTeacher's [E], as of this distribution
-        self.buf.add(student_obs, action, logp, mean, std, rewards,
-                     recovery=None if marks is None else np.array(marks, bool))
+        # a RecoveringTeacher's [E] marks as of this distribution (add copies them into its rows)
+        self.buf.add(student_obs, action, logp, mean, std, rewards, recovery=getattr(self.teacher, "recovering", None))
         for ep in res.episodes:
             boot = 0.0 if ep.terminated else self._bootstrap(res.final_obs[ep.index])
             self._emit(out, self.buf.finish(ep.index, ep.terminated, boot))

@@ -132,29 +132,33 @@ def five_start_sr(starts: dict[str, Any] | None, teachers: dict[str, dict[str, A
     return out
 
 
+def _cells(r: dict[str, Any], starts: dict[str, dict[str, float]] | None) -> tuple[list[str], str]:
+    """A row's "sr / cp" per category and its five-start "s / o / h" ("-" where unknown)."""
+    cells = [f"{m['sr']:.2f} / {m['cp']:.2f}" if "sr" in (m := r["categories"].get(c) or {}) else "-"
+             for c in TABLE_CATEGORIES]
+    sr = (starts or {}).get(r["method"], {})
+    five = " / ".join(f"{sr[c]:.2f}" for c in TABLE_CATEGORIES) if len(sr) == len(TABLE_CATEGORIES) else "-"
+    return cells, five
+
+
 def format_table(rows: list[dict[str, Any]], starts: dict[str, dict[str, float]] | None = None) -> str:
     """The rows as text: sr / cp per category from one start a task, then the sr from five starts when known."""
-    five = f"  {'sr, 5 starts (s / o / h)':>25s}" if starts is not None else ""
+    five_head = f"  {'sr, 5 starts (s / o / h)':>25s}" if starts is not None else ""
     cats = "".join(f"  {c + ' sr / cp':>20s}" for c in TABLE_CATEGORIES)
-    lines = [f"  {'method':{METHOD_WIDTH}s} {'seeds':>5s}{cats}{five}"]
+    lines = [f"  {'method':{METHOD_WIDTH}s} {'seeds':>5s}{cats}{five_head}"]
     for r in rows:
-        cells = []
-        for c in TABLE_CATEGORIES:
-            m = r["categories"].get(c) or {}
-            cells.append(f"{m['sr']:.2f} / {m['cp']:.2f}" if "sr" in m else "-")
+        cells, five = _cells(r, starts)
         name = SHOWN[r["method"]]
         line = f"  {name:{METHOD_WIDTH}s} {r['seeds']:5d}" + "".join(f"  {cell:>20s}" for cell in cells)
-        if starts is not None:
-            sr = starts.get(r["method"], {})
-            cell = " / ".join(f"{sr[c]:.2f}" for c in TABLE_CATEGORIES) if len(sr) == len(TABLE_CATEGORIES) else "-"
-            line += f"  {cell:>25s}"
-        lines.append(line)
+        lines.append(line + (f"  {five:>25s}" if starts is not None else ""))
     return "\n".join(lines)
 
 
-def committed_rows(table_path: Path = TABLE) -> tuple[list[dict[str, Any]], dict[str, dict[str, float]]]:
-    """The rows the demo prints and their five-start sr, from the committed figures."""
-    table = _read_json(table_path, "python -m benchmarks.table61 table --json docs/figures/table61.json")
+def committed_rows(table: dict[str, Any] | None = None) -> tuple[list[dict[str, Any]], dict[str, dict[str, float]]]:
+    """The rows the demo prints and their five-start sr, from ``table`` (default: the committed TABLE) and the
+    committed five-start figures."""
+    if table is None:
+        table = _read_json(TABLE, "python -m benchmarks.table61 table --json docs/figures/table61.json")
     return shown_rows(table), five_start_sr(_optional_json(STARTS), {
         m: e for m, path in TEACHER_STARTS.items() if (e := _optional_json(path)) is not None})
 
@@ -164,10 +168,7 @@ def markdown_table(rows: list[dict[str, Any]], starts: dict[str, dict[str, float
     lines = ["| method (seeds) | " + " | ".join(f"{c} sr / cp" for c in TABLE_CATEGORIES)
              + " | sr from 5 starts (s / o / h) |", "|---" * (len(TABLE_CATEGORIES) + 2) + "|"]
     for r in rows:
-        cells = [(f"{m['sr']:.2f} / {m['cp']:.2f}" if "sr" in (m := r["categories"].get(c) or {}) else "-")
-                 for c in TABLE_CATEGORIES]
-        sr = starts.get(r["method"], {})
-        five = " / ".join(f"{sr[c]:.2f}" for c in TABLE_CATEGORIES) if len(sr) == len(TABLE_CATEGORIES) else "-"
+        cells, five = _cells(r, starts)
         lines.append(f"| {SHOWN[r['method']]} ({r['seeds']}) | " + " | ".join(cells) + f" | {five} |")
     return "\n".join(lines)
 
@@ -253,7 +254,7 @@ def run_stage(table_path: Path, task_id: str | None, out_dir: Path) -> dict[str,
     table = _read_json(table_path, "python -m benchmarks.table61 table --json docs/figures/table61.json")
     print(f"\nthe committed policies on the test split (Table 6.1, mode action; {display_path(table_path)}, "
           f"five starts: {display_path(STARTS)}):")
-    print(format_table(*committed_rows(table_path)))
+    print(format_table(*committed_rows(table)))
     print("  (thesis: TADPO sr 0.75 / 0.85 / 0.67, PPO 0 / 0 / 0)")
     ckpt = student_checkpoint(table)
     eval_path = ckpt.with_name(ckpt.stem + ".eval.json")  # tadpo_s0.pt -> tadpo_s0.eval.json, as table61 names it

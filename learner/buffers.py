@@ -88,14 +88,20 @@ class TeacherBuffer:
         """Slots whose step the recovery drove."""
         return int(self._recovery[: self.size].sum())
 
-    def sample_marked(self, batch_size: int, rng: np.random.Generator,
-                      marked: bool = True) -> dict[str, np.ndarray | dict[str, np.ndarray]] | None:
+    def sample_marked(self, batch_size: int, rng: np.random.Generator, marked: bool = True,
+                      unmarked: int = 0) -> dict[str, np.ndarray | dict[str, np.ndarray]] | None:
         """A minibatch as ``sample``'s of the recovery-marked slots only (``marked=False``: of the unmarked ones),
-        distinct while there are at least ``batch_size`` of them; None when there are none."""
-        slots = np.flatnonzero(self._recovery[: self.size] == marked)
-        if len(slots) == 0:
+        then ``unmarked`` rows of the other kind; each part distinct while it has enough slots. None when the first
+        kind has no slot."""
+        idx = self._draw(batch_size, rng, marked)
+        if idx is None:
             return None
-        return self._rows(rng.choice(slots, size=batch_size, replace=batch_size > len(slots)))
+        rest = self._draw(unmarked, rng, not marked) if unmarked else None
+        return self._rows(idx if rest is None else np.concatenate([idx, rest]))
+
+    def _draw(self, n: int, rng: np.random.Generator, marked: bool) -> np.ndarray | None:
+        slots = np.flatnonzero(self._recovery[: self.size] == marked)
+        return rng.choice(slots, size=n, replace=n > len(slots)) if len(slots) else None
 
     def _rows(self, idx: np.ndarray) -> dict[str, np.ndarray | dict[str, np.ndarray]]:
         assert self._obs is not None

@@ -128,14 +128,8 @@ def marked_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator,
                      unmarked: int = 0) -> dict[str, Any] | None:
     """``n`` of the recovery-marked teacher transitions, then ``unmarked`` of the others (each part drawn with
     replacement when it has fewer), as torch tensors; None while none is marked."""
-    tb = teacher.sample_marked(n, rng)
-    if tb is None:
-        return None
-    rest = teacher.sample_marked(unmarked, rng, marked=False) if unmarked else None
-    if rest is not None:
-        tb = {k: ({f: np.concatenate([v[f], rest[k][f]]) for f in v} if k == "obs" else np.concatenate([v, rest[k]]))
-              for k, v in tb.items()}
-    return _as_torch(tb)
+    tb = teacher.sample_marked(n, rng, unmarked=unmarked)
+    return None if tb is None else _as_torch(tb)
 
 
 def _as_torch(tb: dict[str, Any]) -> dict[str, Any]:

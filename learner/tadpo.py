@@ -131,6 +131,8 @@ class TADPO(PPO):
         out = super().update(batch, teacher)
         n_ppo, n_tad = out.get("charts/ppo_minibatches", 0.0), out.get("charts/tadpo_minibatches", 0.0)
         out["tadpo/share"] = n_tad / max(1.0, n_ppo + n_tad)
+        if "tadpo/recovery_kl" in out:  # the buffer does not change during an update: its marked share once
+            out["tadpo/recovery_marked_frac"] = teacher.marked / max(1, len(teacher))
         out.setdefault("charts/tadpo_minibatches", 0.0)
         return out
 
@@ -168,6 +170,5 @@ class TADPO(PPO):
             return None
         mean, std = self.model.policy(rb["obs"])
         loss, metrics = bc_kl_loss(mean, std, rb["mu_mean"], rb["mu_std"], bc_coef=self.cfg.recovery_bc_coef)
-        acc.add({"tadpo/recovery_kl": metrics["losses/bc_kl"],
-                 "tadpo/recovery_marked_frac": teacher.marked / max(1, len(teacher))})
+        acc.add({"tadpo/recovery_kl": metrics["losses/bc_kl"]})
         return loss
