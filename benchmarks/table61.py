@@ -447,8 +447,58 @@ def headline_table() -> tuple[str, dict[str, Any]]:
                               "gaps": gaps}
 
 
+def variant_arms(bases: tuple[str, ...] = HEADLINE) -> list[tuple[str, str]]:
+    """(variant, base) for every recipe named BASE-SOMETHING after a headline method (its ablations and the changes
+    tried on it, all on its footing), with the longest such base; in name order."""
+    pairs = []
+    for recipe in sorted(RECIPES.glob("*.json"), key=lambda path: path.stem):
+        base = max((b for b in bases if recipe.stem.startswith(b + "-")), key=len, default=None)
+        if base is not None:
+            pairs.append((recipe.stem, base))
+    return pairs
+
+
+def recipe_changes(arm: str, base: str) -> list[str]:
+    """What ``arm``'s recipe changes from ``base``'s: KEY=VALUE for a changed or added option, the items a list
+    option adds (and -ITEM for those it drops), -KEY for a dropped option."""
+    new, old = (json.loads((RECIPES / f"{a}.json").read_text()) for a in (arm, base))
+    out = []
+    for key in sorted(set(new) | set(old)):
+        a, b = new.get(key), old.get(key)
+        if key not in new:
+            out.append(f"-{key}")
+        elif isinstance(a, list) and isinstance(b, list):
+            out += [str(x) for x in a if x not in b] + [f"-{x}" for x in b if x not in a]
+        elif a != b:
+            out.append(f"{key}={json.dumps(a)}")
+    return out
+
+
+def variants_table() -> str:
+    """The headline methods' variants as Markdown: five-start test sr, and its difference from the base method's
+    seeds that the variant has too (a single-seed variant against the same seed of its base)."""
+    trio = lambda d, f=".2f": " / ".join(format(d[c], f) for c in CATEGORIES)  # noqa: E731
+    pairs = variant_arms()
+    rows = {r["method"]: r for r in headline_rows(tuple(sorted({a for pair in pairs for a in pair})))}
+    lines = ["| variant | of | seeds | test sr, 5 starts: mean | minus the base's same seeds | ended pinned, 5 starts "
+             "| train sr (the 50) | student samples | its recipe changes |", "|---|---|---|---|---|---|---|---|---|"]
+    for arm, base in pairs:
+        if arm not in rows:
+            continue
+        r, base_seeds = rows[arm], {s["seed"]: s for s in rows.get(base, {"seeds": []})["seeds"]}
+        paired = [(s, base_seeds[s["seed"]]) for s in r["seeds"] if s["seed"] in base_seeds]
+        diff = trio({c: sum(v["starts"][c] - b["starts"][c] for v, b in paired) / len(paired)
+                     for c in CATEGORIES}, "+.2f") if paired else "-"
+        seeds = ", ".join(str(s["seed"]) for s in r["seeds"])
+        lines.append(f"| {arm[len(base) + 1:]} | {base} | {seeds} | {trio(r['starts'])} | {diff} | "
+                     f"{trio(r['pinned'])} | {trio(r['fit'])} | {r['samples'] / 1e3:.0f} k | "
+                     + ", ".join(f"`{c}`" for c in recipe_changes(arm, base)) + " |")
+    return "\n".join(lines)
+
+
 # the generated blocks of the docs: (file, marker, what fills it)
 DOC_BLOCKS = (("docs/RESULTS.md", "headline", lambda: headline_table()[0]),
+              ("docs/RESULTS.md", "variants", variants_table),
               ("README.md", "table61", lambda: markdown_table(*committed_rows())))
 
 
