@@ -145,7 +145,7 @@ def markdown(rows: list[dict[str, Any]], cats: list[str]) -> str:
     return "\n".join(out)
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--category", default="obstacles", choices=("obstacles", "slopes", "hybrid", "mixed"))
     ap.add_argument("--arms", default="ppo,tadpo")
@@ -165,7 +165,54 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out-dir", type=Path, default=Path("runs/offroad_compare"))
     ap.add_argument("--port", type=int, default=17810, help="first learner port (one per concurrent arm)")
     ap.add_argument("--json", type=Path)
-    args = ap.parse_args(argv)
+    return ap
+
+
+def train_arms(args: argparse.Namespace, arms: list[str]) -> tuple[dict[str, float], dict[str, list[str]]]:
+    """Train every arm for every seed (together, or one after the other with --sequential); wall-clock and command
+    per run name."""
+    walls: dict[str, float] = {}
+    cmds: dict[str, list[str]] = {}
+    for seed in args.seeds:
+        groups = [[a] for a in arms] if args.sequential else [arms]
+        for group in groups:
+            handles = [start_arm(a, args, seed, args.port + i) for i, a in enumerate(group)]
+            for h in handles:
+                walls[h["name"]] = finish_arm(h, args)
+                cmds[h["name"]] = h["cmd"]
+                print(f"{h['name']}: trained {walls[h['name']]:.0f} s", flush=True)
+    return walls, cmds
+
+
+def run_row(args: argparse.Namespace, arm: str, seed: int, walls: dict[str, float],
+            cmds: dict[str, list[str]]) -> dict[str, Any]:
+    """One run's training summary, plus its test-split eval when its final checkpoint exists."""
+    name = f"{arm}_s{seed}"
+    ckpt = args.out_dir / name / "latest.pt"
+    row: dict[str, Any] = {"arm": arm, "seed": seed, "name": name, "wall_s": walls.get(name),
+                           "command": " ".join(cmds.get(name, fleet_command(
+                               arm, args, seed, f"oc{arm}s{seed}", 0, args.out_dir / name))[2:]),
+                           **summarize_training(args.out_dir, name)}
+    if ckpt.is_file():
+        row["eval"] = evaluate(args, name, ["--controller", "policy", "--checkpoint", str(ckpt)])
+    return row
+
+
+def evaluate_references(args: argparse.Namespace, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The scripted controller, and an untrained network shaped like the first evaluated run's (unless
+    --no-baselines)."""
+    refs = []
+    if not args.no_baselines:
+        refs.append(evaluate(args, "scripted pure pursuit", ["--controller", "scripted"]))
+        like = next((args.out_dir / r["name"] / "latest.pt" for r in runs if "eval" in r), None)
+        if like is not None:
+            ckpt = untrained_checkpoint(like, args.out_dir / "untrained.pt")
+            refs.append(evaluate(args, "untrained network", ["--controller", "policy", "--checkpoint", str(ckpt)]))
+    return refs
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     if args.eval_categories is None:
         args.eval_categories = ["obstacles", "slopes", "hybrid"] if args.category == "mixed" else [args.category]
     args.out_dir.mkdir(parents=True, exist_ok=True)
@@ -175,33 +222,14 @@ def main(argv: list[str] | None = None) -> int:
     walls: dict[str, float] = {}
     cmds: dict[str, list[str]] = {}
     if not args.skip_train:
-        for seed in args.seeds:
-            groups = [[a] for a in arms] if args.sequential else [arms]
-            for group in groups:
-                handles = [start_arm(a, args, seed, args.port + i) for i, a in enumerate(group)]
-                for h in handles:
-                    walls[h["name"]] = finish_arm(h, args)
-                    cmds[h["name"]] = h["cmd"]
-                    print(f"{h['name']}: trained {walls[h['name']]:.0f} s", flush=True)
+        walls, cmds = train_arms(args, arms)
     for seed in args.seeds:
         for arm in arms:
-            name = f"{arm}_s{seed}"
-            ckpt = args.out_dir / name / "latest.pt"
-            row: dict[str, Any] = {"arm": arm, "seed": seed, "name": name, "wall_s": walls.get(name),
-                                   "command": " ".join(cmds.get(name, fleet_command(
-                                       arm, args, seed, f"oc{arm}s{seed}", 0, args.out_dir / name))[2:]),
-                                   **summarize_training(args.out_dir, name)}
-            if ckpt.is_file():
-                row["eval"] = evaluate(args, name, ["--controller", "policy", "--checkpoint", str(ckpt)])
+            row = run_row(args, arm, seed, walls, cmds)
             result["runs"].append(row)
-            print(json.dumps({"name": name, "final": row["final"], "env_steps": row["actor_env_steps"]}), flush=True)
-    refs = []
-    if not args.no_baselines:
-        refs.append(evaluate(args, "scripted pure pursuit", ["--controller", "scripted"]))
-        like = next((args.out_dir / r["name"] / "latest.pt" for r in result["runs"] if "eval" in r), None)
-        if like is not None:
-            ckpt = untrained_checkpoint(like, args.out_dir / "untrained.pt")
-            refs.append(evaluate(args, "untrained network", ["--controller", "policy", "--checkpoint", str(ckpt)]))
+            print(json.dumps({"name": row["name"], "final": row["final"], "env_steps": row["actor_env_steps"]}),
+                  flush=True)
+    refs = evaluate_references(args, result["runs"])
     result["references"] = refs
     table_rows = [{**r["eval"], "label": f"{r['arm']} seed {r['seed']} (v{r['final'].get('version', '?')})"}
                   for r in result["runs"] if "eval" in r] + refs
@@ -211,7 +239,6 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=1))
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -40,15 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         choices=["obstacles", "slopes", "hybrid"], help="categories to measure")
 
 
-def _measure(category: str, steps: int, rounds: int, config: dict | None = None, tick=lambda: None) -> dict:
-    """The figures of one category; ``tick()`` after every timed step, outside its timing (the progress bar)."""
-    import numpy as np
-
-    from sim.env import OffRoadEnv
-    from sim.pursuit import PurePursuit
-
-    env = OffRoadEnv(category=category, view="student", split="train", config=config)
-    ctrl = PurePursuit(env.cfg)
+def _time_resets(env) -> tuple[list[float], list[float]]:
+    """Seconds of each cold reset (first onto a task) and each warm reset (onto a task whose model is cached)."""
     # cold resets: the first reset onto each of a few tasks
     cold = []
     for i in range(3):
@@ -60,6 +53,11 @@ def _measure(category: str, steps: int, rounds: int, config: dict | None = None,
         t0 = time.perf_counter()
         env.reset(seed=i, options={"task": i % 3})
         warm.append(time.perf_counter() - t0)
+    return cold, warm
+
+
+def _time_full_obs_steps(env, ctrl, steps: int, tick) -> tuple[list, list[float], list[float]]:
+    """(task, action) of each step, and its wall and CPU seconds, for ``steps`` scripted full-observation steps."""
     # full observation, recording actions so that physics-only replays the same work
     obs, _ = env.reset(seed=0, options={"task": 0})
     actions, full_t, full_c = [], [], []
@@ -75,6 +73,11 @@ def _measure(category: str, steps: int, rounds: int, config: dict | None = None,
         if term or trunc:
             task = (task + 1) % 3
             obs, _ = env.reset(seed=0, options={"task": task})
+    return actions, full_t, full_c
+
+
+def _time_physics_steps(env, actions: list, tick) -> tuple[list[float], list[float]]:
+    """Wall and CPU seconds of each physics-only step replaying ``actions``."""
     # physics only: same actions, same episodes
     env.reset(seed=0, options={"task": 0})
     cur, phys_t, phys_c = 0, [], []
@@ -87,6 +90,11 @@ def _measure(category: str, steps: int, rounds: int, config: dict | None = None,
         phys_t.append(time.perf_counter() - t0)
         phys_c.append(time.process_time() - c0)
         tick()
+    return phys_t, phys_c
+
+
+def _time_teacher_view(env, actions: list, tick) -> tuple[float, int]:
+    """Total seconds spent taking the teacher's view after each of the first 500 steps, and how many were taken."""
     # extra cost of the teacher view per step
     env.reset(seed=0, options={"task": 0})
     tv, m = 0.0, 0
@@ -99,18 +107,38 @@ def _measure(category: str, steps: int, rounds: int, config: dict | None = None,
         tick()
         if term or trunc:
             env.reset(seed=0, options={"task": 0})
+    return tv, m
 
-    def rates(times):  # steps/s over the whole run and in each of `rounds` equal slices (the same steps for both)
-        chunks = np.array_split(np.asarray(times), rounds)
-        per = [len(c) / c.sum() for c in chunks]
-        return len(times) / float(np.sum(times)), per
 
-    full, full_r = rates(full_t)
-    phys, phys_r = rates(phys_t)
+def _rates(times, rounds: int) -> tuple[float, list]:
+    # steps/s over the whole run and in each of `rounds` equal slices (the same steps for both)
+    import numpy as np
+
+    chunks = np.array_split(np.asarray(times), rounds)
+    per = [len(c) / c.sum() for c in chunks]
+    return len(times) / float(np.sum(times)), per
+
+
+def _measure(category: str, steps: int, rounds: int, config: dict | None = None, tick=lambda: None) -> dict:
+    """The figures of one category; ``tick()`` after every timed step, outside its timing (the progress bar)."""
+    import numpy as np
+
+    from sim.env import OffRoadEnv
+    from sim.pursuit import PurePursuit
+
+    env = OffRoadEnv(category=category, view="student", split="train", config=config)
+    ctrl = PurePursuit(env.cfg)
+    cold, warm = _time_resets(env)
+    actions, full_t, full_c = _time_full_obs_steps(env, ctrl, steps, tick)
+    phys_t, phys_c = _time_physics_steps(env, actions, tick)
+    tv, m = _time_teacher_view(env, actions, tick)
+
+    full, full_r = _rates(full_t, rounds)
+    phys, phys_r = _rates(phys_t, rounds)
     return {"full_obs_steps_s": full, "physics_steps_s": phys, "ratio": full / phys,
             "full_obs_steps_s_best_round": max(full_r), "physics_steps_s_best_round": max(phys_r),
             "ratio_best_rounds": max(full_r) / max(phys_r),
-            "full_obs_steps_per_cpu_s": rates(full_c)[0], "physics_steps_per_cpu_s": rates(phys_c)[0],
+            "full_obs_steps_per_cpu_s": _rates(full_c, rounds)[0], "physics_steps_per_cpu_s": _rates(phys_c, rounds)[0],
             "reset_ms": 1000 * float(np.median(warm)), "reset_cold_ms": 1000 * float(np.median(cold)),
             "teacher_view_ms": 1000 * tv / max(m, 1), "steps": steps}
 

@@ -34,6 +34,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -137,13 +138,9 @@ def bench_codec(sizes: list[float]) -> dict[str, Any]:
 # --- phase 2: throughput ------------------------------------------------------------------------------------
 
 
-def _sink(endpoint: str, conn) -> None:
-    """Subscriber process: raw and protocol subscribers; reports per phase when ``n`` chunks are through."""
-    from protocol import keys
-    from protocol.codec import DecodeError, decode
-    from protocol.session import SessionConfig, open_session
-    from protocol.transport import Inbox
-
+def _chunk_counter() -> tuple[dict[str, Any], threading.Event, threading.Lock, Callable[[int], None]]:
+    """The sink's per-phase counts, the event set once ``n`` chunks are through, their lock, and ``account(nbytes)``
+    which counts one arrived chunk."""
     state = {"n": 0, "count": 0, "bytes": 0, "t_first": 0.0, "t_last": 0.0, "rejects": 0}
     done = threading.Event()
     lock = threading.Lock()
@@ -160,11 +157,13 @@ def _sink(endpoint: str, conn) -> None:
             if state["count"] >= state["n"]:
                 done.set()
 
-    def raw_cb(sample) -> None:
-        account(len(sample.payload.to_bytes()))
+    return state, done, lock, account
 
-    inbox = Inbox(capacity=1 << 16)
-    stop = threading.Event()
+
+def _start_decoder(inbox, stop: threading.Event, state: dict[str, Any],
+                   account: Callable[[int], None]) -> threading.Thread:
+    """A daemon thread that decodes and validates the inbox's rollouts until ``stop``, counting each good one."""
+    from protocol.codec import DecodeError, decode
 
     def decoder() -> None:
         while not stop.is_set():
@@ -180,34 +179,96 @@ def _sink(endpoint: str, conn) -> None:
 
     thread = threading.Thread(target=decoder, daemon=True)
     thread.start()
+    return thread
+
+
+def _serve_phases(conn, state: dict[str, Any], done: threading.Event, lock: threading.Lock, inbox) -> None:
+    """Per command ``n`` from the publisher: reset the counts, answer "armed", report once ``n`` chunks are through
+    (or after 120 s); ``None`` ends it."""
+    while True:
+        cmd = conn.recv()
+        if cmd is None:
+            break
+        with lock:
+            state.update(n=cmd, count=0, bytes=0, t_first=0.0, t_last=0.0)
+            done.clear()
+        conn.send("armed")
+        ok = done.wait(timeout=120)
+        with lock:
+            secs = state["t_last"] - state["t_first"]
+            conn.send({"ok": ok, "count": state["count"], "mb_s": state["bytes"] / secs / 1e6 if secs else 0.0,
+                       "overflow": inbox.overflow, "rejects": state["rejects"]})
+
+
+def _sink(endpoint: str, conn) -> None:
+    """Subscriber process: raw and protocol subscribers; reports per phase when ``n`` chunks are through."""
+    from protocol import keys
+    from protocol.session import SessionConfig, open_session
+    from protocol.transport import Inbox
+
+    state, done, lock, account = _chunk_counter()
+
+    def raw_cb(sample) -> None:
+        account(len(sample.payload.to_bytes()))
+
+    inbox = Inbox(capacity=1 << 16)
+    stop = threading.Event()
+    thread = _start_decoder(inbox, stop, state, account)
     with open_session(SessionConfig(listen=[endpoint])) as session:
         subs = [session.declare_subscriber("bench/raw", raw_cb),
                 session.declare_subscriber(keys.rollout_all(RUN), inbox.callback)]
         conn.send("ready")
-        while True:
-            cmd = conn.recv()
-            if cmd is None:
-                break
-            with lock:
-                state.update(n=cmd, count=0, bytes=0, t_first=0.0, t_last=0.0)
-                done.clear()
-            conn.send("armed")
-            ok = done.wait(timeout=120)
-            with lock:
-                secs = state["t_last"] - state["t_first"]
-                conn.send({"ok": ok, "count": state["count"], "mb_s": state["bytes"] / secs / 1e6 if secs else 0.0,
-                           "overflow": inbox.overflow, "rejects": state["rejects"]})
+        _serve_phases(conn, state, done, lock, inbox)
         stop.set()
         thread.join()
         for sub in subs:
             sub.undeclare()
 
 
+def _sink_phase(parent, n: int, send) -> dict[str, Any]:
+    """Arm the sink for ``n`` chunks, ``send(i)`` each, and return its report (asserting all of them arrived)."""
+    parent.send(n)
+    assert parent.recv() == "armed"
+    for i in range(n):
+        send(i)
+    assert parent.poll(120), "sink did not report"
+    result = parent.recv()
+    assert result["ok"], f"only {result['count']} of {n} chunks arrived: {result}"
+    return result
+
+
+def _throughput_at_size(parent, raw_pub, proto_pub, mib: float, phase_mib: int, reps: int) -> dict[str, Any]:
+    """Raw and protocol MB/s for chunks of ``mib`` MiB: a warm-up pair of phases, then ``reps`` pairs."""
+    from protocol.codec import MessageEncoder, encode
+
+    body = rollout_chunk(mib)
+    buf = encode("rollout", **body)
+    n = max(8, int(phase_mib / (len(buf) / MiB)))
+
+    encoder = MessageEncoder()  # what an actor does: one reusable buffer per rollout publisher
+
+    def send_proto(i: int, body=body, encoder=encoder) -> None:
+        body["seq"] = i
+        proto_pub.put(encoder.encode("rollout", **body))
+
+    _sink_phase(parent, 4, lambda i, buf=buf: raw_pub.put(buf))  # warm-up
+    _sink_phase(parent, 4, send_proto)
+    raw, proto = [], []
+    for _ in range(reps):
+        raw.append(_sink_phase(parent, n, lambda i, buf=buf: raw_pub.put(buf))["mb_s"])
+        proto.append(_sink_phase(parent, n, send_proto)["mb_s"])
+    return {
+        "message_mib": round(len(buf) / MiB, 3), "chunks_per_phase": n,
+        "raw_mb_s": round(max(raw), 1), "protocol_mb_s": round(max(proto), 1),
+        "ratio": round(max(proto) / max(raw), 3),
+        "raw_mb_s_all": [round(x) for x in raw], "protocol_mb_s_all": [round(x) for x in proto],
+    }
+
+
 def bench_throughput(sizes: list[float], phase_mib: int, reps: int, endpoint: str) -> dict[str, Any]:
     import zenoh
 
     from protocol import keys
-    from protocol.codec import MessageEncoder, encode
     from protocol.session import SessionConfig, open_session
     from protocol.transport import declare_rollout_publisher
 
@@ -223,40 +284,8 @@ def bench_throughput(sizes: list[float], phase_mib: int, reps: int, endpoint: st
             raw_pub = session.declare_publisher("bench/raw", congestion_control=zenoh.CongestionControl.BLOCK)
             proto_pub = declare_rollout_publisher(session, keys.rollout(RUN, "student", "student-0"))
             time.sleep(0.5)  # subscriptions propagate
-
-            def phase(n: int, send) -> dict[str, Any]:
-                parent.send(n)
-                assert parent.recv() == "armed"
-                for i in range(n):
-                    send(i)
-                assert parent.poll(120), "sink did not report"
-                result = parent.recv()
-                assert result["ok"], f"only {result['count']} of {n} chunks arrived: {result}"
-                return result
-
             for mib in sizes:
-                body = rollout_chunk(mib)
-                buf = encode("rollout", **body)
-                n = max(8, int(phase_mib / (len(buf) / MiB)))
-
-                encoder = MessageEncoder()  # what an actor does: one reusable buffer per rollout publisher
-
-                def send_proto(i: int, body=body, encoder=encoder) -> None:
-                    body["seq"] = i
-                    proto_pub.put(encoder.encode("rollout", **body))
-
-                phase(4, lambda i, buf=buf: raw_pub.put(buf))  # warm-up
-                phase(4, send_proto)
-                raw, proto = [], []
-                for _ in range(reps):
-                    raw.append(phase(n, lambda i, buf=buf: raw_pub.put(buf))["mb_s"])
-                    proto.append(phase(n, send_proto)["mb_s"])
-                out[f"{mib:g}MiB"] = {
-                    "message_mib": round(len(buf) / MiB, 3), "chunks_per_phase": n,
-                    "raw_mb_s": round(max(raw), 1), "protocol_mb_s": round(max(proto), 1),
-                    "ratio": round(max(proto) / max(raw), 3),
-                    "raw_mb_s_all": [round(x) for x in raw], "protocol_mb_s_all": [round(x) for x in proto],
-                }
+                out[f"{mib:g}MiB"] = _throughput_at_size(parent, raw_pub, proto_pub, mib, phase_mib, reps)
             raw_pub.undeclare()
             proto_pub.undeclare()
         parent.send(None)
@@ -335,6 +364,76 @@ def _late_joiner(endpoint: str, conn, reps: int) -> None:
     conn.send(results)
 
 
+def _start_weights_receivers(ctx, endpoint: str, receivers: int) -> tuple[list, list]:
+    """Spawn ``receivers`` weights receiver processes and wait until each is ready: their pipes and processes."""
+    pipes, procs = [], []
+    for _ in range(receivers):
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_weights_receiver, args=(endpoint, child), daemon=True)
+        proc.start()
+        pipes.append(parent)
+        procs.append(proc)
+    for p in pipes:
+        assert p.poll(120) and p.recv() == "ready", "a weights receiver did not start"
+    return pipes, procs
+
+
+def _publish_versions(broadcaster, weights: Callable[[int], bytes], versions: int, period: float) -> list[float]:
+    """Publish versions 1..``versions``, one every ``period`` s: milliseconds of each encode + publish."""
+    publish_ms = []
+    for version in range(1, versions + 1):
+        t0 = time.perf_counter()
+        broadcaster.publish(weights(version))
+        publish_ms.append((time.perf_counter() - t0) * 1e3)
+        time.sleep(period)
+    return publish_ms
+
+
+def _late_joins(ctx, endpoint: str, late_joins: int, versions: int) -> list[dict[str, Any]]:
+    """The late joiner's timings, asserting that every join got the latest version."""
+    # a new actor joins the running fleet (the 4 receivers are still up)
+    parent, child = ctx.Pipe()
+    proc = ctx.Process(target=_late_joiner, args=(endpoint, child, late_joins), daemon=True)
+    proc.start()
+    assert parent.poll(120), "late joiner did not report"
+    joins = parent.recv()
+    proc.join(timeout=20)
+    assert all(j["version"] == versions for j in joins), f"late joiner got a stale version: {joins}"
+    return joins
+
+
+def _stop_weights_receivers(pipes: list, procs: list) -> list[dict[str, Any]]:
+    """Tell every receiver to stop, then collect their reports and join them."""
+    reports = []
+    for p in pipes:
+        p.send("stop")
+    for p in pipes:
+        assert p.poll(60), "a weights receiver did not report"
+        reports.append(p.recv())
+    for proc in procs:
+        proc.join(timeout=20)
+    return reports
+
+
+def _weights_figures(reports: list[dict[str, Any]], joins: list[dict[str, Any]], publish_ms: list[float],
+                     versions: int) -> dict[str, Any]:
+    """Latency, publish, memory and late-join figures (version 0, sent before the receivers joined, left out)."""
+    lat = sorted(x for r in reports for x, v in zip(r["latencies_ms"], r["versions"]) if v >= 1)
+    received = [len({v for v in r["versions"] if v >= 1}) for r in reports]
+    return {
+        "weights_p50_ms": round(float(np.percentile(lat, 50)), 2),
+        "weights_p99_ms": round(float(np.percentile(lat, 99)), 2),
+        "weights_max_ms": round(max(lat), 2), "samples": len(lat),
+        "versions_seen_per_receiver": received, "versions_sent": versions,
+        "publish_p50_ms": round(statistics.median(publish_ms), 2), "publish_max_ms": round(max(publish_ms), 2),
+        "receiver_rss_mb": [round(r["rss_mb"], 1) for r in reports],
+        "rejects": sum(r["rejects"] for r in reports),
+        "late_join_ms": round(statistics.median(j["total_ms"] for j in joins), 2),
+        "late_join_declare_to_loaded_ms": round(statistics.median(j["declare_to_loaded_ms"] for j in joins), 2),
+        "late_join_open_ms": round(statistics.median(j["open_ms"] for j in joins), 2),
+    }
+
+
 def bench_weights(receivers: int, versions: int, period: float, late_joins: int, endpoint: str) -> dict[str, Any]:
     from protocol.codec import encode
     from protocol.session import SessionConfig, open_session
@@ -353,54 +452,14 @@ def bench_weights(receivers: int, versions: int, period: float, late_joins: int,
     with open_session(SessionConfig(listen=[endpoint])) as session:
         broadcaster = WeightsBroadcaster(session, RUN)
         broadcaster.publish(weights(0))
-        pipes, procs = [], []
-        for _ in range(receivers):
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_weights_receiver, args=(endpoint, child), daemon=True)
-            proc.start()
-            pipes.append(parent)
-            procs.append(proc)
-        for p in pipes:
-            assert p.poll(120) and p.recv() == "ready", "a weights receiver did not start"
+        pipes, procs = _start_weights_receivers(ctx, endpoint, receivers)
         _wait_peers(session, receivers)
         time.sleep(1.0)  # history replies of version 0 settle
-        publish_ms = []
-        for version in range(1, versions + 1):
-            t0 = time.perf_counter()
-            broadcaster.publish(weights(version))
-            publish_ms.append((time.perf_counter() - t0) * 1e3)
-            time.sleep(period)
+        publish_ms = _publish_versions(broadcaster, weights, versions, period)
         time.sleep(0.5)  # the last version lands
-        # a new actor joins the running fleet (the 4 receivers are still up)
-        parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_late_joiner, args=(endpoint, child, late_joins), daemon=True)
-        proc.start()
-        assert parent.poll(120), "late joiner did not report"
-        joins = parent.recv()
-        proc.join(timeout=20)
-        assert all(j["version"] == versions for j in joins), f"late joiner got a stale version: {joins}"
-        reports = []
-        for p in pipes:
-            p.send("stop")
-        for p in pipes:
-            assert p.poll(60), "a weights receiver did not report"
-            reports.append(p.recv())
-        for proc in procs:
-            proc.join(timeout=20)
-        lat = sorted(x for r in reports for x, v in zip(r["latencies_ms"], r["versions"]) if v >= 1)
-        received = [len({v for v in r["versions"] if v >= 1}) for r in reports]
-        out.update({
-            "weights_p50_ms": round(float(np.percentile(lat, 50)), 2),
-            "weights_p99_ms": round(float(np.percentile(lat, 99)), 2),
-            "weights_max_ms": round(max(lat), 2), "samples": len(lat),
-            "versions_seen_per_receiver": received, "versions_sent": versions,
-            "publish_p50_ms": round(statistics.median(publish_ms), 2), "publish_max_ms": round(max(publish_ms), 2),
-            "receiver_rss_mb": [round(r["rss_mb"], 1) for r in reports],
-            "rejects": sum(r["rejects"] for r in reports),
-            "late_join_ms": round(statistics.median(j["total_ms"] for j in joins), 2),
-            "late_join_declare_to_loaded_ms": round(statistics.median(j["declare_to_loaded_ms"] for j in joins), 2),
-            "late_join_open_ms": round(statistics.median(j["open_ms"] for j in joins), 2),
-        })
+        joins = _late_joins(ctx, endpoint, late_joins, versions)
+        reports = _stop_weights_receivers(pipes, procs)
+        out.update(_weights_figures(reports, joins, publish_ms, versions))
         broadcaster.close()
     out["publisher_rss_mb"] = round(_rss_mb(), 1)
     return out
