@@ -92,8 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     from policy.checkpoint import load_policy, trained_world
 
     torch.set_num_threads(1)
-    result = {"teacher": args.teacher, "steps": args.steps, "num_envs": args.num_envs, "seed": args.seed,
-              "students": {}}
+    command = ["python", "-m", "benchmarks.recovery_rho", *(sys.argv[1:] if argv is None else argv)]
+    result = {"command": " ".join(command), "teacher": args.teacher, "steps": args.steps, "num_envs": args.num_envs,
+              "seed": args.seed, "students": {}}
     drives: dict[str, dict] = {}  # one teacher drive per world the students were trained in (their views differ)
     for s in args.students:
         model, ckpt = load_policy(s)

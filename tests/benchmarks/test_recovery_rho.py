@@ -28,7 +28,10 @@ def test_a_short_run_scores_the_teacher_s_own_steps_for_a_student(tmp_path):
     out = tmp_path / "rho.json"
     student = "benchmarks/records/table61/tadpo-mu0.25-vnorm-worlds_s0.pt"
     assert recovery_rho.main(["--students", student, "--steps", "1100", "--num-envs", "1", "--json", str(out)]) == 0
-    rows = json.loads(out.read_text())["students"][student]
+    res = json.loads(out.read_text())
+    assert res["command"] == f"python -m benchmarks.recovery_rho --students {student} --steps 1100 --num-envs 1 " \
+        f"--json {out}"
+    rows = res["students"][student]
     own = rows["own"]
     assert own["steps"] > 100 and -30.0 < own["median_log_rho"] < 5.0
 
