@@ -219,10 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     arms = args.arms.split(",")
     result: dict[str, Any] = {"category": args.category, "config": {k: str(v) if isinstance(v, Path) else v
                                                                      for k, v in vars(args).items()}, "runs": []}
-    walls: dict[str, float] = {}
-    cmds: dict[str, list[str]] = {}
-    if not args.skip_train:
-        walls, cmds = train_arms(args, arms)
+    walls, cmds = ({}, {}) if args.skip_train else train_arms(args, arms)
     for seed in args.seeds:
         for arm in arms:
             row = run_row(args, arm, seed, walls, cmds)
@@ -239,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=1))
     return 0
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -138,30 +138,47 @@ def bench_codec(sizes: list[float]) -> dict[str, Any]:
 # --- phase 2: throughput ------------------------------------------------------------------------------------
 
 
-def _chunk_counter() -> tuple[dict[str, Any], threading.Event, threading.Lock, Callable[[int], None]]:
-    """The sink's per-phase counts, the event set once ``n`` chunks are through, their lock, and ``account(nbytes)``
-    which counts one arrived chunk."""
-    state = {"n": 0, "count": 0, "bytes": 0, "t_first": 0.0, "t_last": 0.0, "rejects": 0}
-    done = threading.Event()
-    lock = threading.Lock()
+class _PhaseCounter:
+    """The sink's counts for one phase: chunks and bytes through, their first and last arrival, and rejects; ``done``
+    is set once ``n`` chunks are through. Called from Zenoh's callback thread and the decoder thread."""
 
-    def account(nbytes: int) -> None:
+    def __init__(self) -> None:
+        self.n = self.count = self.bytes = self.rejects = 0
+        self.t_first = self.t_last = 0.0
+        self.done = threading.Event()
+        self._lock = threading.Lock()
+
+    def account(self, nbytes: int) -> None:
+        """One chunk of ``nbytes`` arrived."""
         now = time.perf_counter()
-        with lock:
-            state["count"] += 1
-            if state["count"] == 1:
-                state["t_first"] = now
+        with self._lock:
+            self.count += 1
+            if self.count == 1:
+                self.t_first = now
             else:
-                state["bytes"] += nbytes  # bytes after the first chunk, over the time since it
-            state["t_last"] = now
-            if state["count"] >= state["n"]:
-                done.set()
+                self.bytes += nbytes  # bytes after the first chunk, over the time since it
+            self.t_last = now
+            if self.count >= self.n:
+                self.done.set()
 
-    return state, done, lock, account
+    def reject(self) -> None:
+        with self._lock:
+            self.rejects += 1
+
+    def arm(self, n: int) -> None:
+        """Start a phase of ``n`` chunks (rejects count over the whole run)."""
+        with self._lock:
+            self.n, self.count, self.bytes, self.t_first, self.t_last = n, 0, 0, 0.0, 0.0
+            self.done.clear()
+
+    def report(self, ok: bool, overflow: int) -> dict[str, Any]:
+        with self._lock:
+            secs = self.t_last - self.t_first
+            return {"ok": ok, "count": self.count, "mb_s": self.bytes / secs / 1e6 if secs else 0.0,
+                    "overflow": overflow, "rejects": self.rejects}
 
 
-def _start_decoder(inbox, stop: threading.Event, state: dict[str, Any],
-                   account: Callable[[int], None]) -> threading.Thread:
+def _start_decoder(inbox, stop: threading.Event, counter: _PhaseCounter) -> threading.Thread:
     """A daemon thread that decodes and validates the inbox's rollouts until ``stop``, counting each good one."""
     from protocol.codec import DecodeError, decode
 
@@ -173,31 +190,23 @@ def _start_decoder(inbox, stop: threading.Event, state: dict[str, Any],
             try:
                 msg = decode(item[1], kinds=("rollout",))
             except DecodeError:
-                state["rejects"] += 1
+                counter.reject()
                 continue
-            account(msg.nbytes)
+            counter.account(msg.nbytes)
 
     thread = threading.Thread(target=decoder, daemon=True)
     thread.start()
     return thread
 
 
-def _serve_phases(conn, state: dict[str, Any], done: threading.Event, lock: threading.Lock, inbox) -> None:
-    """Per command ``n`` from the publisher: reset the counts, answer "armed", report once ``n`` chunks are through
+def _serve_phases(conn, counter: _PhaseCounter, inbox) -> None:
+    """Per command ``n`` from the publisher: arm the counter, answer "armed", report once ``n`` chunks are through
     (or after 120 s); ``None`` ends it."""
-    while True:
-        cmd = conn.recv()
-        if cmd is None:
-            break
-        with lock:
-            state.update(n=cmd, count=0, bytes=0, t_first=0.0, t_last=0.0)
-            done.clear()
+    while (cmd := conn.recv()) is not None:
+        counter.arm(cmd)
         conn.send("armed")
-        ok = done.wait(timeout=120)
-        with lock:
-            secs = state["t_last"] - state["t_first"]
-            conn.send({"ok": ok, "count": state["count"], "mb_s": state["bytes"] / secs / 1e6 if secs else 0.0,
-                       "overflow": inbox.overflow, "rejects": state["rejects"]})
+        ok = counter.done.wait(timeout=120)
+        conn.send(counter.report(ok, inbox.overflow))
 
 
 def _sink(endpoint: str, conn) -> None:
@@ -206,19 +215,19 @@ def _sink(endpoint: str, conn) -> None:
     from protocol.session import SessionConfig, open_session
     from protocol.transport import Inbox
 
-    state, done, lock, account = _chunk_counter()
+    counter = _PhaseCounter()
 
     def raw_cb(sample) -> None:
-        account(len(sample.payload.to_bytes()))
+        counter.account(len(sample.payload.to_bytes()))
 
     inbox = Inbox(capacity=1 << 16)
     stop = threading.Event()
-    thread = _start_decoder(inbox, stop, state, account)
+    thread = _start_decoder(inbox, stop, counter)
     with open_session(SessionConfig(listen=[endpoint])) as session:
         subs = [session.declare_subscriber("bench/raw", raw_cb),
                 session.declare_subscriber(keys.rollout_all(RUN), inbox.callback)]
         conn.send("ready")
-        _serve_phases(conn, state, done, lock, inbox)
+        _serve_phases(conn, counter, inbox)
         stop.set()
         thread.join()
         for sub in subs:
