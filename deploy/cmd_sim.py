@@ -6,23 +6,20 @@ Heavy imports (mujoco, cv2, the policy) stay inside the handlers so that `tadpo 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
 
-from deploy.common import SPLITS, eval_episodes, progress_bar, say, write_eval_result
-
-CATS = ("obstacles", "slopes", "hybrid")
-
-
-def _config(args) -> dict | None:
-    if not getattr(args, "config", None):
-        return None
-    try:
-        return json.loads(Path(args.config).read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise SystemExit(f"tadpo: cannot read world config {args.config}: {err}") from None
+from deploy.common import (
+    CATEGORIES,
+    SPLITS,
+    add_categories_option,
+    eval_episodes,
+    progress_bar,
+    say,
+    world_config,
+    write_eval_result,
+)
 
 
 def _merged(base: dict, over: dict) -> dict:
@@ -36,7 +33,7 @@ def _merged(base: dict, over: dict) -> dict:
 def eval_world(args, controller) -> dict | None:
     """The world a policy is evaluated in: the overrides it was trained under (its checkpoint's ``world``), with
     ``--config`` on top."""
-    return _merged(getattr(controller, "world", None) or {}, _config(args) or {}) or None
+    return _merged(getattr(controller, "world", None) or {}, world_config(args) or {}) or None
 
 
 def check_fits(controller, world: dict | None) -> None:
@@ -87,7 +84,7 @@ def make_controller(args):
         from sim.config import WorldConfig
         from sim.pursuit import PurePursuit
 
-        return PurePursuit(WorldConfig.from_dict(_config(args))), "scripted pure pursuit"
+        return PurePursuit(WorldConfig.from_dict(world_config(args))), "scripted pure pursuit"
     if not args.checkpoint:
         raise SystemExit("tadpo: --controller policy needs --checkpoint CKPT")
     from policy.eval_controller import load_controller
@@ -110,7 +107,7 @@ def cmd_tasks_build(args) -> int:
     from sim.config import WorldConfig
     from sim.tasks import generate_split, save_tasks, split_seeds
 
-    cfg = WorldConfig.from_dict(_config(args))
+    cfg = WorldConfig.from_dict(world_config(args))
     splits = ("train", "test") if args.split == "all" else (args.split,)
     total = sum(len(split_seeds(s, c)) for s in splits for c in args.categories)
     with progress_bar(total, "tasks build", unit="task") as bar:
@@ -196,8 +193,8 @@ def _env_and_task(args):
     from sim.env import OffRoadEnv
 
     cat = args.task.split("-")[0] if args.task else args.category
-    env = OffRoadEnv(category=cat if cat in CATS else "mixed", split=args.split, tasks_dir=args.tasks_dir,
-                     config=_config(args), render_mode="rgb_array")
+    env = OffRoadEnv(category=cat if cat in CATEGORIES else "mixed", split=args.split, tasks_dir=args.tasks_dir,
+                     config=world_config(args), render_mode="rgb_array")
     task_id = args.task or env.tasks[0].id
     return env, task_id
 
@@ -254,7 +251,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="which split (default all: writes OUT/train and OUT/test; extra and extra2, the teacher's "
                         "100 + 100 additional worlds, only when named)")
     b.add_argument("--out", default="tasks", help="output directory (default ./tasks)")
-    b.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    add_categories_option(b)
     b.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
     b.set_defaults(func=cmd_tasks_build)
     s = tsub.add_parser("show", help="list the tasks of a task directory (verifies checksums)",
@@ -285,7 +282,7 @@ def _register_eval(sub: argparse._SubParsersAction) -> None:
                                    "ti (controller seconds per control step), collisions and episode counts.")
     _add_world_args(e)
     _add_controller_args(e)
-    e.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    add_categories_option(e)
     e.add_argument("--episodes-per-task", type=int, default=1, help="episodes per task (default 1; the world "
                    "is deterministic, so more only matter for stochastic controllers)")
     e.add_argument("--start-jitter", type=float, nargs=2, default=(0.0, 0.0), metavar=("M", "DEG"),
@@ -312,7 +309,7 @@ def _register_render(sub: argparse._SubParsersAction) -> None:
     rt = rsub.add_parser("task", help="top-down PNG of a task", description="Top-down PNG of a task; with --drive "
                          "the controller drives it first and its path is drawn.")
     rt.add_argument("--task", help="task id, e.g. hybrid-test-003 (default: first task of --category)")
-    rt.add_argument("--category", choices=CATS, default="hybrid", help="category when --task is not given")
+    rt.add_argument("--category", choices=CATEGORIES, default="hybrid", help="category when --task is not given")
     rt.add_argument("--out", default="task.png", help="output PNG (default task.png)")
     rt.add_argument("--drive", action="store_true", help="drive the task with --controller and draw the path")
     _add_world_args(rt)
@@ -321,7 +318,7 @@ def _register_render(sub: argparse._SubParsersAction) -> None:
     re_ = rsub.add_parser("episode", help="MP4 of one episode", description="H.264 MP4 (10 fps) of one episode of "
                           "--controller on a task: north-up window around the car, forward depth, student map.")
     re_.add_argument("--task", help="task id (default: first task of --category)")
-    re_.add_argument("--category", choices=CATS, default="hybrid", help="category when --task is not given")
+    re_.add_argument("--category", choices=CATEGORIES, default="hybrid", help="category when --task is not given")
     re_.add_argument("--out", default="episode.mp4", help="output MP4 (default episode.mp4)")
     re_.add_argument("--max-steps", type=int, default=600, help="stop after this many control steps (default 600)")
     re_.add_argument("--fps", type=int, default=10, help="frames per second (default 10: real time)")

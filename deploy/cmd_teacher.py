@@ -11,18 +11,17 @@ import sys
 import time
 from pathlib import Path
 
-from deploy.common import SPLITS, eval_episodes, parse_kv, progress_bar, say, write_eval_result
-
-CATS = ("obstacles", "slopes", "hybrid")
-
-
-def _config(args) -> dict | None:
-    if not getattr(args, "config", None):
-        return None
-    try:
-        return json.loads(Path(args.config).read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise SystemExit(f"tadpo: cannot read world config {args.config}: {err}") from None
+from deploy.common import (
+    CATEGORIES,
+    SPLITS,
+    add_categories_option,
+    eval_episodes,
+    parse_kv,
+    progress_bar,
+    say,
+    world_config,
+    write_eval_result,
+)
 
 
 def _threads() -> None:
@@ -54,7 +53,7 @@ def cmd_dense(args) -> int:
     from sim.config import WorldConfig
     from teacher.cost import CostConfig
 
-    cfg = WorldConfig.from_dict(_config(args))
+    cfg = WorldConfig.from_dict(world_config(args))
     try:
         cost_overrides = parse_kv(args.cost, "--cost")
         cost = from_dict(CostConfig, cost_overrides, "--cost")
@@ -97,7 +96,7 @@ def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
     try:
         # resume: tasks already in OUT keep their dense waypoints unless redone
         tasks = load_tasks(out, verify=False) if (out / "index.json").exists() else \
-            load_tasks(args.tasks_dir, verify=True) if args.tasks_dir else generate_split(split, CATS, cfg)
+            load_tasks(args.tasks_dir, verify=True) if args.tasks_dir else generate_split(split, CATEGORIES, cfg)
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
@@ -169,7 +168,7 @@ def cmd_eval(args) -> int:
     try:
         with progress_bar(total, f"teacher eval {args.planner} {args.budget}", unit="episode") as bar:
             result = evaluate_planner(args.planner, args.budget, split=args.split, categories=tuple(args.categories),
-                                      tasks_dir=args.tasks_dir, config=_config(args),
+                                      tasks_dir=args.tasks_dir, config=world_config(args),
                                       episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks,
                                       track=not args.first_action, task_ids=args.ids, seed=args.seed,
                                       progress=report)
@@ -295,7 +294,7 @@ def cmd_fit(args) -> int:
 def _task_options(p: argparse.ArgumentParser, max_tasks_help: str) -> None:
     """Which tasks a planner action drives, and the world they live in (shared by `dense` and `eval`)."""
     p.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
-    p.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    add_categories_option(p)
     p.add_argument("--ids", nargs="+", metavar="TASK", help="only these task ids")
     p.add_argument("--max-tasks", type=int, help=max_tasks_help)
 
@@ -392,7 +391,7 @@ def _register_record(tsub) -> None:
     r.add_argument("--out", default="runs/demos", help="demonstration directory (default runs/demos)")
     r.add_argument("--tasks-dir", default="teacher/tasks/train", help="tasks with dense waypoints "
                    "(default teacher/tasks/train)")
-    r.add_argument("--categories", nargs="+", choices=CATS, default=list(CATS), help="categories (default all)")
+    add_categories_option(r)
     r.add_argument("--ids", nargs="+", metavar="TASK", default=[], help="only these tasks (default all; e.g. the ones "
                    "`teacher dense --retries` newly reached)")
     r.add_argument("--driver", metavar="CKPT", default="", help="a teacher-view policy drives instead of the planner, "

@@ -7,10 +7,13 @@ import argparse
 import json
 import logging
 import sys
+from pathlib import Path
 from typing import Any
 
 #: the task splits of sim.tasks.SPLIT_SIZES, named here so that building the CLI does not import the sim
 SPLITS = ("train", "test", "extra", "extra2")
+#: sim.config.CATEGORIES, named here for the same reason
+CATEGORIES = ("obstacles", "slopes", "hybrid")
 
 GIVEN = "_given"  # namespace attribute: the dests of the options the command line gave
 VALUE_ACTIONS = ("store", "store_const", "store_true", "store_false", "append", "append_const", "count", "extend")
@@ -96,6 +99,21 @@ def apply_config_file(args: Any) -> None:
             raise SystemExit(f"tadpo: config {path}: unknown option {key!r} (known: {', '.join(sorted(known))})")
         if dest not in getattr(args, GIVEN):
             setattr(args, dest, value)
+
+
+def add_categories_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--categories", nargs="+", choices=CATEGORIES, default=list(CATEGORIES),
+                        help="categories (default all)")
+
+
+def world_config(args: Any) -> dict[str, Any] | None:
+    """The world config JSON named by ``args.config`` (None when it names none); a clear exit when unreadable."""
+    if not getattr(args, "config", None):
+        return None
+    try:
+        return json.loads(Path(args.config).read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise SystemExit(f"tadpo: cannot read world config {args.config}: {err}") from None
 
 
 def write_eval_result(result: dict, table: str, json_path: str | None, markdown_path: str | None) -> None:

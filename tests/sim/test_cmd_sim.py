@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import cv2
+import pytest
 
 from deploy.cli import main
 
@@ -26,11 +27,21 @@ def test_tasks_build_show_and_eval_from_dir(tmp_path, capsys):
     assert "obstacles-test-000.json: not valid JSON" in capsys.readouterr().err
 
 
-def test_the_cli_names_the_sim_s_splits_and_builds_the_teacher_s_extra_worlds(tmp_path):
-    from deploy.common import SPLITS
+def test_a_world_config_that_is_not_json_or_not_there_is_a_clear_exit_and_builds_nothing(tmp_path):
+    bad = tmp_path / "world.json"
+    bad.write_text('{"obs": ')
+    for config in (bad, tmp_path / "missing.json"):
+        with pytest.raises(SystemExit, match=f"cannot read world config {config}"):
+            main(["tasks", "build", "--split", "test", "--config", str(config), "--out", str(tmp_path / "t")])
+    assert not (tmp_path / "t").exists()
+
+
+def test_the_cli_names_the_sim_s_splits_and_categories_and_builds_the_teacher_s_extra_worlds(tmp_path):
+    from deploy.common import CATEGORIES, SPLITS
+    from sim.config import CATEGORIES as SIM_CATEGORIES
     from sim.tasks import SPLIT_SIZES, split_seeds
 
-    assert tuple(SPLIT_SIZES) == SPLITS
+    assert tuple(SPLIT_SIZES) == SPLITS and CATEGORIES == SIM_CATEGORIES
     out = tmp_path / "extra"
     assert main(["tasks", "build", "--split", "extra", "--categories", "slopes", "--out", str(out)]) == 0
     index = json.loads((out / "index.json").read_text())
