@@ -421,6 +421,18 @@ def headline(args: argparse.Namespace) -> int:
     return 0
 
 
+def issue_targets(by: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """The issue's two targets per category, from the headline rows by method: 0.9 x the MPPI + Teacher row
+    (when measured) and the PPO baseline's five-start sr + 0.4 (when it has a row)."""
+    targets = {}
+    if TEACHER_ROW.is_file():
+        teacher = category_cells(json.loads(TEACHER_ROW.read_text()))[0]
+        targets["0.9 x mppi-teacher"] = {c: 0.9 * teacher[c]["sr"] for c in CATEGORIES}
+    if HEADLINE[1] in by:
+        targets[f"{HEADLINE[1]} + 0.4"] = {c: by[HEADLINE[1]]["starts"][c] + 0.4 for c in CATEGORIES}
+    return targets
+
+
 def headline_table() -> tuple[str, dict[str, Any]]:
     """The headline as Markdown, and as the JSON `headline --json` writes."""
     rows = headline_rows()
@@ -432,12 +444,7 @@ def headline_table() -> tuple[str, dict[str, Any]]:
         lines.append(f"| {r['method']} | {len(r['seeds'])} | {trio(r['starts'])} | {per_seed} | {trio(r['pinned'])} | "
                      f"{trio(r['fit'])} | {r['samples'] / 1e3:.0f} k |")
     by = {r["method"]: r for r in rows}
-    targets = {}
-    if TEACHER_ROW.is_file():
-        teacher = category_cells(json.loads(TEACHER_ROW.read_text()))[0]
-        targets["0.9 x mppi-teacher"] = {c: 0.9 * teacher[c]["sr"] for c in CATEGORIES}
-    if HEADLINE[1] in by:
-        targets[f"{HEADLINE[1]} + 0.4"] = {c: by[HEADLINE[1]]["starts"][c] + 0.4 for c in CATEGORIES}
+    targets = issue_targets(by)
     gaps = {name: {c: by[HEADLINE[0]]["starts"][c] - t[c] for c in CATEGORIES} for name, t in targets.items()
             if HEADLINE[0] in by}
     for name, t in targets.items():
@@ -476,12 +483,15 @@ def recipe_changes(arm: str, base: str) -> list[str]:
 
 def variants_table() -> str:
     """The headline methods' variants as Markdown: five-start test sr, and its difference from the base method's
-    seeds that the variant has too (a single-seed variant against the same seed of its base)."""
+    seeds that the variant has too (a single-seed variant against the same seed of its base), and from each of the
+    issue's targets (``issue_targets``, in their order; a variant of one seed stands there only as a first reading)."""
     trio = lambda d, f=".2f": " / ".join(format(d[c], f) for c in CATEGORIES)  # noqa: E731
     pairs = variant_arms()
-    rows = {r["method"]: r for r in headline_rows(tuple(sorted({a for pair in pairs for a in pair})))}
-    lines = ["| variant | of | seeds | test sr, 5 starts: mean | minus the base's same seeds | ended pinned, 5 starts "
-             "| train sr (the 50) | student samples | its recipe changes |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = {r["method"]: r for r in headline_rows(tuple(sorted({a for pair in pairs for a in pair} | {HEADLINE[1]})))}
+    targets = issue_targets(rows)
+    lines = ["| variant | of | seeds | test sr, 5 starts: mean | minus the base's same seeds | minus the targets ("
+             + "; ".join(targets) + ") | ended pinned, 5 starts | train sr (the 50) | student samples | its recipe "
+             "changes |", "|---|---|---|---|---|---|---|---|---|---|"]
     for arm, base in pairs:
         if arm not in rows:
             continue
@@ -490,7 +500,8 @@ def variants_table() -> str:
         diff = trio({c: sum(v["starts"][c] - b["starts"][c] for v, b in paired) / len(paired)
                      for c in CATEGORIES}, "+.2f") if paired else "-"
         seeds = ", ".join(str(s["seed"]) for s in r["seeds"])
-        lines.append(f"| {arm[len(base) + 1:]} | {base} | {seeds} | {trio(r['starts'])} | {diff} | "
+        off = "; ".join(trio({c: r["starts"][c] - t[c] for c in CATEGORIES}, "+.2f") for t in targets.values())
+        lines.append(f"| {arm[len(base) + 1:]} | {base} | {seeds} | {trio(r['starts'])} | {diff} | {off or '-'} | "
                      f"{trio(r['pinned'])} | {trio(r['fit'])} | {r['samples'] / 1e3:.0f} k | "
                      + ", ".join(f"`{c}`" for c in recipe_changes(arm, base)) + " |")
     return "\n".join(lines)

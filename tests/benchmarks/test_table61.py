@@ -144,8 +144,12 @@ def _finished_arm(arm: str, seed: int, starts: float) -> None:
     _eval_json(t61.RECORDS / "train_split" / f"{name}.eval.json", starts)
 
 
-def test_the_variants_table_pairs_a_variant_with_its_bases_same_seeds_and_says_what_its_recipe_changes(dirs):
-    base = t61.HEADLINE[0]
+def test_the_variants_table_pairs_a_variant_with_its_bases_same_seeds_and_says_what_its_recipe_changes(
+        dirs, monkeypatch, tmp_path):
+    base, baseline = t61.HEADLINE[:2]
+    monkeypatch.setattr(t61, "TEACHER_ROW", tmp_path / "teacher.json")
+    _eval_json(t61.TEACHER_ROW, 0.5)
+    _finished_arm(baseline, 0, 0.1)  # the "+ 0.4" target: 0.5
     recipes = {base: {"p": 0.5, "set": ["n_epochs=4"], "teachers": 1},
                f"{base}-x": {"p": 0.25, "set": ["n_epochs=4", "rho_floor=0.1"], "teacher_recovery": True},
                f"{base}-y": {"p": 0.5}, "other-arm": {"p": 0.5}}  # -y: no finished seed, other-arm: no base
@@ -158,7 +162,11 @@ def test_the_variants_table_pairs_a_variant_with_its_bases_same_seeds_and_says_w
     rows = t61.variants_table().splitlines()
     assert len(rows) == 3  # the header, its rule and -x: a variant without a finished seed has no row
     # mean of seeds 1 and 2; against the base's seed 1 only (the base has no seed 2)
-    assert rows[2].startswith(f"| x | {base} | 1, 2 | 0.70 / 0.70 / 0.70 | -0.10 / -0.10 / -0.10 |")
+    assert rows[0].startswith("| variant | of | seeds | test sr, 5 starts: mean | minus the base's same seeds | "
+                              f"minus the targets (0.9 x mppi-teacher; {baseline} + 0.4) |")
+    # and 0.70 against the targets 0.45 and 0.5
+    assert rows[2].startswith(f"| x | {base} | 1, 2 | 0.70 / 0.70 / 0.70 | -0.10 / -0.10 / -0.10 | "
+                              "+0.25 / +0.25 / +0.25; +0.20 / +0.20 / +0.20 |")
     assert rows[2].endswith("| `p=0.25`, `rho_floor=0.1`, `teacher_recovery=true`, `-teachers` |")
 
 
