@@ -14,6 +14,7 @@ from deploy.common import (
     CATEGORIES,
     SPLITS,
     add_categories_option,
+    add_world_config_option,
     eval_episodes,
     progress_bar,
     say,
@@ -252,7 +253,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "100 + 100 additional worlds, only when named)")
     b.add_argument("--out", default="tasks", help="output directory (default ./tasks)")
     add_categories_option(b)
-    b.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
+    add_world_config_option(b)
     b.set_defaults(func=cmd_tasks_build)
     s = tsub.add_parser("show", help="list the tasks of a task directory (verifies checksums)",
                         description="Load a task directory, regenerate every terrain and check its checksum.")

@@ -15,6 +15,7 @@ from deploy.common import (
     CATEGORIES,
     SPLITS,
     add_categories_option,
+    add_world_config_option,
     eval_episodes,
     parse_kv,
     progress_bar,
@@ -293,7 +294,7 @@ def cmd_fit(args) -> int:
 
 def _task_options(p: argparse.ArgumentParser, max_tasks_help: str) -> None:
     """Which tasks a planner action drives, and the world they live in (shared by `dense` and `eval`)."""
-    p.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
+    add_world_config_option(p)
     add_categories_option(p)
     p.add_argument("--ids", nargs="+", metavar="TASK", help="only these task ids")
     p.add_argument("--max-tasks", type=int, help=max_tasks_help)

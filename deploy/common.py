@@ -106,6 +106,11 @@ def add_categories_option(parser: argparse.ArgumentParser) -> None:
                         help="categories (default all)")
 
 
+def add_world_config_option(parser: argparse.ArgumentParser) -> None:
+    """``--config JSON``, which ``world_config`` reads."""
+    parser.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
+
+
 def world_config(args: Any) -> dict[str, Any] | None:
     """The world config JSON named by ``args.config`` (None when it names none); a clear exit when unreadable."""
     if not getattr(args, "config", None):
@@ -118,8 +123,6 @@ def world_config(args: Any) -> dict[str, Any] | None:
 
 def write_eval_result(result: dict, table: str, json_path: str | None, markdown_path: str | None) -> None:
     """Print an evaluation's Markdown table and write it (and the result as JSON) where asked."""
-    from pathlib import Path
-
     print(table)
     if json_path:
         Path(json_path).parent.mkdir(parents=True, exist_ok=True)
