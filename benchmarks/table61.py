@@ -8,6 +8,7 @@
     python -m benchmarks.table61 fit --json docs/figures/table61_fit.json     # train sr beside test sr
     python -m benchmarks.table61 starts --json docs/figures/table61_starts.json   # test sr from 5 starts a task
     python -m benchmarks.table61 docs          # the headline in docs/RESULTS.md, the table in README.md, rewritten
+    python -m benchmarks.table61 runs --arms tadpo   # the per-run ledger that each session's RESULTS block pastes
 
 An arm is a `tadpo run --config` recipe in benchmarks/recipes/table61/ARM.json (one learner, one student actor with
 8 envs, teacher actors where the method needs them). `train` runs it for at most ``--segment-min`` minutes at a time
@@ -380,13 +381,17 @@ def second_eval(args: argparse.Namespace) -> int:
 PINNED_CONTACT_STEPS = 100  # a "stuck" end after this many steps in contact: pinned against an obstacle
 
 
+def is_pinned(episode: dict[str, Any]) -> bool:
+    return episode["reason"] == "stuck" and episode["collisions"] >= PINNED_CONTACT_STEPS
+
+
 def pinned_share(res: dict[str, Any]) -> dict[str, float]:
     """Per category, the share of an evaluation's episodes that ended pinned (stuck, in contact for at least
     PINNED_CONTACT_STEPS steps): the failure every teacher-guided student has in common."""
     share = {}
     for c in CATEGORIES:
         eps = [e for e in res["episodes"] if e["category"] == c]
-        pinned = sum(e["reason"] == "stuck" and e["collisions"] >= PINNED_CONTACT_STEPS for e in eps)
+        pinned = sum(map(is_pinned, eps))
         share[c] = pinned / len(eps) if eps else float("nan")
     return share
 
@@ -874,6 +879,12 @@ def plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def runs(args: argparse.Namespace) -> int:
+    from benchmarks.table61_runs import MINUTE_EDGES, SAMPLE_EDGES_K, runs_table  # it imports this module
+    print(runs_table(args.arms, tuple(args.sample_edges_k or SAMPLE_EDGES_K), tuple(args.minute_edges or MINUTE_EDGES)))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.table61", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -908,13 +919,18 @@ def main(argv: list[str] | None = None) -> int:
     pl.add_argument("--headline-out", type=Path, default=Path("docs/img/table61_headline.png"))
     pl.add_argument("--out", type=Path, default=Path("docs/img/table61_curves.png"))
     pl.add_argument("--test-out", type=Path, default=Path("docs/img/table61_test_curves.png"))
+    rn = sub.add_parser("runs", help="the per-run ledger: one Markdown row per run record (UTC, samples, CPU share, "
+                        "train and test sr, pinned ends, training sr by sample and wall-clock windows)")
+    rn.add_argument("--arms", nargs="*", help="only these arms")
+    rn.add_argument("--sample-edges-k", type=float, nargs="+", help="windows of student samples, in thousands")
+    rn.add_argument("--minute-edges", type=float, nargs="+", help="windows of training wall clock, in minutes")
     dg = sub.add_parser("diag", help="TADPO's diagnostics over training from the monitor lines in runs/ (PNG)")
     dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
     args = ap.parse_args(argv)
     return {"train": train, "arm": train_and_evaluate, "extend": extend, "eval": eval_all, "fit": second_eval,
             "starts": second_eval, "table": table, "headline": headline, "docs": refresh_docs, "plot": plot,
-            "diag": diag}[args.cmd](args)
+            "diag": diag, "runs": runs}[args.cmd](args)
 
 
 if __name__ == "__main__":
