@@ -15,6 +15,7 @@ from deploy.common import (
     SPLITS,
     add_categories_option,
     add_world_config_option,
+    episode_reporter,
     eval_episodes,
     progress_bar,
     say,
@@ -167,18 +168,12 @@ def cmd_eval(args) -> int:
     if total is not None:  # else a task directory that cannot be read: the evaluation says why, first
         check_fits(controller, world)
 
-    def report(ep):
-        bar.set_postfix_str(f"{ep['task']} sr {ep['sr']:.0f}", refresh=False)
-        bar.update()
-        if not args.quiet:
-            say(f"  {ep['task']:24s} {ep['reason']:13s} sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} "
-                f"steps {ep['length']:.0f} collisions {ep['collisions']:.0f}")
-
     try:
         with progress_bar(total, f"eval {name}", unit="episode") as bar:
             result = evaluate(controller, name, split=args.split, categories=tuple(args.categories),
                               tasks_dir=args.tasks_dir, config=world,
-                              episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks, progress=report,
+                              episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks,
+                              progress=episode_reporter(bar, args.quiet),
                               video_dir=args.video,
                               start_jitter=jitter)
     except TaskFileError as err:

@@ -16,6 +16,7 @@ from deploy.common import (
     SPLITS,
     add_categories_option,
     add_world_config_option,
+    episode_reporter,
     eval_episodes,
     parse_kv,
     progress_bar,
@@ -157,13 +158,6 @@ def cmd_eval(args) -> int:
     from sim.tasks import TaskFileError
     from teacher.evaluate import evaluate_planner
 
-    def report(ep):
-        bar.set_postfix_str(f"{ep['task']} sr {ep['sr']:.0f}", refresh=False)
-        bar.update()
-        if not args.quiet:
-            say(f"  {ep['task']:24s} {ep['reason']:13s} sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} "
-                f"steps {ep['length']:.0f} collisions {ep['collisions']:.0f} ti {ep['ti'] * 1e3:.0f} ms")
-
     total = args.episodes_per_task * len(set(args.ids)) if args.ids else \
         eval_episodes(args.split, args.categories, args.tasks_dir, args.max_tasks, args.episodes_per_task)
     try:
@@ -172,7 +166,7 @@ def cmd_eval(args) -> int:
                                       tasks_dir=args.tasks_dir, config=world_config(args),
                                       episodes_per_task=args.episodes_per_task, max_tasks=args.max_tasks,
                                       track=not args.first_action, task_ids=args.ids, seed=args.seed,
-                                      progress=report)
+                                      progress=episode_reporter(bar, args.quiet, with_ti=True))
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1

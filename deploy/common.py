@@ -153,6 +153,19 @@ def say(line: str) -> None:
     sys.stdout.flush()
 
 
+def episode_reporter(bar, quiet: bool, with_ti: bool = False):
+    """An evaluation's progress callback: the bar counts the episode and names its task, and unless ``quiet`` a
+    line per episode (``with_ti``: the controller's inference time too) is printed above it."""
+    def report(ep: dict) -> None:
+        bar.set_postfix_str(f"{ep['task']} sr {ep['sr']:.0f}", refresh=False)
+        bar.update()
+        if not quiet:
+            ti = f" ti {ep['ti'] * 1e3:.0f} ms" if with_ti else ""
+            say(f"  {ep['task']:24s} {ep['reason']:13s} sr {ep['sr']:.0f} cp {ep['cp']:.2f} ms {ep['ms']:.2f} "
+                f"steps {ep['length']:.0f} collisions {ep['collisions']:.0f}{ti}")
+    return report
+
+
 def eval_episodes(split: str, categories, tasks_dir: str | None, max_tasks: int | None, per_task: int) -> int | None:
     """How many episodes an evaluation will run (the progress bar's total); None where the task directory cannot
     say (the evaluation itself then reports why)."""

@@ -104,3 +104,22 @@ def test_teacher_dense_and_eval_show_a_bar_on_a_terminal(tmp_path):
                                     str(tmp_path / "dense"), *task])
     assert rc == 0 and "obstacles-test-000" in out
     assert re.search(BAR.format(n=1, unit="task"), shown) and "dense test" in shown, shown[-500:]
+
+
+def test_an_episode_report_counts_on_the_bar_and_prints_a_line_unless_quiet(capsys):
+    import io
+
+    from tqdm import tqdm
+
+    from deploy.common import episode_reporter
+
+    ep = {"task": "hybrid-test-004", "reason": "goal", "sr": 1.0, "cp": 1.0, "ms": 4.5, "length": 212,
+          "collisions": 3, "ti": 0.0123}
+    with tqdm(total=3, file=io.StringIO()) as bar:  # a bar drawn nowhere, counting
+        episode_reporter(bar, quiet=False, with_ti=True)(ep)
+        episode_reporter(bar, quiet=False)(ep)
+        episode_reporter(bar, quiet=True)(ep)
+        assert bar.n == 3
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2 and lines[0].endswith("steps 212 collisions 3 ti 12 ms")
+    assert lines[1].split()[:2] == ["hybrid-test-004", "goal"] and " ti " not in lines[1]
