@@ -202,13 +202,44 @@ def children_cpu_s() -> float:
     return use.ru_utime + use.ru_stime
 
 
+def sample_offset(segments: list[dict[str, Any]], mode: str) -> float:
+    """The student samples a new segment's learner does not count: ``--init-from`` (a policy-only checkpoint)
+    starts its counter at 0, so it misses every sample before it; ``--resume`` restores the counter of the run it
+    resumes, and so misses what that run's first segment missed."""
+    if not segments or mode == "fresh":
+        return 0.0
+    prev = segments[-1]
+    return (prev.get("student_samples_end") or 0.0) if mode == "init-from" else prev.get("samples_offset", 0.0)
+
+
+def heal_sample_offsets(rec: dict[str, Any]) -> None:
+    """Records written before segments stored their ``samples_offset`` gave a resumed segment none, which is wrong
+    when the run it resumed began ``--init-from`` (its counter lacks the samples before that): each such segment's
+    timeline rows and end are shifted by what it missed, and every segment gets its offset stored."""
+    segs = rec["segments"]
+    starts = [spent_s({"segments": segs[:k]}) for k in range(len(segs) + 1)]
+    ends_as_written = [s.get("student_samples_end") or 0.0 for s in segs]
+    for k, seg in enumerate(segs):
+        if "samples_offset" in seg:
+            continue
+        old = ends_as_written[k - 1] if k and seg.get("mode") == "init-from" else 0.0  # what the code then applied
+        seg["samples_offset"] = sample_offset(segs[:k], seg.get("mode", "fresh"))
+        shift = seg["samples_offset"] - old
+        if shift:
+            end = starts[k + 1] if k + 1 < len(segs) else float("inf")
+            for row in rec["timeline"]:
+                if starts[k] <= row["t_s"] < end and row.get("student_samples") is not None:
+                    row["student_samples"] += shift
+            if seg.get("student_samples_end") is not None:
+                seg["student_samples_end"] += shift
+
+
 def finish_segment(rec: dict[str, Any], seg: dict[str, Any]) -> None:
     """Fold a segment into the record: the learner's final version and samples, the timeline, the policy."""
     name = rec["name"]
     out = RUNS / name
-    # --resume restores the learner's sample counter; --init-from (a policy-only checkpoint) starts it at 0
-    before = [s.get("student_samples_end") for s in rec["segments"] if s.get("student_samples_end") is not None]
-    offset = before[-1] if before and seg["mode"] == "init-from" else 0
+    heal_sample_offsets(rec)
+    seg["samples_offset"] = offset = sample_offset(rec["segments"], seg["mode"])
     rows = timeline_rows(out / f"segment{seg['segment']}.mon.jsonl", spent_s(rec), samples_offset=offset)
     if rows:
         seg["version_end"], seg["student_samples_end"] = rows[-1]["version"], rows[-1]["student_samples"]

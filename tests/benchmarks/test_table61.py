@@ -263,6 +263,38 @@ def test_a_segment_from_the_committed_policy_counts_samples_on_from_the_last_one
     assert rec["segments"][-1]["student_samples_end"] == first
 
 
+def test_a_resumed_segment_keeps_the_offset_of_the_init_from_run_it_resumes(dirs):
+    """fresh (5000 samples), init-from (its counter at 0: +5000), then resume of that run: its counter goes on from
+    the init-from run's own count, so it misses the same 5000."""
+    rec = {"name": "ppo_s0", "segments": [{"segment": 0, "mode": "fresh", "wall_s": 600.0, "student_samples_end": 5000,
+                                           "samples_offset": 0.0}], "timeline": []}
+    (t61.RUNS / "ppo_s0").mkdir()
+    for k in (1, 2):  # the monitor's trained_steps: 0, 1000, ... 4000 in each (the learner's own count)
+        _monitor_lines(t61.RUNS / "ppo_s0" / f"segment{k}.mon.jsonl", [100.0, 130.0, 161.0, 200.0, 230.0],
+                       garbage=False)
+    t61.finish_segment(rec, {"segment": 1, "mode": "init-from", "wall_s": 130.0, "actor_steps": {}})
+    t61.finish_segment(rec, {"segment": 2, "mode": "resume", "wall_s": 130.0, "actor_steps": {}})
+    assert [s["samples_offset"] for s in rec["segments"]] == [0.0, 5000, 5000]
+    assert rec["segments"][-1]["student_samples_end"] == 9000
+
+
+def test_a_record_from_before_the_stored_offsets_is_healed_once(dirs):
+    """Written by the code before samples_offset: its resumed segment (rows at t 730-860 s) counted from the
+    init-from run's counter alone; the next segment shifts those rows and that end by the 5000 they missed."""
+    segs = [{"segment": 0, "mode": "fresh", "wall_s": 600.0, "student_samples_end": 5000},
+            {"segment": 1, "mode": "init-from", "wall_s": 130.0, "student_samples_end": 9000},
+            {"segment": 2, "mode": "resume", "wall_s": 130.0, "student_samples_end": 4100}]
+    rows = [{"t_s": t, "student_samples": n} for t, n in ((590.0, 5000), (600.0, 5000), (725.0, 9000), (730.0, 2000),
+                                                          (855.0, 4100))]
+    rec = {"name": "ppo_s0", "segments": segs, "timeline": rows}
+    t61.heal_sample_offsets(rec)
+    assert [r["student_samples"] for r in rows] == [5000, 5000, 9000, 7000, 9100]
+    assert [s["student_samples_end"] for s in segs] == [5000, 9000, 9100]
+    assert [s["samples_offset"] for s in segs] == [0.0, 5000, 5000]
+    t61.heal_sample_offsets(rec)  # stored offsets: nothing shifts twice
+    assert [r["student_samples"] for r in rows] == [5000, 5000, 9000, 7000, 9100]
+
+
 def test_an_unknown_arm_names_the_known_ones(dirs):
     (t61.RECIPES / "ppo.json").write_text("{}")
     with pytest.raises(SystemExit, match="arms: ppo"):
