@@ -439,7 +439,7 @@ def headline_rows(arms: tuple[str, ...] = HEADLINE) -> list[dict[str, Any]]:
                 res = {k: json.loads(p.read_text()) for k, p in ev.items()}
                 sr = {k: {c: category_cells(r)[0][c]["sr"] for c in CATEGORIES} for k, r in res.items()}
                 seeds.append({"seed": rec["seed"], "samples": rec["timeline"][-1]["student_samples"], **sr,
-                              "pinned": pinned_share(res["starts"])})
+                              "pinned": pinned_share(res["starts"]), "budget_min": rec.get("budget_s", 0.0) / 60})
         if seeds:
             mean = {k: {c: sum(s[k][c] for s in seeds) / len(seeds) for c in CATEGORIES}
                     for k in ("starts", "fit", "pinned")}
@@ -517,6 +517,15 @@ def recipe_changes(arm: str, base: str) -> list[str]:
     return out
 
 
+def budget_change(row: dict[str, Any], base_seeds: dict[int, dict[str, Any]]) -> list[str]:
+    """"budget N min" when a variant's seeds trained under other wall-clock budgets than its base's (an
+    extension), else nothing."""
+    budgets = sorted({round(s.get("budget_min", 0)) for s in row["seeds"]})
+    if not base_seeds or budgets == sorted({round(s.get("budget_min", 0)) for s in base_seeds.values()}):
+        return []
+    return [f"budget {' / '.join(map(str, budgets))} min"]
+
+
 def variants_table() -> str:
     """The headline methods' variants as Markdown: five-start test sr, and its difference from the base method's
     seeds that the variant has too (a single-seed variant against the same seed of its base), and from each of the
@@ -539,7 +548,7 @@ def variants_table() -> str:
         off = "; ".join(trio({c: r["starts"][c] - t[c] for c in CATEGORIES}, "+.2f") for t in targets.values())
         lines.append(f"| {arm[len(base) + 1:]} | {base} | {seeds} | {trio(r['starts'])} | {diff} | {off or '-'} | "
                      f"{trio(r['pinned'])} | {trio(r['fit'])} | {r['samples'] / 1e3:.0f} k | "
-                     + ", ".join(f"`{c}`" for c in recipe_changes(arm, base)) + " |")
+                     + ", ".join([f"`{c}`" for c in recipe_changes(arm, base)] + budget_change(r, base_seeds)) + " |")
     return "\n".join(lines)
 
 

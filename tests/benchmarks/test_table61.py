@@ -136,9 +136,10 @@ def test_the_headline_averages_finished_seeds_and_measures_both_targets(dirs, mo
         capsys.readouterr().out
 
 
-def _finished_arm(arm: str, seed: int, starts: float) -> None:
+def _finished_arm(arm: str, seed: int, starts: float, budget_s: float = 2700.0) -> None:
     name = f"{arm}_s{seed}"
     (t61.RECORDS / f"{name}.json").write_text(json.dumps({"arm": arm, "seed": seed, "name": name, "done": True,
+                                                          "budget_s": budget_s,
                                                           "timeline": [{"student_samples": 1000.0}]}))
     _eval_json(t61.RECORDS / "test_starts" / f"{name}.eval.json", starts)
     _eval_json(t61.RECORDS / "train_split" / f"{name}.eval.json", starts)
@@ -155,8 +156,9 @@ def test_the_variants_table_pairs_a_variant_with_its_bases_same_seeds_and_says_w
                f"{base}-y": {"p": 0.5}, "other-arm": {"p": 0.5}}  # -y: no finished seed, other-arm: no base
     for arm, recipe in recipes.items():
         (t61.RECIPES / f"{arm}.json").write_text(json.dumps(recipe))
-    for arm, seed, starts in ((base, 0, 0.2), (base, 1, 0.6), (f"{base}-x", 1, 0.5), (f"{base}-x", 2, 0.9)):
+    for arm, seed, starts in ((base, 0, 0.2), (base, 1, 0.6), (f"{base}-x", 1, 0.5)):
         _finished_arm(arm, seed, starts)
+    _finished_arm(f"{base}-x", 2, 0.9, budget_s=8100.0)  # extended to 135 min: the table says so
     assert t61.variant_arms() == [(f"{base}-x", base), (f"{base}-y", base)]
     assert t61.recipe_changes(f"{base}-x", base) == ["p=0.25", "rho_floor=0.1", "teacher_recovery=true", "-teachers"]
     rows = t61.variants_table().splitlines()
@@ -167,7 +169,7 @@ def test_the_variants_table_pairs_a_variant_with_its_bases_same_seeds_and_says_w
     # and 0.70 against the targets 0.45 and 0.5
     assert rows[2].startswith(f"| x | {base} | 1, 2 | 0.70 / 0.70 / 0.70 | -0.10 / -0.10 / -0.10 | "
                               "+0.25 / +0.25 / +0.25; +0.20 / +0.20 / +0.20 |")
-    assert rows[2].endswith("| `p=0.25`, `rho_floor=0.1`, `teacher_recovery=true`, `-teachers` |")
+    assert rows[2].endswith("| `p=0.25`, `rho_floor=0.1`, `teacher_recovery=true`, `-teachers`, budget 45 / 135 min |")
 
 
 def test_arm_evaluates_a_finished_arm_then_redoes_every_figure_and_an_unfinished_one_not(dirs, monkeypatch):
