@@ -518,8 +518,8 @@ def recipe_changes(arm: str, base: str) -> list[str]:
 
 
 def budget_change(row: dict[str, Any], base_seeds: dict[int, dict[str, Any]]) -> list[str]:
-    """"budget N min" when a variant's seeds trained under other wall-clock budgets than its base's (an
-    extension), else nothing."""
+    """The variants table's note of a budget: "budget N min" when a variant's seeds trained under other wall-clock
+    budgets than its base's (an extension), else nothing."""
     budgets = sorted({round(s.get("budget_min", 0)) for s in row["seeds"]})
     if not base_seeds or budgets == sorted({round(s.get("budget_min", 0)) for s in base_seeds.values()}):
         return []
