@@ -37,6 +37,7 @@ import sys
 import time
 from collections import Counter
 from datetime import UTC, datetime
+from itertools import accumulate
 from pathlib import Path
 from typing import Any
 
@@ -217,7 +218,7 @@ def heal_sample_offsets(rec: dict[str, Any]) -> None:
     when the run it resumed began ``--init-from`` (its counter lacks the samples before that): each such segment's
     timeline rows and end are shifted by what it missed, and every segment gets its offset stored."""
     segs = rec["segments"]
-    starts = [spent_s({"segments": segs[:k]}) for k in range(len(segs) + 1)]
+    starts = [0.0, *accumulate(s["wall_s"] for s in segs)]  # each segment's first t_s
     ends_as_written = [s.get("student_samples_end") or 0.0 for s in segs]
     for k, seg in enumerate(segs):
         if "samples_offset" in seg:
@@ -394,9 +395,8 @@ def second_eval(args: argparse.Namespace) -> int:
             print(f"{rec['name']}: evaluating {rec['policy']} ({split} split {' '.join(extra)})", flush=True)
             res = {**evaluate(Path(rec["policy"]), out, extra=extra, split=split), "eval_of": last}
             out.write_text(json.dumps(res, indent=1) + "\n")
-        cells = {k: category_cells(r)[0] for k, r in ((args.cmd, res), ("test", json.loads(test.read_text())))}
         rows.append({"method": rec["arm"], "seed": rec["seed"],
-                     **{k: {c: cells[k][c]["sr"] for c in CATEGORIES} for k in cells}})
+                     **{k: category_sr(r) for k, r in ((args.cmd, res), ("test", json.loads(test.read_text())))}})
     lines = [f"| method | seed | {heading} (slopes / obstacles / hybrid) | test sr (slopes / obstacles / hybrid) |",
              "|---|---|---|---|"]
     for r in rows:
@@ -416,15 +416,16 @@ def is_pinned(episode: dict[str, Any]) -> bool:
     return episode["reason"] == "stuck" and episode["collisions"] >= PINNED_CONTACT_STEPS
 
 
-def pinned_share(res: dict[str, Any]) -> dict[str, float]:
-    """Per category, the share of an evaluation's episodes that ended pinned (stuck, in contact for at least
+def pinned_counts(res: dict[str, Any]) -> dict[str, int]:
+    """Per category, how many of an evaluation's episodes ended pinned (stuck, in contact for at least
     PINNED_CONTACT_STEPS steps): the failure every teacher-guided student has in common."""
-    share = {}
-    for c in CATEGORIES:
-        eps = [e for e in res["episodes"] if e["category"] == c]
-        pinned = sum(map(is_pinned, eps))
-        share[c] = pinned / len(eps) if eps else float("nan")
-    return share
+    return {c: sum(e["category"] == c and is_pinned(e) for e in res["episodes"]) for c in CATEGORIES}
+
+
+def pinned_share(res: dict[str, Any]) -> dict[str, float]:
+    """Per category, the share of an evaluation's episodes that ended pinned (``pinned_counts``)."""
+    pinned, episodes = pinned_counts(res), Counter(e["category"] for e in res["episodes"])
+    return {c: pinned[c] / episodes[c] if episodes[c] else float("nan") for c in CATEGORIES}
 
 
 def headline_rows(arms: tuple[str, ...] = HEADLINE) -> list[dict[str, Any]]:
@@ -437,7 +438,7 @@ def headline_rows(arms: tuple[str, ...] = HEADLINE) -> list[dict[str, Any]]:
             ev = {k: RECORDS / SECOND_EVALS[k][0] / f"{rec['name']}.eval.json" for k in ("starts", "fit")}
             if rec.get("done") and all(p.is_file() for p in ev.values()):
                 res = {k: json.loads(p.read_text()) for k, p in ev.items()}
-                sr = {k: {c: category_cells(r)[0][c]["sr"] for c in CATEGORIES} for k, r in res.items()}
+                sr = {k: category_sr(r) for k, r in res.items()}
                 seeds.append({"seed": rec["seed"], "samples": rec["timeline"][-1]["student_samples"], **sr,
                               "pinned": pinned_share(res["starts"]), "budget_min": rec.get("budget_s", 0.0) / 60})
         if seeds:
@@ -472,7 +473,6 @@ def issue_targets(by: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
 def headline_table() -> tuple[str, dict[str, Any]]:
     """The headline as Markdown, and as the JSON `headline --json` writes."""
     rows = headline_rows()
-    trio = lambda d: " / ".join(f"{d[c]:.2f}" for c in CATEGORIES)  # noqa: E731
     lines = ["| method | seeds | test sr, 5 starts: mean | per seed | ended pinned, 5 starts: mean | "
              "train sr (the 50): mean | student samples |", "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -530,7 +530,6 @@ def variants_table() -> str:
     """The headline methods' variants as Markdown: five-start test sr, and its difference from the base method's
     seeds that the variant has too (a single-seed variant against the same seed of its base), and from each of the
     issue's targets (``issue_targets``, in their order; a variant of one seed stands there only as a first reading)."""
-    trio = lambda d, f=".2f": " / ".join(format(d[c], f) for c in CATEGORIES)  # noqa: E731
     pairs = variant_arms()
     rows = {r["method"]: r for r in headline_rows(tuple(sorted({a for pair in pairs for a in pair} | {HEADLINE[1]})))}
     targets = issue_targets(rows)
@@ -636,6 +635,16 @@ def eval_history(args: argparse.Namespace) -> None:
             print(f"{rec['name']}: evaluating {ckpt.name} ({point['t_s'] / 60:.0f} min) on the test split", flush=True)
             res = evaluate(ckpt, out)
             out.write_text(json.dumps({**res, "snapshot": point}, indent=1) + "\n")
+
+
+def category_sr(res: dict[str, Any]) -> dict[str, float]:
+    """Per category sr of an evaluation."""
+    return {c: cell["sr"] for c, cell in category_cells(res)[0].items()}
+
+
+def trio(d: dict[str, float], fmt: str = ".2f") -> str:
+    """A per-category value as the tables write it: slopes / obstacles / hybrid."""
+    return " / ".join(format(d[c], fmt) for c in CATEGORIES)
 
 
 def category_cells(res: dict[str, Any]) -> tuple[dict[str, dict[str, float]], float]:

@@ -15,27 +15,16 @@ import json
 from typing import Any
 
 import benchmarks.table61 as t61
-from benchmarks.table61 import CATEGORIES, SECOND_EVALS, category_cells, is_pinned, run_records
+from benchmarks.table61 import SECOND_EVALS, category_sr, pinned_counts, run_records, trio
 
 SAMPLE_EDGES_K = (200, 350, 500, 620, 800, 1200)  # the windows sessions 19-20 compared the arms in
 MINUTE_EDGES = (0, 15, 45, 90, 135)
 
 
-def trio(d: dict[str, float] | None) -> str:
-    return " / ".join(f"{d[c]:.2f}" for c in CATEGORIES) if d else "-"
-
-
-def eval_sr(path) -> dict[str, float] | None:
-    """Per category sr of an evaluation JSON, None when it is not there."""
-    return {c: v["sr"] for c, v in category_cells(json.loads(path.read_text()))[0].items()} if path.is_file() else None
-
-
-def pinned_counts(path) -> str:
-    """Per category, how many of an evaluation's episodes ended pinned ("stuck" after 100+ steps in contact)."""
-    if not path.is_file():
-        return "-"
-    eps = json.loads(path.read_text())["episodes"]
-    return " / ".join(str(sum(e["category"] == c and is_pinned(e) for e in eps)) for c in CATEGORIES)
+def eval_cell(path, of=category_sr, fmt: str = ".2f") -> str:
+    """``of`` (a per-category value) of the evaluation JSON at ``path`` as the tables write it, "-" when there is no
+    such evaluation."""
+    return trio(of(json.loads(path.read_text())), fmt) if path.is_file() else "-"
 
 
 def utc_span(start: str, end: str) -> str:
@@ -69,8 +58,8 @@ def run_row(rec: dict[str, Any], sample_edges_k: tuple[float, ...] = SAMPLE_EDGE
     cells = [name, utc_span(segs[0]["start_utc"], segs[-1]["end_utc"]) + ("" if rec.get("done") else ", unfinished"),
              str(len(segs)), f"{min(shares):.2f}" if None not in shares else "-",
              f"{last['student_samples'] / 1e3:,.0f} k, {last['version']}",
-             trio(eval_sr(t61.RECORDS / SECOND_EVALS["fit"][0] / f"{name}.eval.json")), trio(eval_sr(starts)),
-             trio(eval_sr(t61.RECORDS / f"{name}.eval.json")), pinned_counts(starts),
+             eval_cell(t61.RECORDS / SECOND_EVALS["fit"][0] / f"{name}.eval.json"), eval_cell(starts),
+             eval_cell(t61.RECORDS / f"{name}.eval.json"), eval_cell(starts, pinned_counts, "d"),
              window_means(tl, "student_samples", tuple(k * 1e3 for k in sample_edges_k)),
              window_means(minutes, "t_min", minute_edges),
              f"{last.get('losses/clipfrac', 0):.2f}, {last.get('tadpo/delta_pos_frac', 0):.2f}"]
