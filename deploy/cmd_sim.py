@@ -76,13 +76,16 @@ def _add_controller_args(p: argparse.ArgumentParser) -> None:
                    help="with --controller policy: the planners' pinned-car recovery in front of the policy "
                         "(teacher.recovery: pinned against an obstacle for 1 s -> 1.5 s of reverse with the wheels "
                         "turned away); it reads the true car state and obstacles, as the planners do")
+    p.add_argument("--sample", type=int, metavar="SEED", help="with --controller policy: act with seeded samples of "
+                   "the policy's Gaussian (as the actors drove in training) instead of its mode; a diagnostic of "
+                   "whether a failure is the mode's, not a Table 6.1 row (default: the mode)")
 
 
 def make_controller(args):
     """(controller, name) from --controller / --checkpoint."""
     if args.controller == "scripted":
-        if getattr(args, "recovery", False):
-            raise SystemExit("tadpo: --recovery goes with --controller policy")
+        if getattr(args, "recovery", False) or getattr(args, "sample", None) is not None:
+            raise SystemExit("tadpo: --recovery and --sample go with --controller policy")
         from sim.config import WorldConfig
         from sim.pursuit import PurePursuit
 
@@ -92,7 +95,8 @@ def make_controller(args):
     from policy.eval_controller import load_controller
 
     try:
-        controller = load_controller(args.checkpoint, view=getattr(args, "view", None))
+        controller = load_controller(args.checkpoint, view=getattr(args, "view", None),
+                                     sample_seed=getattr(args, "sample", None))
     except (OSError, ValueError, KeyError) as err:
         raise SystemExit(f"tadpo: cannot load policy checkpoint {args.checkpoint}: {err}") from None
     if getattr(args, "recovery", False):

@@ -2,8 +2,10 @@
 
 ``load_controller(path)`` takes a learner checkpoint (policy.checkpoint format) or a file written by
 ``tadpo export``; the controller acts with the MODE of the policy's distribution (the mean, clipped to the action
-box), as thesis 5.4 evaluates. ``sim.evaluate`` reads its ``view`` (``trained_view``: the one its training env shows,
-"student" when unknown), ``world`` (the world config overrides it was trained under) and ``name``.
+box), as thesis 5.4 evaluates. ``load_controller(path, sample_seed=S)`` acts with a seeded SAMPLE instead, as the
+actors drove in training: a diagnostic (is a failure the mode's, or the policy's?), not a Table 6.1 row.
+``sim.evaluate`` reads its ``view`` (``trained_view``: the one its training env shows, "student" when unknown),
+``world`` (the world config overrides it was trained under) and ``name``.
 """
 
 from __future__ import annotations
@@ -36,7 +38,28 @@ class PolicyController:
     __call__ = act
 
     def reset(self) -> None:
-        """Stateless (frame stacking is the environment's)."""
+        """Frame stacking is the environment's; a sampling module restarts its noise stream."""
+        if hasattr(self.module, "reset"):
+            self.module.reset()
+
+
+class SampledPolicy(torch.nn.Module):
+    """obs {field: [B, ...]} -> a clipped sample of the policy's Gaussian [B, A], from a seeded generator that
+    ``reset()`` restarts at every episode (seed, episode number): an episode's noise does not hang on how long the
+    ones before it ran."""
+
+    def __init__(self, model: torch.nn.Module, seed: int):
+        super().__init__()
+        self.model, self.seed, self.episodes = model, int(seed), 0
+        self.generator = torch.Generator().manual_seed(self.seed)
+
+    def reset(self) -> None:
+        self.generator.manual_seed(self.seed * 1_000_003 + self.episodes)
+        self.episodes += 1
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        mean, std = self.model.policy(obs)
+        return self.model.clip_action(mean + std * torch.randn(mean.shape, generator=self.generator))
 
 
 def trained_view(ckpt: dict[str, Any]) -> str:
@@ -59,15 +82,18 @@ def trained_view(ckpt: dict[str, Any]) -> str:
         return "student"
 
 
-def load_controller(path: str | Path, view: str | None = None) -> PolicyController:
+def load_controller(path: str | Path, view: str | None = None, sample_seed: int | None = None) -> PolicyController:
     """A controller from a checkpoint or an exported model; ``view`` overrides the checkpoint's own
-    (``trained_view``)."""
+    (``trained_view``); ``sample_seed``: act with seeded samples, not the mode (a checkpoint only: an exported
+    model holds the mode alone)."""
     from policy.checkpoint import read_checkpoint, trained_world
     from policy.export import is_exported, load_exported, trace_mode_policy
     from policy.networks import ActorCritic, NetConfig
 
     path = Path(path)
     if is_exported(path):
+        if sample_seed is not None:
+            raise ValueError("an exported model holds the mode action only; sample from the learner checkpoint")
         module, meta = load_exported(path)
         spec = PolicySpec.from_dict(meta["spec"])
         name = f"policy {path.name} (exported, {meta.get('algo', '?')} v{meta.get('version', '?')})"
@@ -78,4 +104,9 @@ def load_controller(path: str | Path, view: str | None = None) -> PolicyControll
     model.load_state_dict(ckpt["model"])
     model.eval()
     name = f"policy {path.name} ({ckpt.get('algo', '?')} v{ckpt['version']})"
-    return PolicyController(trace_mode_policy(model), spec, name, view or trained_view(ckpt), trained_world(ckpt))
+    if sample_seed is not None:
+        module: torch.nn.Module = SampledPolicy(model, sample_seed)
+        name += f", sampled (seed {sample_seed})"
+    else:
+        module = trace_mode_policy(model)
+    return PolicyController(module, spec, name, view or trained_view(ckpt), trained_world(ckpt))

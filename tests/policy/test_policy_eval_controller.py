@@ -120,3 +120,36 @@ def test_eval_builds_the_checkpoint_s_world_and_refuses_a_policy_that_does_not_f
     assert main(["eval", "--controller", "policy", "--checkpoint", str(ckpt), "--categories", "obstacles",
                  "--max-tasks", "1", "--quiet", "--json", str(js)]) == 0
     assert json.loads(js.read_text())["categories"]["obstacles"]["episodes"] == 1
+
+
+def test_a_sampled_controller_draws_around_the_mode_and_restarts_its_noise_every_episode(tmp_path):
+    path = _checkpoint(tmp_path, "Pendulum-v1")
+    obs = {"obs": [0.1, -0.2, 0.3]}
+    mode = load_controller(path).act(obs)
+    ctl = load_controller(path, sample_seed=7)
+    assert "sampled (seed 7)" in ctl.name
+    ctl.reset()
+    first = [ctl.act(obs) for _ in range(50)]
+    inside = [float(a[0]) for a in first if abs(float(a[0])) < 1.0]
+    assert len(inside) > 30 and len(set(inside)) == len(inside)  # a draw per step, not the mode
+    assert all(-1.0 <= float(a[0]) <= 1.0 for a in first)  # clipped to the action box
+    assert abs(float(sum(a[0] for a in first)) / 50 - float(mode[0])) < 0.5  # std 1 (log_std_init 0) around the mode
+    ctl.reset()
+    second = [ctl.act(obs) for _ in range(50)]
+    assert second != first  # episode 2 has its own stream ...
+    again = load_controller(path, sample_seed=7)
+    again.reset()
+    assert [again.act(obs) for _ in range(50)] == first  # ... and episode 1 draws the same for the same seed
+
+
+def test_an_exported_model_cannot_be_sampled_and_eval_says_so(tmp_path):
+    from deploy.cli import main
+
+    model = ActorCritic(SPEC)
+    out = export_policy(model, tmp_path / "mode.pt", {"algo": "trivial", "version": 1})
+    with pytest.raises(ValueError, match="mode action only"):
+        load_controller(out, sample_seed=0)
+    with pytest.raises(SystemExit, match="mode action only"):
+        main(["eval", "--controller", "policy", "--checkpoint", str(out), "--sample", "0", "--quiet"])
+    with pytest.raises(SystemExit, match="--sample go with --controller policy"):
+        main(["eval", "--sample", "0", "--quiet"])
