@@ -129,6 +129,12 @@ class ObsConfig:
     student_stall_input: bool = False
     stall_speed_ms: float = 0.5
     stall_cap_s: float = 2.0
+    # The student's map samples the 0.4 m raster every 1 m, so an obstacle narrower than its pixel (a 0.6 m barrel, a
+    # 0.16 m fence) can fall between samples and read at a fraction of its height (benchmarks.pinned_audit: barrels
+    # at 37-52 where the teacher's map reads 70-74). With this on, the student's obstacle channel is the max over the
+    # raster pixels within about half a student pixel: a coarse map that keeps every obstacle, each grown by up to
+    # 0.8 m, as occupancy grids are downsampled. Off by default: it changes the student's observation.
+    student_map_obstacle_max: bool = False
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from gymnasium import spaces
 from sim import EPISODE_INFO
 from sim.config import CATEGORIES, VIEWS, WorldConfig
 from sim.rewards import TERMS, WaypointTracker, reward_terms
-from sim.sensors import DepthSensor, MapSensor, map_gains, sensor_rasters
+from sim.sensors import DepthSensor, MapSensor, map_gains, obstacle_max_raster, sensor_rasters
 from sim.spec import action_space, observation_space
 from sim.tasks import Task, generate_split, load_task_dirs
 from sim.terrain import Terrain
@@ -77,6 +77,9 @@ class _World:
         gains = map_gains(o.elevation_range_m, o.obstacle_range_m)
         self.scaled_maps, self.surface_cm = sensor_rasters(maps, surface, gains)
         del maps, surface
+        student_maps = (obstacle_max_raster(self.scaled_maps, o.student_map_m_per_px / res)
+                        if o.student_map_obstacle_max else self.scaled_maps)
+        self.map_rasters = {"student": student_maps, "teacher": self.scaled_maps}  # what each view's map crops
         self.map_sensors = {
             "student": MapSensor(o.student_map_px, o.student_map_m_per_px, o.map_forward_frac, res, gains, border),
             "teacher": MapSensor(o.teacher_map_px, o.teacher_map_m_per_px, o.map_forward_frac, res, gains, border),
@@ -426,7 +429,7 @@ class OffRoadEnv(gym.Env):
                 cx, cy = x + CAMERA_FORWARD * math.cos(yaw), y + CAMERA_FORWARD * math.sin(yaw)
                 f = w.depth.render(w.surface_cm, cx, cy, z + self.cfg.obs.camera_height_m, yaw, pitch)
             else:
-                f = w.map_sensors[kind].crop(w.scaled_maps, x, y, z - ride_height(self.cfg.vehicle), yaw)
+                f = w.map_sensors[kind].crop(w.map_rasters[kind], x, y, z - ride_height(self.cfg.vehicle), yaw)
             self._frames[key] = f
         return f
 

@@ -38,6 +38,16 @@ def sensor_rasters(maps: np.ndarray, surface: np.ndarray, gains: np.ndarray) -> 
     return scaled, np.ascontiguousarray(surface_cm)
 
 
+def obstacle_max_raster(scaled_maps: np.ndarray, sample_every_px: float) -> np.ndarray:
+    """A copy of a scaled map raster [R, R, 3] whose obstacle channel is the max over a k x k window, k the odd size
+    that spans ``sample_every_px`` raster pixels (5 for a 1 m map of a 0.4 m raster): a map that samples the raster
+    that sparsely then misses no obstacle, at the price of growing each by (k - 1) / 2 raster pixels."""
+    k = 2 * math.ceil(sample_every_px / 2) + 1
+    out = scaled_maps.copy()
+    out[..., 1] = cv2.dilate(np.ascontiguousarray(scaled_maps[..., 1]), np.ones((k, k), np.uint8))
+    return out
+
+
 class MapSensor:
     """Heading-aligned local crops of a [R, R, 3] raster already multiplied by ``map_gains``."""
 
