@@ -14,7 +14,8 @@ The summary counts pinned ends per kind next to the kinds of the obstacles withi
 line (what a car on that line meets), and the median student / teacher peaks per kind.
 
     python -m benchmarks.pinned_audit benchmarks/records/table61/tadpo-mu0.25-vnorm-worlds-long_s0.pt \\
-        --categories obstacles --json docs/figures/pinned_audit.json
+        --categories obstacles --json docs/figures/pinned_audit.json --png docs/img/pinned_audit.png
+    python -m benchmarks.pinned_audit --from-json docs/figures/pinned_audit.json --png docs/img/pinned_audit.png
 """
 
 from __future__ import annotations
@@ -164,15 +165,60 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
     return rows
 
 
+def plot(result: dict[str, Any], path: Path) -> None:
+    """Two panels: per kind, its share of the obstacles near the start-goal lines beside its share of each
+    checkpoint's pinned ends; and over all checkpoints' pinned rows, the median peak of each map 1 s before."""
+    from benchmarks.table61 import pyplot
+
+    plt = pyplot()
+    runs = result["checkpoints"]
+    kinds = sorted({k for r in runs.values() for k in r["summary"]})
+    near = next(iter(runs.values()))["summary"]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 4.2), gridspec_kw={"width_ratios": [3, 1.3]})
+    width = 0.8 / (len(runs) + 1)
+    x = np.arange(len(kinds))
+    ax.bar(x, [near[k]["near_line_share"] for k in kinds], width, color="0.6", label="near the start-goal lines")
+    for i, (ck, r) in enumerate(runs.items(), 1):
+        n = max(1, len(r["pinned"]))
+        ax.bar(x + i * width, [r["summary"].get(k, {}).get("pinned", 0) / n for k in kinds], width,
+               label=f"{Path(ck).stem} ({len(r['pinned'])} of {r['episodes']} pinned)")
+    ax.set_xticks(x + 0.4 - width / 2, kinds)
+    ax.set_ylabel("share")
+    ax.set_title("what the obstacles test episodes end pinned against (5 starts, mode action)")
+    ax.legend(fontsize=7)
+    rows = [r for run in runs.values() for r in run["pinned"] if "1 s" in r["before"]]
+    for j, view in enumerate(("student", "teacher")):
+        med = [np.median([r["before"]["1 s"][view] for r in rows if r["kind"] == k and r["before"]["1 s"][view] >= 0]
+                         or [np.nan]) for k in kinds]
+        bx.bar(x + j * 0.4, med, 0.4, label=f"{view} map")
+    bx.set_xticks(x + 0.2, kinds, fontsize=8)
+    bx.set_ylabel("obstacle channel peak (0..255 for 0..3 m)")
+    bx.set_title("how the maps showed it 1 s before (median)", fontsize=9)
+    bx.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.pinned_audit", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoints", nargs="+", help="student policy checkpoints")
+    ap.add_argument("checkpoints", nargs="*", help="student policy checkpoints")
     ap.add_argument("--categories", nargs="+", default=["obstacles"], choices=("slopes", "obstacles", "hybrid"))
     ap.add_argument("--starts", type=int, default=5, help="starts per test task (default 5, as `table61 starts`)")
     ap.add_argument("--max-tasks", type=int, help="only the first N test tasks of each category (smoke runs)")
     ap.add_argument("--json", type=Path, help="write every pinned row and the summaries here")
+    ap.add_argument("--png", type=Path, help="draw the summaries here (matplotlib, from the bench extra)")
+    ap.add_argument("--from-json", type=Path, metavar="FILE", help="only draw --png from an earlier --json")
     args = ap.parse_args(argv)
+    if args.from_json:
+        if not args.png:
+            ap.error("--from-json draws a picture: give --png")
+        plot(json.loads(args.from_json.read_text()), args.png)
+        return 0
+    if not args.checkpoints:
+        ap.error("give the student checkpoints to audit (or --from-json FILE --png PNG)")
     import torch
     from tqdm import tqdm
 
@@ -191,6 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=1) + "\n")
+    if args.png:
+        plot(result, args.png)
     return 0
 
 

@@ -78,3 +78,17 @@ def test_the_audit_of_a_committed_student_writes_its_pinned_rows(tmp_path, capsy
     assert all(r["kind"] in OBSTACLE_KINDS and r["height_m"] > 0 for r in res["pinned"])
     assert sum(res["near_line"].values()) > 0
     assert "ended pinned" in capsys.readouterr().out
+
+
+def test_the_picture_is_drawn_from_an_earlier_json_and_the_audit_asks_for_checkpoints(tmp_path):
+    pytest.importorskip("matplotlib")
+    row = {"kind": "barrel", "before": {"1 s": {"student": 40, "teacher": 70}}}
+    result = {"checkpoints": {"a.pt": {"episodes": 5, "pinned": [row], "summary": summary(
+        {"pinned": [row], "near_line": {"barrel": 1, "rock": 3}})}}}
+    (tmp_path / "a.json").write_text(json.dumps(result))
+    assert main(["--from-json", str(tmp_path / "a.json"), "--png", str(tmp_path / "a.png")]) == 0
+    assert (tmp_path / "a.png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(SystemExit):
+        main([])
+    with pytest.raises(SystemExit):
+        main(["--from-json", str(tmp_path / "a.json")])
