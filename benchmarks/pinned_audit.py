@@ -123,9 +123,10 @@ def pinned_row(env, watch: Watch, ep: dict[str, Any]) -> dict[str, Any]:
 
 
 def audit(ckpt: str, categories: tuple[str, ...], starts: int = 5, max_tasks: int | None = None,
-          jitter_m: float = 1.0, jitter_deg: float = 10.0, progress=None) -> dict[str, Any]:
+          tasks_dir: str | None = None, jitter_m: float = 1.0, jitter_deg: float = 10.0,
+          progress=None) -> dict[str, Any]:
     """Every episode of ``ckpt`` on the test split's ``categories`` (``starts`` per task, the first ``max_tasks``
-    tasks of each); the pinned ones' rows."""
+    tasks of each, read from ``tasks_dir`` when given); the pinned ones' rows."""
     from policy.eval_controller import load_controller
     from sim.env import OffRoadEnv
     from sim.evaluate import run_episode, start_of
@@ -133,7 +134,7 @@ def audit(ckpt: str, categories: tuple[str, ...], starts: int = 5, max_tasks: in
     ctrl = load_controller(ckpt)
     out: dict[str, Any] = {"episodes": 0, "pinned": [], "near_line": Counter()}
     for cat in categories:
-        env = OffRoadEnv(category=cat, view="student", split="test", config=ctrl.world or None)
+        env = OffRoadEnv(category=cat, view="student", split="test", tasks_dir=tasks_dir, config=ctrl.world or None)
         for task in env.tasks[:max_tasks]:
             out["near_line"].update(near_line(task, task.terrain()))
             for k in range(starts):
@@ -207,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("checkpoints", nargs="*", help="student policy checkpoints")
     ap.add_argument("--categories", nargs="+", default=["obstacles"], choices=("slopes", "obstacles", "hybrid"))
     ap.add_argument("--starts", type=int, default=5, help="starts per test task (default 5, as `table61 starts`)")
+    ap.add_argument("--tasks-dir", metavar="DIR", help="read the test tasks from DIR (a teacher needs the planner's "
+                   "dense waypoints: teacher/tasks/test); default: generate the split, as `table61 starts` does")
     ap.add_argument("--max-tasks", type=int, help="only the first N test tasks of each category (smoke runs)")
     ap.add_argument("--json", type=Path, help="write every pinned row and the summaries here")
     ap.add_argument("--png", type=Path, help="draw the summaries here (matplotlib, from the bench extra)")
@@ -227,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, Any] = {"command": " ".join(command), "checkpoints": {}}
     for ck in args.checkpoints:
         with tqdm(desc=Path(ck).name, unit="episode", leave=False) as bar:
-            res = audit(ck, tuple(args.categories), args.starts, args.max_tasks, progress=bar.update)
+            res = audit(ck, tuple(args.categories), args.starts, args.max_tasks, args.tasks_dir,
+                        progress=bar.update)
         res["summary"] = summary(res)
         res["near_line"] = dict(res["near_line"])
         result["checkpoints"][ck] = res
