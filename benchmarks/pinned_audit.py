@@ -202,6 +202,22 @@ def plot(result: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+def merged(paths: list[Path]) -> dict[str, Any]:
+    """The checkpoints of several --json files in one result, in the order given; they must have audited the same
+    tasks (equal obstacle counts near the start-goal lines), or their shares would not be comparable."""
+    out: dict[str, Any] = {"command": [], "checkpoints": {}}
+    for path in paths:
+        part = json.loads(path.read_text())
+        for ck, run in part["checkpoints"].items():
+            first = next(iter(out["checkpoints"].values()), run)
+            if run["near_line"] != first["near_line"]:
+                raise SystemExit(f"{path}: {ck} audited other tasks than {paths[0]} (near-line obstacles "
+                                 f"{run['near_line']} against {first['near_line']}); draw them apart")
+            out["checkpoints"][ck] = run
+        out["command"].append(part["command"])
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.pinned_audit", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -213,12 +229,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-tasks", type=int, help="only the first N test tasks of each category (smoke runs)")
     ap.add_argument("--json", type=Path, help="write every pinned row and the summaries here")
     ap.add_argument("--png", type=Path, help="draw the summaries here (matplotlib, from the bench extra)")
-    ap.add_argument("--from-json", type=Path, metavar="FILE", help="only draw --png from an earlier --json")
+    ap.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
+                    help="only draw --png from earlier --json files (their checkpoints side by side)")
     args = ap.parse_args(argv)
     if args.from_json:
         if not args.png:
             ap.error("--from-json draws a picture: give --png")
-        plot(json.loads(args.from_json.read_text()), args.png)
+        plot(merged(args.from_json), args.png)
         return 0
     if not args.checkpoints:
         ap.error("give the student checkpoints to audit (or --from-json FILE --png PNG)")

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks.pinned_audit import Watch, main, map_peak, summary, touched_obstacle
+from benchmarks.pinned_audit import Watch, main, map_peak, merged, summary, touched_obstacle
 from sim.env import OffRoadEnv
 from sim.terrain import OBSTACLE_KINDS
 
@@ -80,15 +80,29 @@ def test_the_audit_of_a_committed_student_writes_its_pinned_rows(tmp_path, capsy
     assert "ended pinned" in capsys.readouterr().out
 
 
+def _audit_json(path, ckpt, near):
+    row = {"kind": "barrel", "before": {"1 s": {"student": 40, "teacher": 70}}}
+    run = {"episodes": 5, "pinned": [row], "near_line": near, "summary": summary({"pinned": [row], "near_line": near})}
+    path.write_text(json.dumps({"command": f"audit {ckpt}", "checkpoints": {ckpt: run}}))
+    return path
+
+
 def test_the_picture_is_drawn_from_an_earlier_json_and_the_audit_asks_for_checkpoints(tmp_path):
     pytest.importorskip("matplotlib")
-    row = {"kind": "barrel", "before": {"1 s": {"student": 40, "teacher": 70}}}
-    result = {"checkpoints": {"a.pt": {"episodes": 5, "pinned": [row], "summary": summary(
-        {"pinned": [row], "near_line": {"barrel": 1, "rock": 3}})}}}
-    (tmp_path / "a.json").write_text(json.dumps(result))
-    assert main(["--from-json", str(tmp_path / "a.json"), "--png", str(tmp_path / "a.png")]) == 0
+    a = _audit_json(tmp_path / "a.json", "a.pt", {"barrel": 1, "rock": 3})
+    assert main(["--from-json", str(a), "--png", str(tmp_path / "a.png")]) == 0
     assert (tmp_path / "a.png").read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(SystemExit):
         main([])
     with pytest.raises(SystemExit):
-        main(["--from-json", str(tmp_path / "a.json")])
+        main(["--from-json", str(a)])
+
+
+def test_audits_of_the_same_tasks_are_drawn_together_and_of_other_tasks_refused(tmp_path):
+    a = _audit_json(tmp_path / "a.json", "a.pt", {"barrel": 1, "rock": 3})
+    b = _audit_json(tmp_path / "b.json", "b.pt", {"barrel": 1, "rock": 3})
+    both = merged([a, b])
+    assert list(both["checkpoints"]) == ["a.pt", "b.pt"] and both["command"] == ["audit a.pt", "audit b.pt"]
+    other = _audit_json(tmp_path / "c.json", "c.pt", {"barrel": 2})
+    with pytest.raises(SystemExit, match="audited other tasks"):
+        merged([a, other])
