@@ -9,6 +9,7 @@
     python -m benchmarks.table61 starts --json docs/figures/table61_starts.json   # test sr from 5 starts a task
     python -m benchmarks.table61 docs          # the headline in docs/RESULTS.md, the table in README.md, rewritten
     python -m benchmarks.table61 runs --arms tadpo   # the per-run ledger that each session's RESULTS block pastes
+    python -m benchmarks.table61 queue tadpo:0:45 ppo:0:45 --copy-to ../main   # a session's runs, one after another
 
 An arm is a `tadpo run --config` recipe in benchmarks/recipes/table61/ARM.json (one learner, one student actor with
 8 envs, teacher actors where the method needs them). `train` runs it for at most ``--segment-min`` minutes at a time
@@ -976,10 +977,13 @@ def main(argv: list[str] | None = None) -> int:
     dg = sub.add_parser("diag", help="TADPO's diagnostics over training from the monitor lines in runs/ (PNG)")
     dg.add_argument("--arms", default="*", help="a glob of run names in runs/table61 (default: all)")
     dg.add_argument("--out", type=Path, default=Path("docs/img/table61_diagnostics.png"))
+    from benchmarks.table61_queue import add_parser, queue  # it imports this module
+
+    add_parser(sub)
     args = ap.parse_args(argv)
     return {"train": train, "arm": train_and_evaluate, "extend": extend, "eval": eval_all, "fit": second_eval,
             "starts": second_eval, "table": table, "headline": headline, "docs": refresh_docs, "plot": plot,
-            "diag": diag, "runs": runs}[args.cmd](args)
+            "diag": diag, "runs": runs, "queue": queue}[args.cmd](args)
 
 
 if __name__ == "__main__":

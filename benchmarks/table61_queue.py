@@ -1,0 +1,124 @@
+"""A session's queue of Table 6.1 runs: each ARM:SEED:BUDGET_MIN in turn, one segment at a time, until its record is
+done (then evaluated, as `arm` does), with the finished files copied into another checkout after every segment.
+
+The copy is for the way long runs are kept safe here: they train from a frozen worktree (so that code edits beside
+them cannot change what they run), and after each segment the new or changed run records, recipes and figures are
+copied into the main checkout, where the next commit takes them; if the machine dies mid-run, what the last segment
+wrote is already there. Every spec is checked before the first segment starts, so a typo in the third does not
+surface hours later.
+
+    python -m benchmarks.table61 queue tadpo-mu0.25-vnorm-worlds-omax:0:45 ppo-vnorm-worlds-long:0:135 \\
+        --copy-to /work/main
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import NamedTuple
+
+import benchmarks.table61 as t61
+
+COPIED = ("benchmarks/records/", "benchmarks/recipes/", "docs/figures/", "docs/img/")
+
+
+class Spec(NamedTuple):
+    arm: str
+    seed: int
+    budget_min: float
+
+
+def parse_spec(text: str) -> Spec:
+    """ARM:SEED:BUDGET_MIN, e.g. ``tadpo:0:45``; a clear error for anything else."""
+    parts = text.rsplit(":", 2)
+    if len(parts) != 3 or not parts[0]:
+        raise ValueError(f"{text!r}: a run is ARM:SEED:BUDGET_MIN, e.g. tadpo:0:45")
+    try:
+        spec = Spec(parts[0], int(parts[1]), float(parts[2]))
+    except ValueError:
+        raise ValueError(f"{text!r}: SEED must be an integer and BUDGET_MIN a number of minutes") from None
+    if spec.budget_min <= 0 or spec.seed < 0:
+        raise ValueError(f"{text!r}: the seed must be >= 0 and the budget > 0 minutes")
+    return spec
+
+
+def check_specs(specs: list[Spec]) -> None:
+    """Every arm has its recipe, and none is queued twice."""
+    missing = [s.arm for s in specs if not (t61.RECIPES / f"{s.arm}.json").is_file()]
+    if missing:
+        raise SystemExit(f"no recipe in {t61.RECIPES} for {', '.join(missing)}")
+    names = [t61.arm_name(s.arm, s.seed) for s in specs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise SystemExit(f"queued twice: {', '.join(twice)}")
+
+
+def changed_files(root: Path) -> list[str]:
+    """The new or modified files under COPIED in the git checkout ``root`` (paths relative to it)."""
+    out = subprocess.run(["git", "status", "--porcelain", "-z", "--untracked-files=all", "--", *COPIED], cwd=root,
+                         capture_output=True, text=True, check=True).stdout
+    entries = [e for e in out.split("\0") if e]
+    return [e[3:] for e in entries if not {"D", "R", "C"} & set(e[:2])]  # a rename's second entry has no status
+
+
+def copy_changed(root: Path, dest: Path) -> list[str]:
+    """Copy changed_files(root) to the same paths under ``dest``; the paths copied."""
+    files = changed_files(root)
+    for rel in files:
+        (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(root / rel, dest / rel)
+    return files
+
+
+def run_one(spec: Spec, segment_min: float, evaluate: bool, copy_to: Path | None, max_calls: int) -> int:
+    """Segments of one run until its record is done (or a segment fails: its return code)."""
+    name = t61.arm_name(spec.arm, spec.seed)
+    step = t61.train_and_evaluate if evaluate else t61.train
+    for call in range(1, max_calls + 1):
+        print(f"{datetime.now(UTC):%FT%TZ} {name}: call {call}", flush=True)
+        args = argparse.Namespace(arm=spec.arm, seed=spec.seed, budget_min=spec.budget_min, segment_min=segment_min)
+        try:
+            rc = step(args)
+        except (Exception, SystemExit) as e:  # a failed step ends this run, not the queue's record keeping
+            print(f"{name}: {type(e).__name__}: {e}", file=sys.stderr)
+            rc = 1
+        if copy_to is not None:
+            print(f"{name}: {len(copy_changed(Path.cwd(), copy_to))} files copied to {copy_to}", flush=True)
+        if rc != 0 or t61.load_record(name).get("done"):
+            return rc
+    print(f"{name}: not done after {max_calls} calls", file=sys.stderr)
+    return 1
+
+
+def queue(args: argparse.Namespace) -> int:
+    try:
+        specs = [parse_spec(s) for s in args.specs]
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
+    check_specs(specs)
+    if args.copy_to is not None and not (args.copy_to / ".git").exists():
+        raise SystemExit(f"--copy-to {args.copy_to}: not a git checkout")
+    failed = 0
+    for spec in specs:
+        rc = run_one(spec, args.segment_min, not args.train_only, args.copy_to, args.max_calls)
+        failed += rc != 0
+        if rc != 0 and not args.keep_going:
+            break
+    print(f"{datetime.now(UTC):%FT%TZ} queue done, {failed} failed", flush=True)
+    return 1 if failed else 0
+
+
+def add_parser(sub) -> None:
+    q = sub.add_parser("queue", help="train runs one after the other in segments, copying their files after each",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    q.add_argument("specs", nargs="+", metavar="ARM:SEED:BUDGET_MIN")
+    q.add_argument("--segment-min", type=float, default=15.0, help="minutes per segment (default 15)")
+    q.add_argument("--copy-to", type=Path, help="a git checkout that receives the changed records, recipes and "
+                   "figures after every segment (the main checkout, when the queue runs from a worktree)")
+    q.add_argument("--train-only", action="store_true", help="do not evaluate finished runs (`train`, not `arm`)")
+    q.add_argument("--keep-going", action="store_true", help="go on with the next run when one fails")
+    q.add_argument("--max-calls", type=int, default=12, help="segments per run at most (default 12)")

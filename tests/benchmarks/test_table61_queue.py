@@ -1,0 +1,104 @@
+"""The queue of Table 6.1 runs: its specs, the copy into another checkout, a broken recipe that ends one run and not
+the queue, and (slow-marked) two real segments of a tiny arm copied into a second git checkout."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+import benchmarks.table61 as t61
+from benchmarks.table61_queue import Spec, changed_files, check_specs, copy_changed, parse_spec
+
+PENDULUM = {"env": "Pendulum-v1", "algo": "ppo", "students": 1, "num_envs": 2, "chunk_steps": 64,
+            "batch_steps": 256, "torch_threads": 1, "checkpoint_every_min": 0.5}
+
+
+def _git(root: Path, *args: str) -> None:
+    subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=root, check=True,
+                   capture_output=True)
+
+
+@pytest.fixture
+def checkout(tmp_path, monkeypatch):
+    """A git checkout with the table's folders, the current directory, and the driver's paths inside it."""
+    root = tmp_path / "work"
+    for name, rel in (("RECIPES", "benchmarks/recipes/table61"), ("RECORDS", "benchmarks/records/table61"),
+                      ("RUNS", "runs/table61")):
+        (root / rel).mkdir(parents=True)
+        monkeypatch.setattr(t61, name, Path(rel))
+    _git(root, "init", "-q")
+    monkeypatch.chdir(root)
+    return root
+
+
+def test_a_spec_is_arm_seed_budget_and_anything_else_is_refused_by_name():
+    assert parse_spec("tadpo-mu0.25-vnorm-worlds:2:45") == Spec("tadpo-mu0.25-vnorm-worlds", 2, 45.0)
+    assert parse_spec("a:b:0:7.5") == Spec("a:b", 0, 7.5)  # the arm may hold a colon; seed and budget may not
+    for bad in ("tadpo", "tadpo:0", ":0:45", "tadpo:x:45", "tadpo:0:soon", "tadpo:0:0", "tadpo:-1:45"):
+        with pytest.raises(ValueError, match=bad.replace("-", r"\-")):
+            parse_spec(bad)
+
+
+def test_every_spec_is_checked_before_anything_runs(checkout):
+    (t61.RECIPES / "ppo.json").write_text("{}")
+    check_specs([Spec("ppo", 0, 45.0), Spec("ppo", 1, 45.0)])
+    with pytest.raises(SystemExit, match="no recipe .* for tadpo-typo"):
+        check_specs([Spec("ppo", 0, 45.0), Spec("tadpo-typo", 0, 45.0)])
+    with pytest.raises(SystemExit, match="queued twice: ppo_s0"):
+        check_specs([Spec("ppo", 0, 45.0), Spec("ppo", 0, 90.0)])
+    with pytest.raises(SystemExit, match="no recipe"):
+        t61.main(["queue", "ppo:0:45", "tadpo-typo:0:45"])
+    with pytest.raises(SystemExit, match="BUDGET_MIN"):
+        t61.main(["queue", "ppo:0"])
+
+
+def test_the_new_and_changed_files_are_copied_and_nothing_else(checkout, tmp_path):
+    for rel in ("benchmarks/records/table61/old.json", "benchmarks/records/table61/gone.json", "README.md"):
+        (checkout / rel).write_text("committed")
+    _git(checkout, "add", "-A")
+    _git(checkout, "commit", "-qm", "base")
+    (checkout / "benchmarks/records/table61/old.json").write_text("changed")
+    (checkout / "benchmarks/records/table61/gone.json").unlink()
+    (checkout / "docs/img").mkdir(parents=True)
+    (checkout / "docs/img/new curve.png").write_bytes(b"png")
+    (checkout / "README.md").write_text("edited, but not a record")
+    (checkout / "runs/table61/latest.pt").write_bytes(b"a run directory is not copied")
+    assert sorted(changed_files(checkout)) == ["benchmarks/records/table61/old.json", "docs/img/new curve.png"]
+    dest = tmp_path / "main"
+    assert len(copy_changed(checkout, dest)) == 2
+    assert (dest / "benchmarks/records/table61/old.json").read_text() == "changed"
+    assert (dest / "docs/img/new curve.png").read_bytes() == b"png"
+    assert not (dest / "README.md").exists()
+
+
+def test_a_broken_recipe_ends_its_run_and_the_queue_goes_on_only_when_told(checkout, capsys):
+    (t61.RECIPES / "broken.json").write_text("{not json")
+    (t61.RECIPES / "also.json").write_text("{not json either")
+    assert t61.main(["queue", "broken:0:45", "also:0:45", "--train-only"]) == 1
+    err = capsys.readouterr().err
+    assert "broken_s0: JSONDecodeError" in err and "also_s0" not in err
+    assert t61.main(["queue", "broken:0:45", "also:0:45", "--train-only", "--keep-going"]) == 1
+    out, err = capsys.readouterr()
+    assert "broken_s0: JSONDecodeError" in err and "also_s0: JSONDecodeError" in err and "queue done, 2 failed" in out
+    with pytest.raises(SystemExit, match="not a git checkout"):
+        t61.main(["queue", "broken:0:45", "--copy-to", str(checkout / "runs")])
+
+
+@pytest.mark.slow
+def test_two_real_segments_run_one_after_the_other_and_land_in_the_other_checkout(checkout, tmp_path, capsys):
+    """A Pendulum arm of 2 x 70 s through the real fleet: one queue call trains both segments, and after each the
+    record and policy are in the second checkout."""
+    (t61.RECIPES / "pend.json").write_text(json.dumps(PENDULUM))
+    main = tmp_path / "main"
+    main.mkdir()
+    _git(main, "init", "-q")
+    assert t61.main(["queue", "pend:0:2.4", "--segment-min", "1.2", "--train-only", "--copy-to", str(main)]) == 0
+    out = capsys.readouterr().out
+    assert "pend_s0: call 1" in out and "pend_s0: call 2" in out and "pend_s0: call 3" not in out
+    rec = json.loads((main / "benchmarks/records/table61/pend_s0.json").read_text())
+    assert rec["done"] and [s["mode"] for s in rec["segments"]] == ["fresh", "resume"]
+    assert (main / "benchmarks/records/table61/pend_s0.pt").stat().st_size > 0
+    assert (main / "benchmarks/recipes/table61/pend.json").is_file()
