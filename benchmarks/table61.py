@@ -7,6 +7,7 @@
     python -m benchmarks.table61 table --json docs/figures/table61.json       # the table, Markdown on stdout
     python -m benchmarks.table61 fit --json docs/figures/table61_fit.json     # train sr beside test sr
     python -m benchmarks.table61 starts --json docs/figures/table61_starts.json   # test sr from 5 starts a task
+    python -m benchmarks.table61 recovery --arms tadpo --json docs/figures/table61_recovery.json  # + the recovery
     python -m benchmarks.table61 docs          # the headline in docs/RESULTS.md, the table in README.md, rewritten
     python -m benchmarks.table61 runs --arms tadpo   # the per-run ledger that each session's RESULTS block pastes
     python -m benchmarks.table61 queue tadpo:0:45 ppo:0:45 --copy-to ../main   # a session's runs, one after another
@@ -374,6 +375,8 @@ def eval_all(args: argparse.Namespace) -> int:
 SECOND_EVALS = {  # subcommand: (records subdirectory, split, tadpo eval options, column heading)
     "fit": ("train_split", "train", ("--tasks-dir", TRAIN_TASKS), "train sr"),
     "starts": ("test_starts", "test", ("--episodes-per-task", "5", "--start-jitter", "1", "10"), "test sr, 5 starts"),
+    "recovery": ("test_starts_recovery", "test", ("--recovery", "--episodes-per-task", "5", "--start-jitter", "1",
+                                                  "10"), "test sr + recovery, 5 starts"),
 }
 
 
@@ -381,7 +384,9 @@ def second_eval(args: argparse.Namespace) -> int:
     """Each arm's final policy evaluated a second way, its sr beside the committed test split's. ``fit``: on the 50
     TRAIN tasks (does a student fit its worlds and not carry it over, or not fit them at all?). ``starts``: the test
     tasks from 5 starts each, the task's own and 4 up to 1 m off and 10 degrees turned (how much of the test sr
-    hangs on one start: a rounding error in the simulator or the network flips a third of single-start outcomes)."""
+    hangs on one start: a rounding error in the simulator or the network flips a third of single-start outcomes).
+    ``recovery``: those five starts with the planners' pinned-car recovery in front of the policy (a diagnostic,
+    not a Table 6.1 row: the recovery reads the true state; what backing out would be worth to the student)."""
     subdir, split, extra, heading = SECOND_EVALS[args.cmd]
     out_dir = RECORDS / subdir
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -954,7 +959,9 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--arms", nargs="*", help="only these arms")
     e.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
     for cmd, what in (("fit", "on the 50 train tasks too: train sr beside test sr"),
-                      ("starts", "on the test tasks from 5 starts each: that sr beside the single-start one")):
+                      ("starts", "on the test tasks from 5 starts each: that sr beside the single-start one"),
+                      ("recovery", "from those 5 starts with the planners' pinned-car recovery in front (a "
+                       "diagnostic: what backing out is worth)")):
         se = sub.add_parser(cmd, help=f"every arm's policy {what}")
         se.add_argument("--arms", nargs="*", help="only these arms")
         se.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
@@ -982,8 +989,8 @@ def main(argv: list[str] | None = None) -> int:
     add_parser(sub)
     args = ap.parse_args(argv)
     return {"train": train, "arm": train_and_evaluate, "extend": extend, "eval": eval_all, "fit": second_eval,
-            "starts": second_eval, "table": table, "headline": headline, "docs": refresh_docs, "plot": plot,
-            "diag": diag, "runs": runs, "queue": queue}[args.cmd](args)
+            "starts": second_eval, "recovery": second_eval, "table": table, "headline": headline,
+            "docs": refresh_docs, "plot": plot, "diag": diag, "runs": runs, "queue": queue}[args.cmd](args)
 
 
 if __name__ == "__main__":
