@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -88,9 +89,12 @@ def test_health_reads_the_heartbeat_age(tmp_path, capsys):
     assert not beat.exists()  # a restarted process's old file is gone before its first stats
     assert touch() == {}  # adds no stats values
     assert main(["health", "--heartbeat", str(beat), "--max-age", "60"]) == 0
+    capsys.readouterr()
+    old = time.time() - 300  # anew: the calls above may have taken a second on a loaded machine
     os.utime(beat, (old, old))
     assert main(["health", "--heartbeat", str(beat), "--max-age", "60"]) == 1
-    assert "300 s old" in capsys.readouterr().out
+    age = re.search(r"is (\d+) s old \(> 60 s\)", capsys.readouterr().out)
+    assert age and 300 <= int(age.group(1)) <= 305
     with pytest.raises(SystemExit, match="--heartbeat FILE"):
         main(["health"])
 
