@@ -372,11 +372,11 @@ def eval_all(args: argparse.Namespace) -> int:
     return 0
 
 
+FIVE_STARTS = ("--episodes-per-task", "5", "--start-jitter", "1", "10")  # each test task's start and 4 jittered
 SECOND_EVALS = {  # subcommand: (records subdirectory, split, tadpo eval options, column heading)
     "fit": ("train_split", "train", ("--tasks-dir", TRAIN_TASKS), "train sr"),
-    "starts": ("test_starts", "test", ("--episodes-per-task", "5", "--start-jitter", "1", "10"), "test sr, 5 starts"),
-    "recovery": ("test_starts_recovery", "test", ("--recovery", "--episodes-per-task", "5", "--start-jitter", "1",
-                                                  "10"), "test sr + recovery, 5 starts"),
+    "starts": ("test_starts", "test", FIVE_STARTS, "test sr, 5 starts"),
+    "recovery": ("test_starts_recovery", "test", ("--recovery", *FIVE_STARTS), "test sr + recovery, 5 starts"),
 }
 
 

@@ -59,10 +59,9 @@ def check_specs(specs: list[Spec]) -> None:
 
 def changed_files(root: Path) -> list[str]:
     """The new or modified files under COPIED in the git checkout ``root`` (paths relative to it)."""
-    out = subprocess.run(["git", "status", "--porcelain", "-z", "--untracked-files=all", "--", *COPIED], cwd=root,
-                         capture_output=True, text=True, check=True).stdout
-    entries = [e for e in out.split("\0") if e]
-    return [e[3:] for e in entries if not {"D", "R", "C"} & set(e[:2])]  # a rename's second entry has no status
+    out = subprocess.run(["git", "status", "--porcelain", "-z", "--no-renames", "--untracked-files=all", "--",
+                          *COPIED], cwd=root, capture_output=True, text=True, check=True).stdout
+    return [e[3:] for e in out.split("\0") if e and "D" not in e[:2]]  # one "XY path" entry each, renames too
 
 
 def copy_changed(root: Path, dest: Path) -> list[str]:
