@@ -48,6 +48,11 @@ class ActorConfig:
                                     "student's DAgger labeller (teacher.recovery.RecoveringTeacher: 1 s pinned "
                                     "against an obstacle -> 1.5 s of reverse; mu's mean, or the label, is the reverse "
                                     "then, so logp_mu stays exact); a student without a labeller ignores it")
+    student_recovery: bool = option(False, "student: in training, the pinned-car recovery backs the student's own "
+                                    "pinned car out (1 s pinned -> 1.5 s of reverse), and those steps go to the "
+                                    "learner with the student's log-prob of the reverse, so that PPO sees what "
+                                    "backing out earns (teacher.recovery.RecoveryOverride; evaluation drives the "
+                                    "policy alone); a teacher actor ignores it")
     replay_rate: float = option(1500.0, "teacher --teacher demos:DIR: at most this many recorded steps/s (1500: about "
                                 "one simulator core)")
     preload_worlds: bool = option(False, "build every task's world when the actor starts (off-road: about 40 ms "

@@ -92,16 +92,31 @@ def value_of_one(model: ActorCritic, obs: dict[str, np.ndarray]) -> float:
     return float(values(model, {k: np.asarray(v)[None] for k, v in obs.items()})[0])
 
 
+class Override(Protocol):
+    """Drives some cars in place of the behaviour policy (teacher.recovery.RecoveryOverride: a pinned car backs out)."""
+
+    recoveries: int  # times it took over, over its life
+
+    def act(self, envs: VecEnv) -> tuple[np.ndarray, np.ndarray]:
+        """([E] bool, [E, A]): which cars it drives this step, and their actions."""
+
+    def reset(self, env_index: int) -> None: ...
+
+
 class StudentRollout:
     """The behaviour policy on E envs, T-step ``rollout`` chunks. ``labeller``: DAgger; per env step the labeller's
     mean action is executed with probability ``beta(version)``, else the student's sample, and every state is
-    labelled with the labeller's mean/std on the teacher view (``teacher_mean`` / ``teacher_std``)."""
+    labelled with the labeller's mean/std on the teacher view (``teacher_mean`` / ``teacher_std``). ``override``: where
+    it takes over (a pinned car), its action is executed instead; like the labeller's, it is stored with the student's
+    log-prob of it, so that PPO weighs what the override earned as if the student had sampled it (off-policy, and
+    bounded by PPO's clip)."""
 
     kind, needs_weights = "rollout", True
 
     def __init__(self, envs: VecEnv, chunk_steps: int, seed: int, labeller: Teacher | None = None,
-                 beta: Callable[[int], float] = dagger_beta):
-        self.envs, self.labeller, self.beta = envs, labeller, beta
+                 beta: Callable[[int], float] = dagger_beta, override: Override | None = None):
+        self.envs, self.labeller, self.beta, self.override = envs, labeller, beta, override
+        self.overridden_steps = 0  # env steps the override drove
         self.weights_spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
         self.model: ActorCritic | None = None
         self.version = 0
@@ -137,7 +152,9 @@ class StudentRollout:
         return self.envs.total_steps >= max_steps
 
     def describe(self) -> str:
-        return f"student, version {self.version}" + (f", DAgger labeller {self.labeller.name}" if self.labeller else "")
+        labeller = f", DAgger labeller {self.labeller.name}" if self.labeller else ""
+        override = ", the recovery drives pinned cars" if self.override else ""
+        return f"student, version {self.version}{labeller}{override}"
 
     def step(self) -> StepOutput:
         assert self.model is not None, "set_policy first"
@@ -146,12 +163,17 @@ class StudentRollout:
         action, logp, value = model.act(obs_t, generator=self.gen)
         if self.labeller is not None:
             action, logp = self._label_and_mix(obs_t, action, logp)
+        if self.override is not None:
+            mask, forced = self.override.act(envs)
+            action, logp = self._drive(obs_t, action, logp, mask, forced)
+            self.overridden_steps += int(mask.sum())
         res = envs.step(model.clip_action(action).numpy())
         self.chunk.add(self.obs, action.numpy(), logp.numpy(), value.numpy(), res.rewards, res.terminated,
                        res.truncated)
-        if self.labeller is not None:
-            for ep in res.episodes:
-                self.labeller.reset(ep.index)
+        for ep in res.episodes:
+            for other in (self.labeller, self.override):
+                if other is not None:
+                    other.reset(ep.index)
         if res.final_obs:  # truncated episodes bootstrap on V(final obs), one batched forward pass
             idx = sorted(res.final_obs)
             final = {k: np.stack([res.final_obs[i][k] for i in idx]) for k in res.final_obs[idx[0]]}
@@ -175,11 +197,17 @@ class StudentRollout:
         mean, std = self.labeller.distribution(observe(self.envs, "teacher", self.obs), self.envs)
         self.label_mean[t], self.label_std[t] = mean, std
         drive = self.mix_rng.random(self.envs.num_envs) < self.beta(self.version)
-        if drive.any():
-            action = torch.where(torch.from_numpy(drive)[:, None], torch.from_numpy(mean).float(), action)
-            with torch.no_grad():
-                m, sd, _ = self.model(obs_t)
-                logp = gaussian_log_prob(action, m, sd)
+        return self._drive(obs_t, action, logp, drive, mean)
+
+    def _drive(self, obs_t: dict[str, torch.Tensor], action: torch.Tensor, logp: torch.Tensor, mask: np.ndarray,
+               forced: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """``forced`` [E, A] where ``mask`` [E], the student's sample elsewhere; the log-probs the student's."""
+        if not mask.any():
+            return action, logp
+        action = torch.where(torch.from_numpy(mask)[:, None], torch.from_numpy(np.asarray(forced)).float(), action)
+        with torch.no_grad():
+            m, sd, _ = self.model(obs_t)
+            logp = gaussian_log_prob(action, m, sd)
         return action, logp
 
 

@@ -21,7 +21,7 @@ from actors.camera import Camera
 from actors.config import ActorConfig
 from actors.envs import EpisodeEnd, VecEnv
 from actors.policy_teacher import CheckpointTeacher, Teacher
-from actors.rollout import Rollout, StepOutput, StudentRollout, TeacherReturns, TeacherRollout
+from actors.rollout import Override, Rollout, StepOutput, StudentRollout, TeacherReturns, TeacherRollout
 from policy.mixing import DaggerSchedule
 from policy.networks import ActorCritic
 from policy.spec import PolicySpec
@@ -54,28 +54,33 @@ def episode_message(cfg: ActorConfig, ep: EpisodeEnd, version: int) -> bytes:
                   ret=float(ep.ret), length=int(ep.length), terminated=bool(ep.terminated), metrics=metrics)
 
 
-def make_rollout(cfg: ActorConfig, envs: VecEnv, teacher: Teacher | None = None) -> Rollout:
-    """The role's rollout. Student: ``teacher`` (or ``cfg.teacher``) is the DAgger labeller; teacher: mu."""
+def make_rollout(cfg: ActorConfig, envs: VecEnv, teacher: Teacher | None = None,
+                 override: Override | None = None) -> Rollout:
+    """The role's rollout. Student: ``teacher`` (or ``cfg.teacher``) is the DAgger labeller, ``override`` drives
+    where it takes over; teacher: mu."""
     if cfg.role == "student":
         labeller = teacher or (CheckpointTeacher(cfg.teacher, cfg.teacher_std) if cfg.teacher else None)
         return StudentRollout(envs, cfg.chunk_steps, cfg.seed, labeller,
-                              beta=DaggerSchedule(cfg.dagger_beta0, cfg.dagger_decay, cfg.dagger_beta_min))
+                              beta=DaggerSchedule(cfg.dagger_beta0, cfg.dagger_decay, cfg.dagger_beta_min),
+                              override=override)
     returns = TeacherReturns(gamma=cfg.gamma, bootstrap=cfg.teacher_bootstrap, horizon=cfg.teacher_horizon,
                              max_episode_steps=cfg.max_episode_steps)
     return TeacherRollout(envs, teacher or CheckpointTeacher(cfg.teacher, cfg.teacher_std), cfg.chunk_steps, cfg.seed,
                           returns)
 
 
-def run_actor(cfg: ActorConfig, teacher: Teacher | None = None, hooks: ProcessHooks | None = None) -> int:
+def run_actor(cfg: ActorConfig, teacher: Teacher | None = None, hooks: ProcessHooks | None = None,
+              override: Override | None = None) -> int:
     """Run one actor until stopped. ``teacher``: a teacher actor's mu or a student's DAgger labeller (default:
-    ``CheckpointTeacher(cfg.teacher)``); ``hooks``: the process's stop flag and stats probe (deploy/process.py)."""
+    ``CheckpointTeacher(cfg.teacher)``); ``hooks``: the process's stop flag and stats probe (deploy/process.py);
+    ``override``: a student's (the pinned-car recovery, ``student_recovery``)."""
 
     def build(member: FleetMember) -> Rollout:
         envs = VecEnv(cfg.env_id, cfg.num_envs, cfg.seed, cfg.env_kwargs)
         member.on_close(envs.close)
         if cfg.preload_worlds:
             envs.preload_worlds()
-        return make_rollout(cfg, envs, teacher)
+        return make_rollout(cfg, envs, teacher, override)
 
     return run_rollout(cfg, build, hooks)
 
@@ -137,8 +142,9 @@ class ActorShell:
                 self._publish_stats(rollout, rate)
             if cfg.max_steps and rollout.finished(cfg.max_steps):
                 break
-        log.info("%s: stopping after %d env steps, %d %s chunks", cfg.actor_id, envs.total_steps, self.seq,
-                 rollout.kind)
+        overridden = getattr(rollout, "overridden_steps", 0)
+        log.info("%s: stopping after %d env steps, %d %s chunks%s", cfg.actor_id, envs.total_steps, self.seq,
+                 rollout.kind, f", {overridden} steps driven by the override" if overridden else "")
         return 0
 
     def _first_weights(self, rollout: Rollout) -> bool:
@@ -212,4 +218,5 @@ class ActorShell:
             "env_steps_s": rate, "env_steps": envs.total_steps, "chunks": self.seq, "episodes": self.episodes,
             "weight_updates": self.weight_updates, "rejects": self.member.rejects.total,
             "num_envs": envs.num_envs, "paused": float(self.paused), "camera_frames": self.camera.frames,
+            "overridden_steps": getattr(rollout, "overridden_steps", 0),
         })

@@ -238,7 +238,17 @@ def _run_actor(args: argparse.Namespace) -> int:
         from teacher.pool import run_demo_pool
 
         return run_demo_pool(cfg, cfg.teacher[len("demos:"):], hooks=process_hooks(name, args.heartbeat))
-    return run_actor(cfg, teacher_for_actor(cfg), process_hooks(name, args.heartbeat))
+    return run_actor(cfg, teacher_for_actor(cfg), process_hooks(name, args.heartbeat), override_for_actor(cfg))
+
+
+def override_for_actor(cfg: ActorConfig) -> object | None:
+    """A student's override: the pinned-car recovery with ``student_recovery`` (teacher/ builds it; actors/ only
+    drives with it)."""
+    if cfg.role != "student" or not cfg.student_recovery:
+        return None
+    from teacher.recovery import RecoveryOverride
+
+    return RecoveryOverride(cfg.num_envs)
 
 
 def teacher_for_actor(cfg: ActorConfig) -> object | None:

@@ -131,6 +131,44 @@ class Recovering:
         return self.recovery.recoveries
 
 
+class RecoveryOverride:
+    """``PinnedRecovery`` on each of E cars, read from the envs themselves: ``act(envs)`` -> ([E] bool, [E, A]): which
+    cars back out this step and their reverse actions (rows of the others are 0). The teacher behind the recovery
+    (``RecoveringTeacher``) and a student whose own pinned car is backed out in training
+    (``actors.rollout.StudentRollout``'s ``override``) share it."""
+
+    def __init__(self, num_envs: int, cfg: RecoveryConfig = DEFAULT_RECOVERY,
+                 hit_radius_m: float = CostConfig.hit_radius_m):
+        self.num_envs = num_envs
+        self.maps = ObstacleMaps(keep=max(32, 2 * num_envs))
+        self._rec = [PinnedRecovery(cfg, hit_radius_m) for _ in range(num_envs)]
+        self._checked = False
+
+    def check(self, envs) -> None:
+        if envs.num_envs != self.num_envs:
+            raise ValueError(f"the recovery was made for {self.num_envs} envs, got {envs.num_envs}")
+        require_offroad_envs(envs, "the recovery")
+        self._checked = True
+
+    def reset(self, env_index: int) -> None:
+        self._rec[env_index].reset()
+
+    def act(self, envs) -> tuple[np.ndarray, np.ndarray]:
+        if not self._checked:
+            self.check(envs)
+        mask = np.zeros(self.num_envs, bool)
+        actions = np.zeros((self.num_envs, 2), np.float32)
+        for i, env in enumerate(envs.envs):
+            back = self._rec[i].act(state_from_env(env.unwrapped), self.maps.get(env))
+            if back is not None:
+                mask[i], actions[i] = True, back
+        return mask, actions
+
+    @property
+    def recoveries(self) -> int:
+        return sum(r.recoveries for r in self._rec)
+
+
 class RecoveringTeacher:
     """A teacher actor's mu (actors.policy_teacher.Teacher) with ``PinnedRecovery`` per env: while an env's car backs
     out, mu's mean there is the reverse action and its std the teacher's, so the actor samples around the reverse and
@@ -141,16 +179,14 @@ class RecoveringTeacher:
                  hit_radius_m: float = CostConfig.hit_radius_m):
         self.inner, self.num_envs = inner, num_envs
         self.name, self.version = f"{inner.name} + recovery", inner.version
-        self.maps = ObstacleMaps(keep=max(32, 2 * num_envs))
-        self._rec = [PinnedRecovery(cfg, hit_radius_m) for _ in range(num_envs)]
-        self._checked = False
+        self.override = RecoveryOverride(num_envs, cfg, hit_radius_m)
         # [E]: which envs' mean the last ``distribution`` took from the recovery (the teacher rollout marks those
         # steps in its chunks: ``recovery``, for a learner's supervised term on them)
         self.recovering = np.zeros(num_envs, bool)
 
     def check(self, envs) -> None:
         self.inner.check(envs)
-        self._check_envs(envs)
+        self.override.check(envs)
 
     def check_space(self, observation_space, action_space, env_id: str) -> None:
         """A labeller's check (the student's envs carry the teacher view apart); the envs are checked at the first
@@ -158,26 +194,16 @@ class RecoveringTeacher:
         if hasattr(self.inner, "check_space"):
             self.inner.check_space(observation_space, action_space, env_id)
 
-    def _check_envs(self, envs) -> None:
-        if envs.num_envs != self.num_envs:
-            raise ValueError(f"recovering teacher made for {self.num_envs} envs, got {envs.num_envs}")
-        require_offroad_envs(envs, "the recovery")
-        self._checked = True
-
     def reset(self, env_index: int) -> None:
         self.inner.reset(env_index)
-        self._rec[env_index].reset()
+        self.override.reset(env_index)
 
     def distribution(self, obs: dict[str, np.ndarray], envs) -> tuple[np.ndarray, np.ndarray]:
-        if not self._checked:
-            self._check_envs(envs)
+        mask, back = self.override.act(envs)
         mean, std = self.inner.distribution(obs, envs)
         mean = np.array(mean, np.float32)  # a copy: the inner teacher's arrays stay its own
-        for i, env in enumerate(envs.envs):
-            back = self._rec[i].act(state_from_env(env.unwrapped), self.maps.get(env))
-            self.recovering[i] = back is not None
-            if back is not None:
-                mean[i] = back
+        mean[mask] = back[mask]
+        self.recovering[:] = mask
         return mean, std
 
     def value(self, obs: dict[str, np.ndarray]) -> float:
@@ -185,4 +211,4 @@ class RecoveringTeacher:
 
     @property
     def recoveries(self) -> int:
-        return sum(r.recoveries for r in self._rec)
+        return self.override.recoveries

@@ -208,3 +208,66 @@ def test_a_student_puts_the_recovery_in_front_of_its_labeller_only_when_it_has_o
     assert isinstance(labeller, RecoveringTeacher) and labeller.num_envs == 2
     assert teacher_for_actor(ActorConfig(**student, teacher_recovery=True)) is None  # PPO's students: no labeller
     assert teacher_for_actor(ActorConfig(**student, teacher=ckpt)) is None  # actors/ loads the plain checkpoint
+
+
+def _pushing_student(envs):
+    """A student policy that drives full ahead, straight on (std 0.05): it stays pressed against the fence."""
+    from policy.networks import ActorCritic, NetConfig
+    from policy.spec import PolicySpec
+
+    model = ActorCritic(PolicySpec.from_spaces(envs.observation_space, envs.action_space), NetConfig())
+    with torch.no_grad():
+        out = model.actor.mean[-1]
+        out.weight.zero_()
+        out.bias.copy_(torch.from_numpy(FULL_AHEAD))
+        model.actor.log_std.fill_(math.log(0.05))
+    return model
+
+
+def _student_chunk(override):
+    from actors.envs import VecEnv
+    from actors.rollout import StudentRollout
+
+    task, terrain = _fence()
+    envs = VecEnv("tadpo/OffRoad-obstacles-student-v0", 1, 0, {"tasks": [task], "terrains": {task.id: terrain}})
+    rollout = StudentRollout(envs, chunk_steps=64, seed=0, override=override)
+    model = _pushing_student(envs)
+    rollout.set_policy(model, 0)
+    chunk = next(c for _ in range(64) for c in rollout.step().chunks)
+    envs.close()
+    return chunk.fields, rollout, model
+
+
+def test_a_students_own_pinned_car_is_backed_out_and_stored_with_the_students_log_prob():
+    """``student_recovery``: through the real student rollout on the fence world, the override reverses the pinned
+    car for the recovery's steps; those steps carry the reverse as the action and the STUDENT's log-prob of it (PPO
+    weighs them as its own samples). Without the override the same student never reverses."""
+    from policy.networks import gaussian_log_prob
+    from teacher.recovery import RecoveryOverride
+
+    alone, _, _ = _student_chunk(None)
+    assert np.all(alone["actions"][:, 0, 0] > 0.5)  # pressed against the fence, full ahead, all 64 steps
+    override = RecoveryOverride(num_envs=1)
+    fields, rollout, model = _student_chunk(override)
+    acts, logp = fields["actions"][:, 0], fields["logp"][:, 0]
+    back = acts[:, 0] == DEFAULT_RECOVERY.throttle
+    assert override.recoveries >= 1 and back.sum() >= DEFAULT_RECOVERY.steps
+    assert rollout.overridden_steps == back.sum() and np.all(np.abs(acts[back, 1]) == 1.0)
+    std = torch.full((int(back.sum()), 2), 0.05)
+    expect = gaussian_log_prob(torch.from_numpy(acts[back]), torch.from_numpy(FULL_AHEAD).expand_as(std), std)
+    np.testing.assert_allclose(logp[back], expect.numpy(), rtol=1e-4)
+    assert np.all(logp[back] < logp[~back].min() - 100)  # far in the student's tail: PPO's ratio bounds the push
+    assert "recovery drives pinned cars" in rollout.describe()
+
+
+def test_only_a_student_with_student_recovery_gets_the_override():
+    from actors.config import ActorConfig
+    from deploy.cmd_fleet import override_for_actor
+    from teacher.recovery import RecoveryOverride
+
+    student = dict(env_id="tadpo/OffRoad-obstacles-student-v0", role="student", num_envs=3)
+    override = override_for_actor(ActorConfig(**student, student_recovery=True))
+    assert isinstance(override, RecoveryOverride) and override.num_envs == 3
+    assert override_for_actor(ActorConfig(**student)) is None
+    teacher = dict(student, role="teacher", teacher="teacher/checkpoints/teacher.pt", student_recovery=True)
+    assert override_for_actor(ActorConfig(**teacher)) is None  # a fleet's shared flag: teachers ignore it
