@@ -73,8 +73,12 @@ def copy_changed(root: Path, dest: Path) -> list[str]:
     return files
 
 
-def run_one(spec: Spec, segment_min: float, evaluate: bool, copy_to: Path | None, max_calls: int) -> int:
-    """Segments of one run until its record is done (or a segment fails: its return code)."""
+UNFINISHED = 3  # exit code: no run failed, and some stopped at --max-calls with their records not done
+
+
+def run_one(spec: Spec, segment_min: float, evaluate: bool, copy_to: Path | None, max_calls: int) -> str:
+    """Segments of one run until its record is done: "done", "failed" (a step raised or returned non-zero) or
+    "unfinished" (``max_calls`` segments, and the record is not done: the same spec continues it)."""
     name = t61.arm_name(spec.arm, spec.seed)
     step = t61.train_and_evaluate if evaluate else t61.train
     for call in range(1, max_calls + 1):
@@ -87,10 +91,12 @@ def run_one(spec: Spec, segment_min: float, evaluate: bool, copy_to: Path | None
             rc = 1
         if copy_to is not None:
             print(f"{name}: {len(copy_changed(Path.cwd(), copy_to))} files copied to {copy_to}", flush=True)
-        if rc != 0 or t61.load_record(name).get("done"):
-            return rc
-    print(f"{name}: not done after {max_calls} calls", file=sys.stderr)
-    return 1
+        if rc != 0:
+            return "failed"
+        if t61.load_record(name).get("done"):
+            return "done"
+    print(f"{name}: unfinished after {max_calls} calls (--max-calls); the same spec continues it", flush=True)
+    return "unfinished"
 
 
 def queue(args: argparse.Namespace) -> int:
@@ -101,14 +107,14 @@ def queue(args: argparse.Namespace) -> int:
     check_specs(specs)
     if args.copy_to is not None and not (args.copy_to / ".git").exists():
         raise SystemExit(f"--copy-to {args.copy_to}: not a git checkout")
-    failed = 0
+    outcomes: dict[str, int] = {"done": 0, "unfinished": 0, "failed": 0}
     for spec in specs:
-        rc = run_one(spec, args.segment_min, not args.train_only, args.copy_to, args.max_calls)
-        failed += rc != 0
-        if rc != 0 and not args.keep_going:
+        outcome = run_one(spec, args.segment_min, not args.train_only, args.copy_to, args.max_calls)
+        outcomes[outcome] += 1
+        if outcome == "failed" and not args.keep_going:
             break
-    print(f"{datetime.now(UTC):%FT%TZ} queue done, {failed} failed", flush=True)
-    return 1 if failed else 0
+    print(f"{datetime.now(UTC):%FT%TZ} queue done, " + ", ".join(f"{n} {k}" for k, n in outcomes.items()), flush=True)
+    return 1 if outcomes["failed"] else UNFINISHED if outcomes["unfinished"] else 0
 
 
 def add_parser(sub) -> None:
@@ -120,4 +126,5 @@ def add_parser(sub) -> None:
                    "figures after every segment (the main checkout, when the queue runs from a worktree)")
     q.add_argument("--train-only", action="store_true", help="do not evaluate finished runs (`train`, not `arm`)")
     q.add_argument("--keep-going", action="store_true", help="go on with the next run when one fails")
-    q.add_argument("--max-calls", type=int, default=12, help="segments per run at most (default 12)")
+    q.add_argument("--max-calls", type=int, default=12, help="segments per run at most (default 12); a run that "
+                   f"reaches it is 'unfinished', and the queue goes on (exit code {UNFINISHED} if nothing failed)")

@@ -82,7 +82,8 @@ def test_a_broken_recipe_ends_its_run_and_the_queue_goes_on_only_when_told(check
     assert "broken_s0: JSONDecodeError" in err and "also_s0" not in err
     assert t61.main(["queue", "broken:0:45", "also:0:45", "--train-only", "--keep-going"]) == 1
     out, err = capsys.readouterr()
-    assert "broken_s0: JSONDecodeError" in err and "also_s0: JSONDecodeError" in err and "queue done, 2 failed" in out
+    assert "broken_s0: JSONDecodeError" in err and "also_s0: JSONDecodeError" in err
+    assert "queue done, 0 done, 0 unfinished, 2 failed" in out
     with pytest.raises(SystemExit, match="not a git checkout"):
         t61.main(["queue", "broken:0:45", "--copy-to", str(checkout / "runs")])
 
@@ -102,3 +103,19 @@ def test_two_real_segments_run_one_after_the_other_and_land_in_the_other_checkou
     assert rec["done"] and [s["mode"] for s in rec["segments"]] == ["fresh", "resume"]
     assert (main / "benchmarks/records/table61/pend_s0.pt").stat().st_size > 0
     assert (main / "benchmarks/recipes/table61/pend.json").is_file()
+
+
+def test_a_run_that_reaches_max_calls_is_unfinished_not_failed_and_the_queue_goes_on(checkout, capsys, monkeypatch):
+    """Segments that succeed without finishing the record: after --max-calls the run is reported unfinished, the next
+    spec still runs, and the exit code is UNFINISHED (a failure would be 1)."""
+    from benchmarks.table61_queue import UNFINISHED
+
+    for arm in ("slow", "quick"):
+        (t61.RECIPES / f"{arm}.json").write_text(json.dumps(PENDULUM))
+    calls = []
+    monkeypatch.setattr(t61, "train", lambda args: calls.append(args.arm) or 0)
+    monkeypatch.setattr(t61, "load_record", lambda name: {"done": name.startswith("quick")})
+    assert t61.main(["queue", "slow:0:45", "quick:0:45", "--train-only", "--max-calls", "2"]) == UNFINISHED
+    out = capsys.readouterr().out
+    assert calls == ["slow", "slow", "quick"]
+    assert "slow_s0: unfinished after 2 calls" in out and "queue done, 1 done, 1 unfinished, 0 failed" in out
