@@ -35,6 +35,7 @@ FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
 SHOWN = {"tadpo-mu0.25-vnorm-worlds": "TADPO (value_norm, 250 worlds)",
          "tadpo-mu0.25-vnorm-worlds-rec-stall": "TADPO (+ stall input, rho floor)",
          "tadpo-mu0.25-vnorm-worlds-rec-stall-rbc": "TADPO (+ stall input, recovery BC)",
+         "tadpo-mu0.25-vnorm-worlds-rec-stall-rbc-bal": "TADPO (+ stall input, recovery BC with contrast)",
          "ppo-vnorm-worlds": "PPO (value_norm, 250 worlds)", "ppo-bc-vnorm-worlds": "PPO+BC (value_norm, 250 worlds)",
          "ppo-bc-mu0.25-vnorm-worlds": "PPO+BC (teacher std 0.25)",
          "dagger-vnorm-worlds": "DAgger (value_norm, 250 worlds)",
