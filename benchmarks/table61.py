@@ -329,7 +329,13 @@ def train_and_evaluate(args: argparse.Namespace) -> int:
     eval_all(only)
     for cmd in ("fit", "starts"):
         second_eval(argparse.Namespace(**vars(only), cmd=cmd))
-    for cmd in ("fit", "starts"):  # again over every arm (nothing left to evaluate): the whole JSON
+    return figures(argparse.Namespace())
+
+
+def figures(args: argparse.Namespace) -> int:
+    """Every figure that spans the arms, from the records and evaluations in this checkout: the fit and five-start
+    JSON (their evaluations must exist: an arm without them is left out), the table, the headline and the curves."""
+    for cmd in ("fit", "starts"):
         second_eval(argparse.Namespace(arms=None, force=False, cmd=cmd, json=FIGURES / f"table61_{cmd}.json"))
     table(argparse.Namespace(json=FIGURES / "table61.json"))
     headline(argparse.Namespace(json=FIGURES / "table61_headline.json"))
@@ -966,6 +972,8 @@ def main(argv: list[str] | None = None) -> int:
         se.add_argument("--arms", nargs="*", help="only these arms")
         se.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
         se.add_argument("--json", type=Path, help=f"write the rows here (e.g. docs/figures/table61_{cmd}.json)")
+    sub.add_parser("figures", help="every figure that spans the arms (fit and five-start JSON, the table, the "
+                   "headline, the curves) from this checkout's records, as `arm` writes them after an evaluation")
     tb = sub.add_parser("table", help="the table: Markdown on stdout, JSON with --json")
     tb.add_argument("--json", type=Path)
     sub.add_parser("docs", help="rewrite the generated blocks of docs/RESULTS.md (the headline) and README.md (the "
@@ -990,7 +998,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     return {"train": train, "arm": train_and_evaluate, "extend": extend, "eval": eval_all, "fit": second_eval,
             "starts": second_eval, "recovery": second_eval, "table": table, "headline": headline,
-            "docs": refresh_docs, "plot": plot, "diag": diag, "runs": runs, "queue": queue}[args.cmd](args)
+            "docs": refresh_docs, "figures": figures, "plot": plot, "diag": diag, "runs": runs,
+            "queue": queue}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -2,10 +2,12 @@
 done (then evaluated, as `arm` does), with the finished files copied into another checkout after every segment.
 
 The copy is for the way long runs are kept safe here: they train from a frozen worktree (so that code edits beside
-them cannot change what they run), and after each segment the new or changed run records, recipes and figures are
-copied into the main checkout, where the next commit takes them; if the machine dies mid-run, what the last segment
-wrote is already there. Every spec is checked before the first segment starts, so a typo in the third does not
-surface hours later.
+them cannot change what they run), and after each segment the new or changed run records and recipes are copied into
+the main checkout, where the next commit takes them; if the machine dies mid-run, what the last segment wrote is
+already there. The figures that span the arms are not copied: the worktree's were drawn from the records it had
+when it was made, and would drop every run finished in the main checkout since. Once a run is done and copied, they
+are drawn again in the main checkout (`table61 figures` there), from all of its records. Every spec is checked
+before the first segment starts, so a typo in the third does not surface hours later.
 
     python -m benchmarks.table61 queue tadpo-mu0.25-vnorm-worlds-omax:0:45 ppo-vnorm-worlds-long:0:135 \\
         --copy-to /work/main
@@ -23,7 +25,7 @@ from typing import NamedTuple
 
 import benchmarks.table61 as t61
 
-COPIED = ("benchmarks/records/", "benchmarks/recipes/", "docs/figures/", "docs/img/")
+COPIED = ("benchmarks/records/", "benchmarks/recipes/")
 
 
 class Spec(NamedTuple):
@@ -76,6 +78,19 @@ def copy_changed(root: Path, dest: Path) -> list[str]:
 UNFINISHED = 3  # exit code: no run failed, and some stopped at --max-calls with their records not done
 
 
+def redraw_figures(root: Path) -> bool:
+    """`table61 figures` in the checkout ``root``, with its own code; a failure is reported, not raised (the
+    records are copied already, and the command can be run again by hand)."""
+    res = subprocess.run([sys.executable, "-m", "benchmarks.table61", "figures"], cwd=root, capture_output=True,
+                         text=True)
+    if res.returncode != 0:
+        print(f"table61 figures in {root} failed ({res.returncode}); run it there by hand:\n{res.stderr[-2000:]}",
+              file=sys.stderr)
+        return False
+    print(f"figures drawn again in {root}", flush=True)
+    return True
+
+
 def run_one(spec: Spec, segment_min: float, evaluate: bool, copy_to: Path | None, max_calls: int) -> str:
     """Segments of one run until its record is done: "done", "failed" (a step raised or returned non-zero) or
     "unfinished" (``max_calls`` segments, and the record is not done: the same spec continues it)."""
@@ -94,6 +109,8 @@ def run_one(spec: Spec, segment_min: float, evaluate: bool, copy_to: Path | None
         if rc != 0:
             return "failed"
         if t61.load_record(name).get("done"):
+            if copy_to is not None and evaluate:
+                redraw_figures(copy_to)
             return "done"
     print(f"{name}: unfinished after {max_calls} calls (--max-calls); the same spec continues it", flush=True)
     return "unfinished"

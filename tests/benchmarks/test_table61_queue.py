@@ -62,16 +62,31 @@ def test_the_new_and_changed_files_are_copied_and_nothing_else(checkout, tmp_pat
     _git(checkout, "commit", "-qm", "base")
     (checkout / "benchmarks/records/table61/old.json").write_text("changed")
     (checkout / "benchmarks/records/table61/gone.json").unlink()
-    (checkout / "docs/img").mkdir(parents=True)
-    (checkout / "docs/img/new curve.png").write_bytes(b"png")
+    (checkout / "benchmarks/recipes/table61/new arm.json").write_text("{}")
+    for rel in ("docs/img/table61_curves.png", "docs/figures/table61.json"):  # drawn from this checkout's records
+        (checkout / rel).parent.mkdir(parents=True, exist_ok=True)
+        (checkout / rel).write_bytes(b"stale")
     (checkout / "README.md").write_text("edited, but not a record")
     (checkout / "runs/table61/latest.pt").write_bytes(b"a run directory is not copied")
-    assert sorted(changed_files(checkout)) == ["benchmarks/records/table61/old.json", "docs/img/new curve.png"]
+    assert sorted(changed_files(checkout)) == ["benchmarks/recipes/table61/new arm.json",
+                                               "benchmarks/records/table61/old.json"]
     dest = tmp_path / "main"
     assert len(copy_changed(checkout, dest)) == 2
     assert (dest / "benchmarks/records/table61/old.json").read_text() == "changed"
-    assert (dest / "docs/img/new curve.png").read_bytes() == b"png"
-    assert not (dest / "README.md").exists()
+    assert (dest / "benchmarks/recipes/table61/new arm.json").read_text() == "{}"
+    assert not (dest / "README.md").exists() and not (dest / "docs").exists()
+
+
+def test_the_figures_are_drawn_again_in_the_other_checkout_and_a_failure_there_is_told_not_raised(tmp_path, capsys):
+    """A real `table61 figures` in a checkout that has records but no docs/figures folder: it fails there, and the
+    queue says so, with the command to run by hand, instead of losing the run it has copied."""
+    from benchmarks.table61_queue import redraw_figures
+
+    (tmp_path / "benchmarks/records/table61").mkdir(parents=True)
+    assert not redraw_figures(tmp_path)
+    err = capsys.readouterr().err
+    assert f"table61 figures in {tmp_path} failed" in err and "run it there by hand" in err
+    assert "docs/figures/table61_fit.json" in err
 
 
 def test_a_broken_recipe_ends_its_run_and_the_queue_goes_on_only_when_told(checkout, capsys):
@@ -103,6 +118,8 @@ def test_two_real_segments_run_one_after_the_other_and_land_in_the_other_checkou
     assert rec["done"] and [s["mode"] for s in rec["segments"]] == ["fresh", "resume"]
     assert (main / "benchmarks/records/table61/pend_s0.pt").stat().st_size > 0
     assert (main / "benchmarks/recipes/table61/pend.json").is_file()
+    assert not (main / "docs").exists()  # the figures are the main checkout's own, drawn there (with --train-only:
+    #                                      nothing new was evaluated, so nothing is drawn)
 
 
 def test_a_run_that_reaches_max_calls_is_unfinished_not_failed_and_the_queue_goes_on(checkout, capsys, monkeypatch):
