@@ -95,8 +95,6 @@ def value_of_one(model: ActorCritic, obs: dict[str, np.ndarray]) -> float:
 class Override(Protocol):
     """Drives some cars in place of the behaviour policy (teacher.recovery.RecoveryOverride: a pinned car backs out)."""
 
-    recoveries: int  # times it took over, over its life
-
     def act(self, envs: VecEnv) -> tuple[np.ndarray, np.ndarray]:
         """([E] bool, [E, A]): which cars it drives this step, and their actions."""
 
@@ -161,12 +159,7 @@ class StudentRollout:
         model, envs = self.model, self.envs
         obs_t = obs_to_torch(self.obs)
         action, logp, value = model.act(obs_t, generator=self.gen)
-        if self.labeller is not None:
-            action, logp = self._label_and_mix(obs_t, action, logp)
-        if self.override is not None:
-            mask, forced = self.override.act(envs)
-            action, logp = self._drive(obs_t, action, logp, mask, forced)
-            self.overridden_steps += int(mask.sum())
+        action, logp = self._drive(obs_t, action, logp, *self._takeovers(action.shape))
         res = envs.step(model.clip_action(action).numpy())
         self.chunk.add(self.obs, action.numpy(), logp.numpy(), value.numpy(), res.rewards, res.terminated,
                        res.truncated)
@@ -188,23 +181,28 @@ class StudentRollout:
             out.chunks.append(Chunk(self.kind, self.version, fields))
         return out
 
-    def _label_and_mix(self, obs_t: dict[str, torch.Tensor], action: torch.Tensor,
-                       logp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Label this state; where the labeller drives, its mean is the action, with the student's log-prob of it
-        (PPO-style algorithms take their ratio to the policy that produced the stored action)."""
-        assert self.labeller is not None and self.model is not None
-        t = self.chunk.t
-        mean, std = self.labeller.distribution(observe(self.envs, "teacher", self.obs), self.envs)
-        self.label_mean[t], self.label_std[t] = mean, std
-        drive = self.mix_rng.random(self.envs.num_envs) < self.beta(self.version)
-        return self._drive(obs_t, action, logp, drive, mean)
+    def _takeovers(self, shape: torch.Size) -> tuple[np.ndarray, np.ndarray]:
+        """([E] bool, [E, A]): the envs whose action is not the student's sample this step, and theirs. The labeller
+        labels this state and drives with probability beta (its mean); the override, where it takes over, wins."""
+        mask, forced = np.zeros(shape[0], bool), np.zeros(tuple(shape), np.float32)
+        if self.labeller is not None:
+            mean, std = self.labeller.distribution(observe(self.envs, "teacher", self.obs), self.envs)
+            self.label_mean[self.chunk.t], self.label_std[self.chunk.t] = mean, std
+            mask = self.mix_rng.random(self.envs.num_envs) < self.beta(self.version)
+            forced[:] = mean
+        if self.override is not None:
+            taken, back = self.override.act(self.envs)
+            self.overridden_steps += int(taken.sum())
+            mask, forced[taken] = mask | taken, back[taken]
+        return mask, forced
 
     def _drive(self, obs_t: dict[str, torch.Tensor], action: torch.Tensor, logp: torch.Tensor, mask: np.ndarray,
                forced: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        """``forced`` [E, A] where ``mask`` [E], the student's sample elsewhere; the log-probs the student's."""
+        """``forced`` [E, A] where ``mask`` [E], the student's sample elsewhere; the log-probs the student's (PPO-style
+        algorithms take their ratio to the policy that produced the stored action). One forward pass at most."""
         if not mask.any():
             return action, logp
-        action = torch.where(torch.from_numpy(mask)[:, None], torch.from_numpy(np.asarray(forced)).float(), action)
+        action = torch.where(torch.from_numpy(mask)[:, None], torch.from_numpy(forced), action)
         with torch.no_grad():
             m, sd, _ = self.model(obs_t)
             logp = gaussian_log_prob(action, m, sd)
