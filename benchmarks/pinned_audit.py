@@ -185,7 +185,8 @@ def plot(result: dict[str, Any], path: Path) -> None:
                label=f"{Path(ck).stem} ({len(r['pinned'])} of {r['episodes']} pinned)")
     ax.set_xticks(x + 0.4 - width / 2, kinds)
     ax.set_ylabel("share")
-    ax.set_title("what the obstacles test episodes end pinned against (5 starts, mode action)")
+    cats = " and ".join(result.get("categories", ["obstacles"]))  # files before the key audited obstacles only
+    ax.set_title(f"what the {cats} test episodes end pinned against (5 starts, mode action)")
     ax.legend(fontsize=7)
     rows = [r for run in runs.values() for r in run["pinned"] if "1 s" in r["before"]]
     for j, view in enumerate(("student", "teacher")):
@@ -208,6 +209,9 @@ def merged(paths: list[Path]) -> dict[str, Any]:
     out: dict[str, Any] = {"command": [], "checkpoints": {}}
     for path in paths:
         part = json.loads(path.read_text())
+        cats = part.get("categories", ["obstacles"])
+        if out.setdefault("categories", cats) != cats:
+            raise SystemExit(f"{path}: audited {cats}, {paths[0]} {out['categories']}; draw them apart")
         for ck, run in part["checkpoints"].items():
             first = next(iter(out["checkpoints"].values()), run)
             if run["near_line"] != first["near_line"]:
@@ -244,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     command = ["python", "-m", "benchmarks.pinned_audit", *(sys.argv[1:] if argv is None else argv)]
-    result: dict[str, Any] = {"command": " ".join(command), "checkpoints": {}}
+    result: dict[str, Any] = {"command": " ".join(command), "categories": args.categories, "checkpoints": {}}
     for ck in args.checkpoints:
         with tqdm(desc=Path(ck).name, unit="episode", leave=False) as bar:
             res = audit(ck, tuple(args.categories), args.starts, args.max_tasks, args.tasks_dir,

@@ -80,10 +80,11 @@ def test_the_audit_of_a_committed_student_writes_its_pinned_rows(tmp_path, capsy
     assert "ended pinned" in capsys.readouterr().out
 
 
-def _audit_json(path, ckpt, near):
+def _audit_json(path, ckpt, near, categories=("obstacles",)):
     row = {"kind": "barrel", "before": {"1 s": {"student": 40, "teacher": 70}}}
     run = {"episodes": 5, "pinned": [row], "near_line": near, "summary": summary({"pinned": [row], "near_line": near})}
-    path.write_text(json.dumps({"command": f"audit {ckpt}", "checkpoints": {ckpt: run}}))
+    path.write_text(json.dumps({"command": f"audit {ckpt}", "categories": list(categories),
+                                "checkpoints": {ckpt: run}}))
     return path
 
 
@@ -106,3 +107,6 @@ def test_audits_of_the_same_tasks_are_drawn_together_and_of_other_tasks_refused(
     other = _audit_json(tmp_path / "c.json", "c.pt", {"barrel": 2})
     with pytest.raises(SystemExit, match="audited other tasks"):
         merged([a, other])
+    hybrid = _audit_json(tmp_path / "h.json", "h.pt", {"barrel": 1, "rock": 3}, categories=("hybrid",))
+    with pytest.raises(SystemExit, match=r"audited \['hybrid'\]"):  # same obstacle counts, other category
+        merged([a, hybrid])
