@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.five_starts import drive_starts
 from benchmarks.table61 import is_pinned
 
 LEAD_STEPS = (10, 20)  # 1 s and 2 s before the first touch, at 10 steps a second
@@ -123,30 +124,20 @@ def pinned_row(env, watch: Watch, ep: dict[str, Any]) -> dict[str, Any]:
 
 
 def audit(ckpt: str, categories: tuple[str, ...], starts: int = 5, max_tasks: int | None = None,
-          tasks_dir: str | None = None, jitter_m: float = 1.0, jitter_deg: float = 10.0,
-          progress=None) -> dict[str, Any]:
+          tasks_dir: str | None = None, progress=None) -> dict[str, Any]:
     """Every episode of ``ckpt`` on the test split's ``categories`` (``starts`` per task, the first ``max_tasks``
     tasks of each, read from ``tasks_dir`` when given); the pinned ones' rows."""
-    from policy.eval_controller import load_controller
-    from sim.env import OffRoadEnv
-    from sim.evaluate import run_episode, start_of
-
-    ctrl = load_controller(ckpt)
     out: dict[str, Any] = {"episodes": 0, "pinned": [], "near_line": Counter()}
-    for cat in categories:
-        env = OffRoadEnv(category=cat, view="student", split="test", tasks_dir=tasks_dir, config=ctrl.world or None)
-        for task in env.tasks[:max_tasks]:
+    seen: set[str] = set()
+    for env, task, watch, ep in drive_starts(ckpt, categories, Watch, starts, max_tasks, tasks_dir):
+        if task.id not in seen:
+            seen.add(task.id)
             out["near_line"].update(near_line(task, task.terrain()))
-            for k in range(starts):
-                watch = Watch()
-                ep = run_episode(env, ctrl, task.id, seed=k, on_step=watch,
-                                 start_pose=start_of(task, k, (jitter_m, math.radians(jitter_deg))))
-                out["episodes"] += 1
-                if is_pinned(ep):
-                    out["pinned"].append(pinned_row(env, watch, ep))
-                if progress:
-                    progress()
-        env.close()
+        out["episodes"] += 1
+        if is_pinned(ep):
+            out["pinned"].append(pinned_row(env, watch, ep))
+        if progress:
+            progress()
     return out
 
 

@@ -428,6 +428,13 @@ def is_pinned(episode: dict[str, Any]) -> bool:
     return episode["reason"] == "stuck" and episode["collisions"] >= PINNED_CONTACT_STEPS
 
 
+def is_bellied(episode: dict[str, Any]) -> bool:
+    """A "stuck" end, not pinned, with the hull on the ground for PINNED_CONTACT_STEPS steps or more: high-centred
+    on a crest or a ditch's bank (evaluations before sim.env counted hull_ground_steps read as not bellied)."""
+    return (episode["reason"] == "stuck" and not is_pinned(episode)
+            and episode.get("hull_ground_steps", 0.0) >= PINNED_CONTACT_STEPS)
+
+
 def pinned_counts(res: dict[str, Any]) -> dict[str, int]:
     """Per category, how many of an evaluation's episodes ended pinned (stuck, in contact for at least
     PINNED_CONTACT_STEPS steps): the failure every teacher-guided student has in common."""

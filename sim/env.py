@@ -219,6 +219,7 @@ class OffRoadEnv(gym.Env):
         self._sums = dict.fromkeys(TERMS, 0.0)
         self._returns = dict.fromkeys(VIEWS, 0.0)
         self._collisions = 0
+        self._hull_ground_steps = 0
         self._damage_events = 0
         self._pose_hist = [(0, self._pose)] * self.cfg.obs.frames  # frames restart at every episode
         self._frames: dict = {}
@@ -310,24 +311,36 @@ class OffRoadEnv(gym.Env):
                     clear = not near.any() or float(b2[near].max()) + hz < -reach
         w.car.model.geom_conaffinity[w.car.terrain_geom] = 2 if clear else 6
 
-    def _physics(self) -> tuple[bool, float]:
-        """Run the substeps; (hull touched an obstacle, chassis delta-v from contacts in m/s)."""
+    def _physics(self) -> tuple[bool, bool, float]:
+        """Run the substeps; (hull touched an obstacle, hull touched the ground, chassis delta-v from contacts in
+        m/s). A hull on the ground is a car high-centred on a crest or a ditch's bank: it ends stuck with no
+        obstacle touched, a failure the obstacle count alone does not show."""
         w = self.world
         m, d, car = w.car.model, self.data, w.car
         qacc, sens, adr = self._qacc, self._sens, car.hull_touch_adr
         dt = m.opt.timestep
-        collided, dv = False, 0.0
+        collided, grounded, dv = False, False, 0.0
         for _ in range(self.cfg.sim.substeps):
             mujoco.mj_step(m, d)
             if sens[adr] > 0.0:
                 # the chassis' change of velocity over this substep (qacc of the free joint's linear part)
                 dv += math.sqrt(qacc[0] ** 2 + qacc[1] ** 2 + qacc[2] ** 2) * dt
-                if not collided and car.obstacle_count and d.ncon:
-                    g = d.contact.geom
-                    hull = (g == car.chassis_geoms[0]) | (g == car.chassis_geoms[1])
-                    obs = (g >= car.obstacle_geom_start) & (g < car.obstacle_geom_start + car.obstacle_count)
-                    collided = bool(((hull[:, 0] & obs[:, 1]) | (hull[:, 1] & obs[:, 0])).any())
-        return collided, dv
+                if not (collided and grounded) and d.ncon:
+                    collided, grounded = self._hull_contacts(d.contact.geom, collided, grounded)
+        return collided, grounded, dv
+
+    def _hull_contacts(self, g: np.ndarray, collided: bool, grounded: bool) -> tuple[bool, bool]:
+        """Whether the contacts' geom pairs ``g`` [ncon, 2] put the hull on an obstacle and on the terrain (or
+        the flags as they were)."""
+        car = self.world.car
+        hull = (g == car.chassis_geoms[0]) | (g == car.chassis_geoms[1])
+        if not collided and car.obstacle_count:
+            obs = (g >= car.obstacle_geom_start) & (g < car.obstacle_geom_start + car.obstacle_count)
+            collided = bool(((hull[:, 0] & obs[:, 1]) | (hull[:, 1] & obs[:, 0])).any())
+        if not grounded:
+            ground = g == car.terrain_geom
+            grounded = bool(((hull[:, 0] & ground[:, 1]) | (hull[:, 1] & ground[:, 0])).any())
+        return collided, grounded
 
     def step(self, action):
         if self.world is None:
@@ -338,7 +351,7 @@ class OffRoadEnv(gym.Env):
         a = np.minimum(np.maximum(a, -1.0), 1.0)
         prev_xy = self._xy
         self._apply_action(a)
-        collided, dv = self._physics()
+        collided, grounded, dv = self._physics()
         self._update_pose()
         self._t += 1
         o = self.cfg.obs
@@ -364,6 +377,7 @@ class OffRoadEnv(gym.Env):
         for v in VIEWS:
             self._returns[v] += rewards[v]
         self._collisions += int(collided)
+        self._hull_ground_steps += int(grounded)
         self._damage_events += int(terms["damage"] < 0)
 
         if self._route_progress > self._best_progress + self.cfg.episode.stuck_m:
@@ -407,6 +421,7 @@ class OffRoadEnv(gym.Env):
             "length": float(self._t),
             "path_m": self._path_m,
             "collisions": float(self._collisions),
+            "hull_ground_steps": float(self._hull_ground_steps),
             "damage_events": float(self._damage_events),
             "return_student": self._returns["student"],
             "return_teacher": self._returns["teacher"],

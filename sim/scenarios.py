@@ -64,3 +64,11 @@ def cliff_heights(n: int = 256, cell: float = 0.8) -> np.ndarray:
     """A 10 m plateau for y < 93 m falling at 56 degrees to the ground at y = 100 m."""
     yy = np.arange(n)[:, None] * cell * np.ones((1, n))
     return np.clip((100 - yy) * 1.5, 0, 10).astype(np.float32)
+
+
+def crest_heights(x_m: float, height_m: float, half_width_m: float, n: int = 256, cell: float = 0.8) -> np.ndarray:
+    """A straight crest across the map at x = ``x_m``: a ridge of triangular section ``height_m`` tall, rising and
+    falling over ``half_width_m`` either side. A car slow over a tall, sharp one lands its hull on the top."""
+    x = np.arange(n) * cell
+    ridge = np.clip(1.0 - np.abs(x - x_m) / half_width_m, 0.0, None) * height_m
+    return np.tile(ridge, (n, 1)).astype(np.float32)

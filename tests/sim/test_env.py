@@ -6,7 +6,7 @@ from gymnasium.utils.env_checker import check_env
 import sim
 from sim.env import OffRoadEnv
 from sim.rewards import TERMS
-from sim.scenarios import scenario_env
+from sim.scenarios import crest_heights, scenario_env
 
 
 def test_ids_are_registered():
@@ -150,6 +150,23 @@ def test_leaving_the_map_and_being_stuck_terminate():
             ended_at = i + 1
             break
     assert term and info[sim.EPISODE_INFO]["reason"] == "stuck" and ended_at == 30  # 3 s at 10 Hz
+
+
+def test_a_car_high_centred_on_a_crest_is_counted_with_its_hull_on_the_ground_and_no_obstacle_touched():
+    def crossing(height_m: float, half_width_m: float) -> dict:
+        env = scenario_env([(40.0, 100.0), (120.0, 100.0)], heights=crest_heights(60.0, height_m, half_width_m))
+        env.reset(seed=0)
+        for _ in range(400):  # half throttle, straight at the crest 20 m ahead
+            *_, term, trunc, info = env.step(np.array([0.5, 0.0], np.float32))
+            if term or trunc:
+                return info[sim.EPISODE_INFO]
+        raise AssertionError("the episode did not end")
+
+    bellied = crossing(1.0, 2.0)  # the wheels either side hang 0.2 m under the top at 2.9 m wheelbase
+    assert bellied["reason"] == "stuck" and bellied["collisions"] == 0
+    assert bellied["hull_ground_steps"] >= 100  # resting on it from arrival to the 15 s of no progress
+    crossed = crossing(0.9, 2.5)  # lower and gentler: the hull scrapes the top at most
+    assert crossed["reason"] == "goal" and crossed["hull_ground_steps"] < 10
 
 
 def test_actions_are_clipped():
