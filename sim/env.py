@@ -312,35 +312,30 @@ class OffRoadEnv(gym.Env):
         w.car.model.geom_conaffinity[w.car.terrain_geom] = 2 if clear else 6
 
     def _physics(self) -> tuple[bool, bool, float]:
-        """Run the substeps; (hull touched an obstacle, hull touched the ground, chassis delta-v from contacts in
-        m/s). A hull on the ground is a car high-centred on a crest or a ditch's bank: it ends stuck with no
-        obstacle touched, a failure the obstacle count alone does not show."""
+        """Run the substeps; (hull touched an obstacle, hull rests on the ground, chassis delta-v from contacts in
+        m/s). A hull on the ground after the last substep is a car high-centred on a crest or a ditch's bank (or
+        scraping one): it ends stuck with no obstacle touched, a failure the obstacle count alone does not show."""
         w = self.world
         m, d, car = w.car.model, self.data, w.car
         qacc, sens, adr = self._qacc, self._sens, car.hull_touch_adr
         dt = m.opt.timestep
-        collided, grounded, dv = False, False, 0.0
+        collided, dv = False, 0.0
         for _ in range(self.cfg.sim.substeps):
             mujoco.mj_step(m, d)
             if sens[adr] > 0.0:
                 # the chassis' change of velocity over this substep (qacc of the free joint's linear part)
                 dv += math.sqrt(qacc[0] ** 2 + qacc[1] ** 2 + qacc[2] ** 2) * dt
-                if not (collided and grounded) and d.ncon:
-                    collided, grounded = self._hull_contacts(d.contact.geom, collided, grounded)
+                if not collided and car.obstacle_count and d.ncon:
+                    collided = self._hull_on(d.contact.geom, car.obstacle_geom_start, car.obstacle_count)
+        grounded = bool(sens[adr] > 0.0 and d.ncon) and self._hull_on(d.contact.geom, car.terrain_geom, 1)
         return collided, grounded, dv
 
-    def _hull_contacts(self, g: np.ndarray, collided: bool, grounded: bool) -> tuple[bool, bool]:
-        """Whether the contacts' geom pairs ``g`` [ncon, 2] put the hull on an obstacle and on the terrain (or
-        the flags as they were)."""
+    def _hull_on(self, g: np.ndarray, first_geom: int, count: int) -> bool:
+        """Whether a contact of the geom pairs ``g`` [ncon, 2] joins the hull to a geom in [first, first + count)."""
         car = self.world.car
         hull = (g == car.chassis_geoms[0]) | (g == car.chassis_geoms[1])
-        if not collided and car.obstacle_count:
-            obs = (g >= car.obstacle_geom_start) & (g < car.obstacle_geom_start + car.obstacle_count)
-            collided = bool(((hull[:, 0] & obs[:, 1]) | (hull[:, 1] & obs[:, 0])).any())
-        if not grounded:
-            ground = g == car.terrain_geom
-            grounded = bool(((hull[:, 0] & ground[:, 1]) | (hull[:, 1] & ground[:, 0])).any())
-        return collided, grounded
+        other = (g >= first_geom) & (g < first_geom + count)
+        return bool(((hull[:, 0] & other[:, 1]) | (hull[:, 1] & other[:, 0])).any())
 
     def step(self, action):
         if self.world is None:
