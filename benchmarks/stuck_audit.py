@@ -1,4 +1,4 @@
-"""Why the "stuck" episodes stopped: pinned, high-centred, stalled, circling or wandering off the route.
+"""Why the "stuck" episodes stopped: pinned, high-centred, stalled, dithering or wandering off the route.
 
 The env ends an episode "stuck" when its progress along the sparse route has not grown by 1 m in 15 s. That lumps
 together cars that want different fixes. Each checkpoint drives the test tasks of the chosen categories from the
@@ -6,7 +6,8 @@ five starts of `table61 starts` (mode action), and each stuck end is put in one 
 - pinned: against an obstacle (table61.is_pinned: 100+ steps with the hull on one);
 - bellied: high-centred, the hull on the ground 100+ steps (table61.is_bellied): a crest or a ditch's bank;
 - stalled: slower than 0.5 m/s in 70 % or more of its last 15 s, touching nothing for long;
-- circling: it drove, but its path in the last 15 s was over 3 times its net displacement;
+- dithering: it drove, but its path in the last 15 s was over 3 times its net displacement: back and forth (backing
+  out and driving into the same place again) or round in circles;
 - wandering: it drove away from the route (what is left).
 The other ends keep the env's reason (goal, rollover, out_of_bounds, time_limit). Per stuck episode the row also
 gives the share of its last 15 s spent reversing (backing out that never turned back to the route).
@@ -33,9 +34,9 @@ from benchmarks.table61 import CATEGORIES, is_bellied, is_pinned
 
 WINDOW_STEPS = 150  # the env's 15 s of no progress, at 10 steps a second
 STALL_MS, STALL_SHARE = 0.5, 0.7
-CIRCLING_RATIO = 3.0
+DITHER_RATIO = 3.0
 REVERSE_MS = 0.3
-CLASSES = ("goal", "pinned", "bellied", "stalled", "circling", "wandering", "rollover", "out_of_bounds", "time_limit")
+CLASSES = ("goal", "pinned", "bellied", "stalled", "dithering", "wandering", "rollover", "out_of_bounds", "time_limit")
 
 
 class Track:
@@ -71,7 +72,7 @@ def end_class(ep: dict[str, Any], stats: dict[str, float] | None) -> str:
         return "bellied"
     if stats["slow_share"] >= STALL_SHARE:
         return "stalled"
-    return "circling" if stats["path_m"] > CIRCLING_RATIO * max(stats["net_m"], 1.0) else "wandering"
+    return "dithering" if stats["path_m"] > DITHER_RATIO * max(stats["net_m"], 1.0) else "wandering"
 
 
 def audit(ckpt: str, categories: tuple[str, ...], starts: int = 5, max_tasks: int | None = None,
@@ -92,7 +93,7 @@ def audit(ckpt: str, categories: tuple[str, ...], starts: int = 5, max_tasks: in
     return {"ends": {c: dict(v) for c, v in ends.items()}, "stuck": rows}
 
 
-COLOURS = {"goal": "#2ca02c", "pinned": "#d62728", "bellied": "#8c564b", "stalled": "#ff7f0e", "circling": "#9467bd",
+COLOURS = {"goal": "#2ca02c", "pinned": "#d62728", "bellied": "#8c564b", "stalled": "#ff7f0e", "dithering": "#9467bd",
            "wandering": "#e377c2", "rollover": "#7f7f7f", "out_of_bounds": "#bcbd22", "time_limit": "#17becf"}
 
 
@@ -131,9 +132,9 @@ def report(ck: str, res: dict[str, Any]) -> None:
     print(Path(ck).name)
     for cat, ends in res["ends"].items():
         print(f"  {cat:9s} " + "  ".join(f"{k} {ends[k]}" for k in CLASSES if ends.get(k)))
-    rev = [r["reverse_share"] for r in res["stuck"] if r["class"] in ("circling", "wandering")]
+    rev = [r["reverse_share"] for r in res["stuck"] if r["class"] in ("dithering", "wandering")]
     if rev:
-        print(f"  circling or wandering: reversing in {np.mean(rev):.0%} of their last 15 s (mean)")
+        print(f"  dithering or wandering: reversing in {np.mean(rev):.0%} of their last 15 s (mean)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,12 +24,24 @@ def _circle(speed: float, radius: float = 3.0):
     return [(radius * math.cos(w * i / 10), radius * math.sin(w * i / 10), speed) for i in range(WINDOW_STEPS)]
 
 
+def _shuttle(speed: float = 2.0, leg_steps: int = 20):
+    """Back and forth over the same few metres: backing out, then driving into the same place again."""
+    out, x = [], 0.0
+    for i in range(WINDOW_STEPS):
+        v = speed if (i // leg_steps) % 2 == 0 else -speed
+        x += v / 10
+        out.append((x, 0.0, v))
+    return out
+
+
 def test_contact_decides_first_then_speed_then_the_shape_of_the_path():
     slow = window_stats(_line(0.1))
     assert end_class(_stuck(collisions=120, hull_ground_steps=150), slow) == "pinned"  # the obstacle wins
     assert end_class(_stuck(hull_ground_steps=100), slow) == "bellied"
     assert end_class(_stuck(hull_ground_steps=99), slow) == "stalled"
-    assert end_class(_stuck(), window_stats(_circle(2.0))) == "circling"
+    assert end_class(_stuck(), window_stats(_circle(2.0))) == "dithering"
+    shuttle = window_stats(_shuttle())
+    assert end_class(_stuck(), shuttle) == "dithering" and 0.4 < shuttle["reverse_share"] < 0.6
     away = window_stats(_line(-2.0))
     assert end_class(_stuck(), away) == "wandering" and away["reverse_share"] == 1.0
     assert end_class({"reason": "goal"}, None) == "goal"
