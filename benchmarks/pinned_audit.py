@@ -20,7 +20,6 @@ line (what a car on that line meets), and the median student / teacher peaks per
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -30,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.five_starts import drive_starts
+from benchmarks.five_starts import audit_checkpoints, audit_parser, check_args, drive_starts
 from benchmarks.table61 import is_pinned
 
 LEAD_STEPS = (10, 20)  # 1 s and 2 s before the first touch, at 10 steps a second
@@ -214,47 +213,22 @@ def merged(paths: list[Path]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.pinned_audit", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoints", nargs="*", help="student policy checkpoints")
-    ap.add_argument("--categories", nargs="+", default=["obstacles"], choices=("slopes", "obstacles", "hybrid"))
-    ap.add_argument("--starts", type=int, default=5, help="starts per test task (default 5, as `table61 starts`)")
-    ap.add_argument("--tasks-dir", metavar="DIR", help="read the test tasks from DIR (a teacher needs the planner's "
-                   "dense waypoints: teacher/tasks/test); default: generate the split, as `table61 starts` does")
-    ap.add_argument("--max-tasks", type=int, help="only the first N test tasks of each category (smoke runs)")
-    ap.add_argument("--json", type=Path, help="write every pinned row and the summaries here")
-    ap.add_argument("--png", type=Path, help="draw the summaries here (matplotlib, from the bench extra)")
-    ap.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
-                    help="only draw --png from earlier --json files (their checkpoints side by side)")
+    prog = "python -m benchmarks.pinned_audit"
+    ap = audit_parser(prog, __doc__, ["obstacles"], "student policy checkpoints")
     args = ap.parse_args(argv)
+    check_args(ap, args)
     if args.from_json:
-        if not args.png:
-            ap.error("--from-json draws a picture: give --png")
         plot(merged(args.from_json), args.png)
         return 0
-    if not args.checkpoints:
-        ap.error("give the student checkpoints to audit (or --from-json FILE --png PNG)")
-    import torch
-    from tqdm import tqdm
 
-    torch.set_num_threads(1)
-    command = ["python", "-m", "benchmarks.pinned_audit", *(sys.argv[1:] if argv is None else argv)]
-    result: dict[str, Any] = {"command": " ".join(command), "categories": args.categories, "checkpoints": {}}
-    for ck in args.checkpoints:
-        with tqdm(desc=Path(ck).name, unit="episode", leave=False) as bar:
-            res = audit(ck, tuple(args.categories), args.starts, args.max_tasks, args.tasks_dir,
-                        progress=bar.update)
+    def finish(ck: str, res: dict[str, Any]) -> None:
         res["summary"] = summary(res)
         res["near_line"] = dict(res["near_line"])
-        result["checkpoints"][ck] = res
         print(f"{Path(ck).name}: {len(res['pinned'])} of {res['episodes']} episodes ended pinned")
         for kind, row in res["summary"].items():
             print(f"  {kind:8s} " + "  ".join(f"{k} {v}" for k, v in row.items()))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
-    if args.png:
-        plot(result, args.png)
+
+    audit_checkpoints(args, prog, audit, argv, finish, plot)
     return 0
 
 

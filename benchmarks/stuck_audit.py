@@ -19,7 +19,6 @@ gives the share of its last 15 s spent reversing (backing out that never turned 
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -29,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.five_starts import drive_starts
+from benchmarks.five_starts import audit_checkpoints, audit_parser, check_args, drive_starts
 from benchmarks.table61 import CATEGORIES, is_bellied, is_pinned
 
 WINDOW_STEPS = 150  # the env's 15 s of no progress, at 10 steps a second
@@ -138,45 +137,18 @@ def report(ck: str, res: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.stuck_audit", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoints", nargs="*", help="policy checkpoints (students, or the teacher with --tasks-dir)")
-    ap.add_argument("--categories", nargs="+", default=list(CATEGORIES), choices=CATEGORIES)
-    ap.add_argument("--starts", type=int, default=5, help="starts per test task (default 5, as `table61 starts`)")
-    ap.add_argument("--tasks-dir", metavar="DIR", help="read the test tasks from DIR (a teacher needs the planner's "
-                    "dense waypoints: teacher/tasks/test); default: generate the split")
-    ap.add_argument("--max-tasks", type=int, help="only the first N test tasks of each category (smoke runs)")
-    ap.add_argument("--json", type=Path)
-    ap.add_argument("--png", type=Path)
-    ap.add_argument("--from-json", type=Path, nargs="+", metavar="FILE", help="draw --png from earlier --json files")
+    prog = "python -m benchmarks.stuck_audit"
+    ap = audit_parser(prog, __doc__, list(CATEGORIES), "policy checkpoints (students, or the teacher with --tasks-dir)")
     args = ap.parse_args(argv)
+    check_args(ap, args)
     if args.from_json:
-        if not args.png:
-            ap.error("--from-json draws a picture: give --png")
         parts = [json.loads(f.read_text()) for f in args.from_json]
         if len({p.get("starts", 5) for p in parts}) > 1:
             ap.error("the --from-json files drove different numbers of starts; draw them apart")
         runs = {ck: r for p in parts for ck, r in p["checkpoints"].items()}
         plot({"starts": parts[0].get("starts", 5), "checkpoints": runs}, args.png)
         return 0
-    if not args.checkpoints:
-        ap.error("give the checkpoints to audit (or --from-json FILE --png PNG)")
-    import torch
-    from tqdm import tqdm
-
-    torch.set_num_threads(1)
-    command = ["python", "-m", "benchmarks.stuck_audit", *(sys.argv[1:] if argv is None else argv)]
-    result: dict[str, Any] = {"command": " ".join(command), "starts": args.starts, "checkpoints": {}}
-    for ck in args.checkpoints:
-        with tqdm(desc=Path(ck).name, unit="episode", leave=False) as bar:
-            res = audit(ck, tuple(args.categories), args.starts, args.max_tasks, args.tasks_dir, progress=bar.update)
-        result["checkpoints"][ck] = res
-        report(ck, res)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
-    if args.png:
-        plot(result, args.png)
+    audit_checkpoints(args, prog, audit, argv, report, plot)
     return 0
 
 
