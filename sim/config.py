@@ -129,6 +129,13 @@ class ObsConfig:
     student_stall_input: bool = False
     stall_speed_ms: float = 0.5
     stall_cap_s: float = 2.0
+    # And after it, "since_contact": seconds since the hull last touched an obstacle, over contact_cap_s and capped at
+    # 1 (1 also before any contact). A student that backs out sees "moving" again on the stall entry and the view that
+    # led it into the rock, and drives back in (benchmarks.stuck_audit: the rbc-bal students dither); this entry lets
+    # it tell the steps just after a contact from the rest, where the teacher's demonstrations take another line.
+    # Off by default: it changes the student's observation space.
+    student_contact_input: bool = False
+    contact_cap_s: float = 5.0
     # The student's map samples the 0.4 m raster every 1 m, so an obstacle narrower than its pixel (a 0.6 m barrel, a
     # 0.16 m fence) can fall between samples and read at a fraction of its height (benchmarks.pinned_audit: barrels
     # at 37-52 where the teacher's map reads 70-74). With this on, the student's obstacle channel is the max over the

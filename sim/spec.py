@@ -9,17 +9,21 @@ from sim.config import VIEWS, ObsConfig, WorldConfig
 
 PROPRIO = ("vx/10", "vy/10", "vz/10", "yaw_rate", "roll", "pitch", "prev_throttle", "prev_steer")
 STALLED = "stalled"  # the student's 9th proprio entry with ObsConfig.student_stall_input
+SINCE_CONTACT = "since_contact"  # the student's next entry with ObsConfig.student_contact_input
 MAP_CHANNELS = ("elevation", "obstacle", "friction")  # per frame; frames stacked oldest first
 
 
 def proprio_fields(view: str, obs: ObsConfig) -> tuple[str, ...]:
     """The names of a view's proprio entries, in order."""
-    return PROPRIO + ((STALLED,) if view == "student" and obs.student_stall_input else ())
+    if view != "student":
+        return PROPRIO
+    extra = ((STALLED, obs.student_stall_input), (SINCE_CONTACT, obs.student_contact_input))
+    return PROPRIO + tuple(name for name, on in extra if on)
 
 
 def observation_space(view: str, config: dict | WorldConfig | None = None) -> spaces.Dict:
-    """The Dict space of a view: map [3F, P, P] uint8, depth [F, H, W] uint8, proprio [8] (the student's [9] with
-    ``obs.student_stall_input``), waypoints [2K]."""
+    """The Dict space of a view: map [3F, P, P] uint8, depth [F, H, W] uint8, proprio [8] (the student's one more with
+    each of ``obs.student_stall_input`` and ``obs.student_contact_input``), waypoints [2K]."""
     if view not in VIEWS:
         raise ValueError(f"unknown view {view!r}; expected one of {VIEWS}")
     o = WorldConfig.from_dict(config).obs
