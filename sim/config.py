@@ -133,6 +133,7 @@ class ObsConfig:
     # 1 (1 also before any contact). A student that backs out sees "moving" again on the stall entry and the view that
     # led it into the rock, and drives back in (benchmarks.stuck_audit: the rbc-bal students dither); this entry lets
     # it tell the steps just after a contact from the rest, where the teacher's demonstrations take another line.
+    # One seed with it (arm ...-rbc-bal-mem) dithered as often and reached fewer goals (docs/RESULTS.md, session 25).
     # Off by default: it changes the student's observation space.
     student_contact_input: bool = False
     contact_cap_s: float = 5.0
