@@ -22,7 +22,8 @@ from __future__ import annotations
 import json
 import math
 import sys
-from collections import Counter
+from collections import Counter, deque
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,18 +43,16 @@ class Track:
     """``on_step`` of sim.evaluate.run_episode: the last WINDOW_STEPS poses (x, y, forward speed)."""
 
     def __init__(self):
-        self.poses: list[tuple[float, float, float]] = []
+        self.poses: deque[tuple[float, float, float]] = deque(maxlen=WINDOW_STEPS)
 
     def __call__(self, env) -> None:
         s = env.car_state
         self.poses.append((s["x"], s["y"], s["vx"]))
-        if len(self.poses) > 2 * WINDOW_STEPS:
-            del self.poses[:WINDOW_STEPS]
 
 
-def window_stats(poses: list[tuple[float, float, float]]) -> dict[str, float]:
+def window_stats(poses: Sequence[tuple[float, float, float]]) -> dict[str, float]:
     """Over the last WINDOW_STEPS poses: the share slower than STALL_MS, the share reversing, path and net metres."""
-    a = np.asarray(poses[-WINDOW_STEPS:], np.float64).reshape(-1, 3)
+    a = np.asarray(poses, np.float64).reshape(-1, 3)[-WINDOW_STEPS:]
     speed = np.abs(a[:, 2])
     path = float(np.hypot(np.diff(a[:, 0]), np.diff(a[:, 1])).sum())
     net = float(math.hypot(a[-1, 0] - a[0, 0], a[-1, 1] - a[0, 1]))

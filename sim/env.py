@@ -210,7 +210,7 @@ class OffRoadEnv(gym.Env):
         self._prev_action = np.zeros(2, np.float32)
         self._update_pose()
         self._last_moving = 0  # the step the car was last faster than obs.stall_speed_ms ("stalled" proprio entry)
-        self._last_contact = None  # the step the hull last touched an obstacle ("since_contact"); None: not yet
+        self._last_contact = -(10 ** 9)  # the step the hull last touched an obstacle ("since_contact"): long ago
         self._d0 = max(float(np.linalg.norm(self._xy - self._goal)), 1e-6)
         self._min_goal_d = self._d0
         self._path_m = 0.0
@@ -483,8 +483,7 @@ class OffRoadEnv(gym.Env):
         if view == "student" and o.student_stall_input:
             values.append(min(1.0, (self._t - self._last_moving) * self._dt / o.stall_cap_s))
         if view == "student" and o.student_contact_input:
-            since = 1.0 if self._last_contact is None else (self._t - self._last_contact) * self._dt / o.contact_cap_s
-            values.append(min(1.0, since))
+            values.append(min(1.0, (self._t - self._last_contact) * self._dt / o.contact_cap_s))
         return np.minimum(np.maximum(np.array(values, dtype=np.float32), -10.0), 10.0)
 
     # ------------------------------------------------------------------------------------------------ extras
