@@ -15,8 +15,10 @@
 An arm is a `tadpo run --config` recipe in benchmarks/recipes/table61/ARM.json (one learner, one student actor with
 8 envs, teacher actors where the method needs them). `train` runs it for at most ``--segment-min`` minutes at a time
 (with a `tadpo monitor --json` beside it) until its wall-clock budget is spent; each segment continues the last one:
-``--resume`` from the run directory's latest.pt when it is there, else ``--init-from`` the committed policy-only
-checkpoint (a fresh optimizer: the record says so), else from scratch. After every segment the run record
+``--resume`` from the run directory at the version the record ends at (checkpoints of later training that no
+record counts, such as a learner stopped mid-segment writes, are moved to its unrecorded/ first), else
+``--init-from`` the committed policy-only checkpoint (a fresh optimizer: the record says so), else from scratch.
+After every segment the run record
 (benchmarks/records/table61/ARM_sSEED.json: the command, each segment's UTC times, wall clock, load average, learner
 version, student samples trained, teacher steps, and a timeline of training-episode sr per category) and the policy
 (ARM_sSEED.pt, a few MB) are written there, ready to commit. `eval` runs `tadpo eval` (mode action, 31 test tasks) on
@@ -111,9 +113,54 @@ def fleet_command(arm: str, seed: int, duration_s: int, start: list[str]) -> lis
             "--endpoint", f"tcp/127.0.0.1:{port_of(name)}", "--keep-checkpoints", str(HISTORY_KEEP), *start]
 
 
+def checkpoint_version(path: Path) -> int:
+    """The learner version a checkpoint was written at."""
+    from policy.checkpoint import read_checkpoint  # torch: only where a checkpoint is read
+
+    return int(read_checkpoint(path)["version"])
+
+
+def recorded_version(name: str) -> int | None:
+    """The learner version of the checkpoint the record's last segment ended at (None for records from before it
+    was kept, and for runs with no segment)."""
+    segs = load_record(name)["segments"] if (RECORDS / f"{name}.json").is_file() else []
+    return segs[-1].get("checkpoint_version") if segs else None
+
+
+def set_aside_unrecorded(run: Path, recorded: int) -> list[Path]:
+    """Move the run directory's checkpoints of versions past ``recorded`` into RUN/unrecorded/; the paths they were
+    moved to. A learner stopped mid-segment (SIGTERM, a session's end) still writes latest.pt, and `--resume` from it
+    would continue training that no record counts (its samples and wall clock); without them the learner resumes
+    from the kept ckpt-vN.pt of the recorded version. A latest.pt that cannot be read stays (the learner falls back
+    on its own)."""
+    from learner.checkpoint import KEPT_GLOB, LATEST  # torch: only where a checkpoint is read
+
+    moved = []
+    for path in [run / LATEST, *sorted(run.glob(KEPT_GLOB))]:
+        kept = re.fullmatch(r"ckpt-v(\d+)\.pt", path.name)
+        try:
+            version = int(kept[1]) if kept else checkpoint_version(path)
+        except (ValueError, FileNotFoundError):
+            continue
+        if version > recorded:
+            dest = run / "unrecorded" / (path.name if kept else f"latest-v{version:06d}.pt")
+            dest.parent.mkdir(exist_ok=True)
+            path.rename(dest)
+            moved.append(dest)
+    return moved
+
+
 def start_mode(name: str) -> tuple[str, list[str]]:
-    """How the next segment starts: resume the run directory, else the committed policy, else from scratch."""
-    if (RUNS / name / "latest.pt").is_file():
+    """How the next segment starts: resume the run directory at the recorded version, else the committed policy,
+    else from scratch."""
+    run, recorded = RUNS / name, recorded_version(name)
+    resumable = [run / "latest.pt"]
+    if recorded is not None:
+        if moved := set_aside_unrecorded(run, recorded):
+            print(f"{name}: {len(moved)} checkpoint(s) past the recorded version {recorded} moved to "
+                  f"{moved[0].parent} (training no record counts)", flush=True)
+        resumable.append(run / f"ckpt-v{recorded:06d}.pt")
+    if any(p.is_file() for p in resumable):
         return "resume", ["--resume"]
     if (RECORDS / f"{name}.pt").is_file():
         return "init-from", ["--init-from", str(RECORDS / f"{name}.pt")]
@@ -252,6 +299,7 @@ def finish_segment(rec: dict[str, Any], seg: dict[str, Any]) -> None:
     rec["timeline"].extend(rows)
     ckpt = out / "latest.pt"
     if ckpt.is_file():
+        seg["checkpoint_version"] = checkpoint_version(ckpt)  # what the next segment may resume (start_mode)
         subprocess.run([*TADPO, "export", "--policy-only", str(ckpt), str(RECORDS / f"{name}.pt")], check=True,
                        stdout=subprocess.DEVNULL)
         rec["policy"] = str(RECORDS / f"{name}.pt")

@@ -253,6 +253,45 @@ def test_a_segment_resumes_the_run_else_starts_from_the_committed_policy(dirs):
     assert t61.start_mode("ppo_s0") == ("resume", ["--resume"])
 
 
+def _checkpoint(path: Path, version: int) -> None:
+    import torch
+
+    from policy.checkpoint import FORMAT, FORMAT_VERSION
+    torch.save({"format": FORMAT, "format_version": FORMAT_VERSION, "model": {}, "spec": {}, "net": {},
+                "version": version}, path)
+
+
+def test_a_segment_never_resumes_training_that_its_record_does_not_count(dirs, capsys):
+    """A learner stopped mid-segment wrote latest.pt (v12) and kept v11-v12 past the record's v10: they are moved
+    to unrecorded/ and the next segment resumes the kept v10; without a v10 it starts from the committed policy."""
+    run = t61.RUNS / "ppo_s0"
+    run.mkdir()
+    t61.save_record({"name": "ppo_s0", "timeline": [], "segments": [{"segment": 0, "checkpoint_version": 10}]})
+    (t61.RECORDS / "ppo_s0.pt").write_bytes(b"policy")
+    for v in (9, 10, 11, 12):
+        _checkpoint(run / f"ckpt-v{v:06d}.pt", v)
+    _checkpoint(run / "latest.pt", 12)
+    assert t61.start_mode("ppo_s0") == ("resume", ["--resume"])
+    assert sorted(p.name for p in run.glob("*.pt")) == ["ckpt-v000009.pt", "ckpt-v000010.pt"]
+    assert sorted(p.name for p in (run / "unrecorded").iterdir()) == ["ckpt-v000011.pt", "ckpt-v000012.pt",
+                                                                      "latest-v000012.pt"]
+    assert "3 checkpoint(s) past the recorded version 10" in capsys.readouterr().out
+    assert t61.start_mode("ppo_s0")[0] == "resume"  # nothing more to move: said once
+    assert capsys.readouterr().out == ""
+    (run / "ckpt-v000010.pt").unlink()
+    assert t61.start_mode("ppo_s0") == ("init-from", ["--init-from", str(t61.RECORDS / "ppo_s0.pt")])
+
+
+def test_a_segment_resumes_a_recorded_latest_and_one_it_cannot_read(dirs):
+    run = t61.RUNS / "ppo_s0"
+    run.mkdir()
+    t61.save_record({"name": "ppo_s0", "timeline": [], "segments": [{"segment": 0, "checkpoint_version": 10}]})
+    _checkpoint(run / "latest.pt", 10)
+    assert t61.start_mode("ppo_s0")[0] == "resume" and (run / "latest.pt").is_file()
+    (run / "latest.pt").write_bytes(b"truncated")  # the learner's own fallback decides (find_resumable)
+    assert t61.start_mode("ppo_s0")[0] == "resume" and (run / "latest.pt").is_file()
+
+
 @pytest.mark.parametrize("mode, first", [("init-from", 9000), ("resume", 4000)])
 def test_a_segment_from_the_committed_policy_counts_samples_on_from_the_last_one(dirs, mode, first):
     """A learner started --init-from counts its samples from 0: the record adds the earlier segments' count."""
