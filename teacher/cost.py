@@ -110,7 +110,7 @@ class CostMap(ObstacleField):
         self.waypoints = _thin(route_xy[1:], cfg.field_spacing_m)  # [K, 2], last = goal
         self.size_m = float(terrain.size_m)
         route_dist = self._route_distance()
-        per_m = self._cell_costs(terrain, dist, route_dist, cfg)
+        per_m = cell_costs(terrain, cell_obstacle_distance(terrain, dist), route_dist, cfg)
         band = route_dist <= cfg.band_m
         climb = self._climb_limits(terrain, cfg) if cfg.slip_factor > 0 else None
         fields = [geodesic(per_m, self.cell, self._cell_of(w), band, climb) for w in self.waypoints]
@@ -148,23 +148,6 @@ class CostMap(ObstacleField):
         h = cv2.GaussianBlur(terrain.heights.astype(np.float64), (0, 0), 1.5)
         return h, cfg.slip_grade_per_mu * terrain.friction.astype(np.float64), float(cfg.slip_factor)
 
-    def _cell_costs(self, terrain: Terrain, fine_dist: np.ndarray, route_dist: np.ndarray,
-                    cfg: CostConfig) -> np.ndarray:
-        """Cost per metre of every height-map cell."""
-        h = terrain.heights.astype(np.float32)
-        gy, gx = np.gradient(h, self.cell)
-        grade = np.hypot(gx, gy)
-        # obstacle distance at the cell centres (fine raster resampled onto the height-map grid)
-        idx = np.clip(np.rint(np.arange(self.n) * self.cell / self.res).astype(int), 0, self.px - 1)
-        dist = cv2.erode(fine_dist, np.ones((3, 3), np.uint8))[idx][:, idx]  # nearest obstacle within a cell
-        per_m = 1.0 + cfg.grade_weight * np.maximum(grade - 0.15, 0.0) ** 2
-        per_m += cfg.sand_factor * (terrain.friction < 0.6)
-        per_m = np.where(route_dist > cfg.corridor_m, per_m * cfg.corridor_factor, per_m)
-        c = np.arange(self.n) * self.cell
-        edge = np.minimum(c, self.size_m - c) < cfg.edge_margin_m + 1.0
-        blocked = (dist < cfg.hit_radius_m) | (grade > cfg.max_grade) | edge[:, None] | edge[None, :]
-        return np.where(blocked, cfg.blocked_factor, per_m).astype(np.float32)
-
     def cell_index(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         ix = torch.clamp(torch.round(x / self.cell), 0, self.n - 1).long()
         iy = torch.clamp(torch.round(y / self.cell), 0, self.n - 1).long()
@@ -195,6 +178,31 @@ class CostMap(ObstacleField):
         target = np.asarray(sparse[sparse_index])
         d = np.linalg.norm(self.waypoints - target, axis=1)
         return int(np.argmin(d))
+
+
+def cell_obstacle_distance(terrain: Terrain, fine_dist: np.ndarray) -> np.ndarray:
+    """[n, n] distance (m) from each height-map cell to the nearest obstacle: the fine raster's distance
+    (``ObstacleField.dist``) at the cell centres, the nearest within a cell."""
+    n, res = terrain.heights.shape[0], float(terrain.raster_m_per_px)
+    idx = np.clip(np.rint(np.arange(n) * terrain.cell_m / res).astype(int), 0, fine_dist.shape[0] - 1)
+    return cv2.erode(fine_dist, np.ones((3, 3), np.uint8))[idx][:, idx]
+
+
+def cell_costs(terrain: Terrain, obstacle_dist: np.ndarray, route_dist: np.ndarray, cfg: CostConfig) -> np.ndarray:
+    """Cost per metre of every height-map cell [n, n]: grade and sand dearer, dearer again beyond the corridor
+    around the route (``route_dist`` [n, n]), and ``blocked_factor`` where an inflated obstacle
+    (``obstacle_dist`` [n, n] under the hit radius), a grade over ``max_grade`` or the map's edge is."""
+    n, cell = terrain.heights.shape[0], float(terrain.cell_m)
+    h = terrain.heights.astype(np.float32)
+    gy, gx = np.gradient(h, cell)
+    grade = np.hypot(gx, gy)
+    per_m = 1.0 + cfg.grade_weight * np.maximum(grade - 0.15, 0.0) ** 2
+    per_m += cfg.sand_factor * (terrain.friction < 0.6)
+    per_m = np.where(route_dist > cfg.corridor_m, per_m * cfg.corridor_factor, per_m)
+    c = np.arange(n) * cell
+    edge = np.minimum(c, float(terrain.size_m) - c) < cfg.edge_margin_m + 1.0
+    blocked = (obstacle_dist < cfg.hit_radius_m) | (grade > cfg.max_grade) | edge[:, None] | edge[None, :]
+    return np.where(blocked, cfg.blocked_factor, per_m).astype(np.float32)
 
 
 def geodesic(per_m: np.ndarray, cell: float, goal: tuple[int, int], mask: np.ndarray | None = None,
