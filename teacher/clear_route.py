@@ -12,6 +12,11 @@ cut the corners the route bends round).
 
     route = clear_route(terrain, start_xy, goal_xy)                  # [P, 2] world metres, start to goal
     dense = clear_waypoints(terrain, route, spacing_m=6.0)           # [D, 2], start dropped, last = goal
+    dense = repair_chords(terrain, start_xy, task.dense)             # an MPPI drive's waypoints, chords bent round
+
+The same splitting repairs the dense waypoints of the drives that reached the goal: resampled every 6 m, the
+driven path's chords cut the bends it made round obstacles (0.4 m or less from one on 6 of the 16 obstacles and
+hybrid test tasks MPPI drove).
 """
 
 from __future__ import annotations
@@ -117,3 +122,26 @@ def clear_waypoints(terrain: Terrain, route: np.ndarray, spacing_m: float = 6.0)
     out[-1] = route[-1]
     return out
 
+
+
+def repair_chords(terrain: Terrain, start_xy, dense: np.ndarray, min_clear_m: float = 1.0,
+                  max_stretch: float = 1.5) -> np.ndarray:
+    """Dense waypoints [D, 2] whose chords (from ``start_xy``) pass no obstacle closer than ``min_clear_m`` where a
+    short way round exists: each chord that does is replaced by the clear route between its ends (when that route is
+    at most ``max_stretch`` times the chord's length, and clears the obstacle better), through the waypoints of
+    ``clear_waypoints`` at the chord's own length: the bend's midpoints where the chord would cut it. The driven
+    path's points all stay; a chord through a gap narrower than the margin keeps its line."""
+    clearance = clearance_of(terrain)
+    points = np.vstack([np.asarray(start_xy, np.float64)[None, :2], np.asarray(dense, np.float64)])
+    out = []
+    for a, b in zip(points[:-1], points[1:]):
+        length = float(np.linalg.norm(b - a))
+        chord = clearance(a + np.linspace(0.0, 1.0, max(2, int(length / 0.2)))[:, None] * (b - a))
+        if chord.min() < min_clear_m and length > 2 * MIN_CHORD_M:
+            route = clear_route(terrain, a, b)
+            detour = float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum())
+            if detour <= max_stretch * length and clearance(route).min() > chord.min():
+                out.extend(clear_waypoints(terrain, route, spacing_m=length))
+                continue
+        out.append(b)
+    return np.array(out)

@@ -9,7 +9,7 @@ import pytest
 from sim.route import resample
 from sim.scenarios import scenario
 from sim.terrain import Obstacle
-from teacher.clear_route import MARGIN_M, clear_route, clear_waypoints, clearance_of, descend
+from teacher.clear_route import MARGIN_M, clear_route, clear_waypoints, clearance_of, descend, repair_chords
 from teacher.cost import CostConfig
 
 
@@ -48,6 +48,18 @@ def test_a_chord_that_would_cut_a_bend_round_a_rock_is_split():
     wps = clear_waypoints(terrain, route, spacing_m=12.0)
     assert len(wps) > len(plain) and np.allclose(wps[-1], route[-1])
     assert clearance(_chords(np.vstack([route[0], wps]))).min() >= clearance(route).min() - 0.3
+
+
+def test_repair_bends_a_chord_that_passes_a_rock_and_leaves_the_others():
+    _, terrain = scenario(route=[(40, 100), (140, 100)], obstacles=[_rock(70.0, 100.5, 1.0)])
+    clearance = clearance_of(terrain)
+    dense = np.array([[55.0, 100.0], [85.0, 100.0], [115.0, 100.0]])  # the middle chord runs over the rock
+    fixed = repair_chords(terrain, (40.0, 100.0), dense)
+    assert len(fixed) > len(dense) and all(any(np.allclose(p, q) for q in fixed) for p in dense)  # points kept
+    before, after = (clearance(_chords(np.vstack([[40.0, 100.0], d]))).min() for d in (dense, fixed))
+    assert before == 0.0 and after >= 1.0
+    clear = np.array([[55.0, 130.0], [85.0, 130.0]])  # 30 m from the rock: nothing to repair
+    assert np.array_equal(repair_chords(terrain, (40.0, 130.0), clear), clear)
 
 
 def test_the_descent_follows_a_distance_field_and_refuses_one_that_is_not():
