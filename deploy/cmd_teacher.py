@@ -116,6 +116,8 @@ def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
         full["not_driven"] = [t.id for t in merged if t.id not in rows]
         if cost_overrides:  # what this run's planner cost changed (a resumed run should pass the same)
             full["cost"] = cost_overrides
+        if args.clear:  # so does --clear
+            full["clear"] = True
         rpath.write_text(json.dumps(full, indent=1) + "\n")
         return full
 
@@ -143,7 +145,8 @@ def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
 
     with progress_bar(len(chosen), f"dense {split}", unit="task") as bar:  # minutes a task: time left matters
         densify(chosen, spacing_m=args.spacing, planner=args.planner, budget=args.budget, seed=args.seed,
-                config=cfg, on_task=task_done, workers=args.workers, retries=args.retries, cost=cost)
+                config=cfg, on_task=task_done, workers=args.workers, retries=args.retries, cost=cost,
+                clear=args.clear)
     full = write()
     for c, m in full["categories"].items():
         print(f"{split} {c:9s}: reached {m['reached']}/{m['tasks']} ({m['reach_rate']:.2f}); failed: "
@@ -343,6 +346,10 @@ def _register_dense(tsub) -> None:
                    "seeded from it and the task's seed, so a task drives the same with any --workers or --ids)")
     d.add_argument("--workers", type=int, default=1, help="processes, one per core (default 1); OUT is written by "
                    "this process after every task")
+    d.add_argument("--clear", action="store_true", help="waypoints with room for the car: split the chords that "
+                   "cut a bend the drive made round an obstacle, and give a failed task teacher.clear_route's route "
+                   "(marked 'clear:mppi-failed') instead of the A* one. Off by default: the committed tasks and "
+                   "teacher.pt were made without it")
     d.add_argument("--retries", type=int, default=0, help="drive a failed task again with the next seeds, up to this "
                    "many times (default 0); the report row names the seed that drove it. Not with --eval-json: a "
                    "best-of-several drive is not the planner's row")

@@ -6,6 +6,11 @@ resample it every 6 m and store it with the task (``Task.with_dense``, ``dense_s
 
 A task where MPPI did not reach the goal keeps its A* dense waypoints and is marked ``dense_source="astar:mppi-failed"``
 (and listed in the report), so a teacher is never trained to follow a failed drive without knowing it.
+
+With ``clear`` (`tadpo teacher dense --clear`) the waypoints keep room for the car (teacher.clear_route): a drive's
+chords that would cut a bend it made round an obstacle are split, and a failed task gets the clear route instead of
+the A* one (``dense_source="clear:mppi-failed"``). Off by default: the committed tasks and teacher.pt were made
+without it (docs/RESULTS.md ## Teacher, session 26).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from sim.route import resample
 from sim.tasks import Task
 
 FAILED_SOURCE = "astar:mppi-failed"
+CLEAR_FAILED_SOURCE = "clear:mppi-failed"  # with ``clear``: teacher.clear_route's route, not the A* one
 
 
 def dense_from_path(path_xy: np.ndarray, goal_xy, spacing_m: float = 6.0) -> np.ndarray:
@@ -33,15 +39,15 @@ def dense_from_path(path_xy: np.ndarray, goal_xy, spacing_m: float = 6.0) -> np.
 
 def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", budget: str = "nrt", seed: int = 0,
             config=None, on_task: Callable[[Task, dict, dict], None] | None = None,
-            workers: int = 1, retries: int = 0, cost=None) -> tuple[list[Task], dict]:
+            workers: int = 1, retries: int = 0, cost=None, clear: bool = False) -> tuple[list[Task], dict]:
     """Drive each task once and return the tasks with dense waypoints and a report (with the episodes in
     sim.evaluate's format: the same closed loop as `tadpo teacher eval --budget nrt`, so on the test split it is that
     row too). Each drive's planner is seeded from (``seed``, the task's seed), so a task's drive is the same whatever
     the order, the ``workers`` (processes, one per core) or the subset driven; ``cost``: the planner's CostConfig
-    (default: its defaults). A drive that fails is driven again
-    with seed + 1, seed + 2, ... up to ``retries`` times (restarts: the dense waypoints are made offline, so a planner
-    may try again; its eval episodes are then no longer a single-drive planner row). ``on_task`` hears each task as
-    it ends (in the order they end)."""
+    (default: its defaults); ``clear``: waypoints with room for the car (the module's docstring). A drive that
+    fails is driven again with seed + 1, seed + 2, ... up to ``retries`` times (restarts: the dense waypoints are
+    made offline, so a planner may try again; its eval episodes are then no longer a single-drive planner row).
+    ``on_task`` hears each task as it ends (in the order they end)."""
     if retries < 0:
         raise ValueError(f"retries must be >= 0, got {retries}")
     from functools import partial
@@ -49,7 +55,7 @@ def densify(tasks: list[Task], spacing_m: float = 6.0, planner: str = "mppi", bu
     from teacher.workers import job_results
 
     opts = {"tasks": tasks, "spacing_m": spacing_m, "planner": planner, "budget": budget, "seed": seed,
-            "config": config, "retries": retries, "cost": cost}
+            "config": config, "retries": retries, "cost": cost, "clear": clear}
     out, rows, episodes = [], [], []
     try:
         with job_results(_drive_task, [t.id for t in tasks], workers, partial(_init_worker, opts)) as results:
@@ -111,13 +117,31 @@ def _drive_task(task_id: str) -> tuple[Task, dict, dict]:
         if ep["reason"] == "goal":
             break
     ok = ep["reason"] == "goal"
-    nt = task.with_dense(dense_from_path(ep["path"], task.goal, o["spacing_m"]), o["planner"]) if ok else \
-        task.with_dense(task.dense, FAILED_SOURCE)
+    nt = task.with_dense(*dense_waypoints(task, env.world.terrain, ep["path"] if ok else None, o["spacing_m"],
+                                          o["planner"], o["clear"]))
     row = {"task": task.id, "category": task.category, "reached": ok, "reason": ep["reason"], "cp": ep["cp"],
            "ms": ep["ms"], "collisions": ep["collisions"], "steps": ep["length"], "path_m": ep["path_m"],
            "dense": len(nt.dense), "wall_s": time.perf_counter() - t0, "plan_ms": ep["ti"] * 1e3,
            "seed": seed, "attempts": attempt + 1}
     return nt, row, {k: v for k, v in ep.items() if k != "path"}
+
+
+def dense_waypoints(task: Task, terrain, path_xy, spacing_m: float, planner: str = "mppi",
+                    clear: bool = False) -> tuple[np.ndarray, str]:
+    """(dense waypoints [D, 2], their dense_source) of a drive: its path [P, 2] resampled when it reached the goal
+    (``path_xy`` given), else the fallback, the A* route's; with ``clear``, the chords checked and the clear route
+    as the fallback."""
+    if not clear:
+        if path_xy is None:
+            return task.dense, FAILED_SOURCE
+        return dense_from_path(path_xy, task.goal, spacing_m), planner
+    from teacher.clear_route import clear_route, clear_waypoints
+
+    if path_xy is None:
+        route = clear_route(terrain, np.asarray(task.start[:2]), np.asarray(task.goal))
+        return clear_waypoints(terrain, route, spacing_m), CLEAR_FAILED_SOURCE
+    pts = np.asarray(path_xy, np.float64).reshape(-1, 2)
+    return clear_waypoints(terrain, np.vstack([pts, np.asarray(task.goal, np.float64)[None]]), spacing_m), planner
 
 
 def _drive_once(env, ctrl, task: Task, seed: int) -> dict:

@@ -5,7 +5,7 @@ import pytest
 
 from sim.config import WorldConfig
 from sim.env import split_tasks
-from teacher.dense import FAILED_SOURCE, dense_from_path, densify
+from teacher.dense import CLEAR_FAILED_SOURCE, FAILED_SOURCE, dense_from_path, dense_waypoints, densify
 
 # 10-step episodes (ended by the minimum-speed rule after 1 s): the planner makes ten real-time plans per task
 SHORT = {"episode": {"min_time_s": 1.0, "min_avg_speed_ms": 1000.0}}
@@ -16,6 +16,25 @@ def test_dense_from_path_is_evenly_spaced_and_ends_at_the_goal():
     pts = dense_from_path(path, (20.0, 5.0), spacing_m=6.0)
     # 25 m of path (20 driven + 5 to the goal) in 4 equal arcs of 6.25 m, the start dropped, the goal last
     np.testing.assert_allclose(pts, [[6.25, 0.0], [12.5, 0.0], [18.75, 0.0], [20.0, 5.0]])
+
+
+def test_clear_waypoints_split_a_chord_round_a_rock_and_replace_the_a_star_fallback():
+    from sim.scenarios import scenario
+    from sim.terrain import Obstacle
+    from teacher.clear_route import clearance_of
+
+    rock = Obstacle("rock", "sphere", 57.0, 103.0, 0.0, (1.0, 1.0, 1.0))
+    task, terrain = scenario(route=[(40, 100), (60, 120)], obstacles=[rock])  # its A* dense: a line 10 m off it
+    leg = np.linspace(0.0, 20.0, 101)
+    drive = np.vstack([np.stack([40.0 + leg, np.full(101, 100.0)], 1),  # a drive round the rock's corner
+                       np.stack([np.full(100, 60.0), 100.2 + leg[:-1]], 1)])
+    plain, source = dense_waypoints(task, terrain, drive, 12.0)
+    clear, clear_source = dense_waypoints(task, terrain, drive, 12.0, clear=True)
+    assert source == clear_source == "mppi" and len(clear) > len(plain)  # the chord across the bend is split
+    np.testing.assert_allclose(clear[-1], task.goal)
+    assert dense_waypoints(task, terrain, None, 6.0) == (task.dense, FAILED_SOURCE)
+    fallback, fb_source = dense_waypoints(task, terrain, None, 6.0, clear=True)
+    assert fb_source == CLEAR_FAILED_SOURCE and clearance_of(terrain)(fallback).min() > 2.0
 
 
 def test_a_task_drives_the_same_alone_in_order_or_in_a_pool_of_two():
@@ -53,6 +72,22 @@ def test_skip_done_resumes_past_the_tasks_the_report_has_driven_failed_ones_too(
     assert [r["task"] for r in report["tasks"]] == ["obstacles-test-000", "obstacles-test-001"]
     assert report["cost"] == {"slip_factor": 5, "slip_grade_per_mu": 0.4}
     assert not any(r["reached"] for r in report["tasks"])  # 10-step drives: both failed, both kept in the report
+
+
+def test_the_cli_with_clear_gives_a_failed_drive_the_clear_route_and_says_so_in_the_report(tmp_path):
+    import json
+
+    from deploy.cli import main
+    from sim.tasks import load_tasks
+
+    cfg = tmp_path / "world.json"
+    cfg.write_text(json.dumps(SHORT))
+    out = tmp_path / "dense"
+    assert main(["teacher", "dense", "--split", "test", "--budget", "rt", "--config", str(cfg), "--categories",
+                 "hybrid", "--ids", "hybrid-test-003", "--out", str(out), "--clear"]) == 0
+    task = next(t for t in load_tasks(out, verify=False) if t.id == "hybrid-test-003")
+    assert task.dense_source == CLEAR_FAILED_SOURCE  # 10 steps do not reach the goal
+    assert json.loads((out / "dense_report.json").read_text())["clear"] is True
 
 
 def test_a_failed_drive_is_retried_with_the_next_seed_as_that_seed_alone_drives_it():
