@@ -56,8 +56,9 @@ def drive_track(ckpt: str, task_id: str, start: int, teacher_tasks_dir: str | No
     finally:
         env.close()
     keys = ("reason", "cp", "hull_ground_steps", "collisions")
+    seen = {"dense": np.round(task.dense, 2).tolist()} if ctrl.view == "teacher" else {}  # the teacher's waypoints
     return {"checkpoint": ckpt, "view": ctrl.view, **{k: ep.get(k) for k in keys},
-            "columns": ["x", "y", "z", "vx", "pitch_deg", "ground_z"], "track": rows}
+            "columns": ["x", "y", "z", "vx", "pitch_deg", "ground_z"], "track": rows, **seen}
 
 
 def path_length(xy: np.ndarray) -> np.ndarray:
@@ -121,8 +122,10 @@ def plot(result: dict[str, Any], png: Path) -> None:
     for ax, (lo, hi), title in zip(axes[:2], windows, ("the drives", "where the first two part")):
         ax.imshow(img, extent=(0, size, 0, size))
         ax.plot(*route.T, "w--", lw=0.9)
-        for t, c in zip(tracks, colors):
+        for d, t, c in zip(result["drives"], tracks, colors):
             ax.plot(t[:, 0], t[:, 1], color=c, lw=1.5)
+            if d.get("dense"):
+                ax.plot(*np.asarray(d["dense"]).T, ".", color=c, ms=4)
         for xy in parts:
             ax.plot(*xy, "o", mfc="none", mec="w", ms=10)
         ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), xlabel="x (m)", ylabel="y (m)", title=title)
@@ -135,7 +138,7 @@ def plot(result: dict[str, Any], png: Path) -> None:
     axes[2].plot([], [], ls="--", color="0.5", label="sparse route (what a student sees; white on the maps)")
     fig.legend(*axes[2].get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=8)
     fig.suptitle(f"{result['task']}, start {result['start']}: circles mark where a track parts from the first's "
-                 f"by over {result['part_m']:.0f} m")
+                 f"by over {result['part_m']:.0f} m; dots: a teacher's dense waypoints")
     axes[2].set(xlabel="driven (m)", ylabel="forward speed (m/s)", title="speed")
     axes[3].set(xlabel="driven (m)", ylabel="ground height under the car (m, solid)",
                 title="ground under the car and its pitch")
