@@ -133,17 +133,17 @@ def set_aside_unrecorded(run: Path, recorded: int) -> list[Path]:
     would continue training that no record counts (its samples and wall clock); without them the learner resumes
     from the kept ckpt-vN.pt of the recorded version. A latest.pt that cannot be read stays (the learner falls back
     on its own)."""
-    from learner.checkpoint import KEPT_GLOB, LATEST  # torch: only where a checkpoint is read
+    from learner.checkpoint import KEPT_GLOB, LATEST, kept_version  # torch: only where a checkpoint is read
 
     moved = []
     for path in [run / LATEST, *sorted(run.glob(KEPT_GLOB))]:
-        kept = re.fullmatch(r"ckpt-v(\d+)\.pt", path.name)
+        kept = kept_version(path)
         try:
-            version = int(kept[1]) if kept else checkpoint_version(path)
+            version = kept if kept is not None else checkpoint_version(path)
         except (ValueError, FileNotFoundError):
             continue
         if version > recorded:
-            dest = run / "unrecorded" / (path.name if kept else f"latest-v{version:06d}.pt")
+            dest = run / "unrecorded" / (path.name if kept is not None else f"latest-v{version:06d}.pt")
             dest.parent.mkdir(exist_ok=True)
             path.rename(dest)
             moved.append(dest)
@@ -671,15 +671,16 @@ def history_points(rec: dict[str, Any], kept: list[Path], every_min: float = HIS
     training wall clock (within half a mark), with where it stands (version, student samples and wall clock: the
     record's first timeline row at or past its version). A mark within a minute of a segment's end is that segment's
     snapshot's, and a checkpoint past the timeline (a segment not yet in the record) stands nowhere yet."""
+    from learner.checkpoint import kept_version
+
     timeline = [r for r in rec.get("timeline", []) if r.get("version") is not None]
     ends = [snapshot_point(rec, k)["t_s"] for k in range(len(rec.get("segments", [])))]
     stands = []
     for path in kept:
-        m = re.fullmatch(r"ckpt-v(\d+)\.pt", path.name)  # learner/checkpoint.py's kept name
-        row = next((r for r in timeline if r["version"] >= int(m[1])), None) if m else None
+        v = kept_version(path)
+        row = next((r for r in timeline if r["version"] >= v), None) if v is not None else None
         if row is not None:
-            stands.append((path, {"version": int(m[1]), "student_samples": row.get("student_samples"),
-                                  "t_s": row["t_s"]}))
+            stands.append((path, {"version": v, "student_samples": row.get("student_samples"), "t_s": row["t_s"]}))
     points: list[tuple[Path, dict[str, Any]]] = []
     mark = every_min * 60.0
     while ends and mark < ends[-1] - 60.0:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import shutil
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,12 @@ class CheckpointError(ValueError):
 
 def kept_name(version: int) -> str:
     return f"ckpt-v{int(version):06d}.pt"
+
+
+def kept_version(path: str | Path) -> int | None:
+    """The version in a kept checkpoint's name (``kept_name``), None for any other name."""
+    m = re.fullmatch(r"ckpt-v(\d+)\.pt", Path(path).name)
+    return int(m[1]) if m else None
 
 
 def save_checkpoint(directory: str | Path, *, model, algo, version: int, extra: dict[str, Any],

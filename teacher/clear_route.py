@@ -16,7 +16,8 @@ cut the corners the route bends round).
 
 The same splitting repairs the dense waypoints of the drives that reached the goal: resampled every 6 m, the
 driven path's chords cut the bends it made round obstacles (0.4 m or less from one on 6 of the 16 obstacles and
-hybrid test tasks MPPI drove).
+hybrid test tasks MPPI drove). Neither is the default: teacher.pt, fitted to the waypoints as they are, does not
+drive better on either (docs/RESULTS.md ## Teacher, session 26); `tadpo teacher dense --clear` makes tasks with them.
 """
 
 from __future__ import annotations
@@ -121,7 +122,6 @@ def clear_waypoints(terrain: Terrain, route: np.ndarray, spacing_m: float = 6.0)
     out = at(np.array(kept))
     out[-1] = route[-1]
     return out
-
 
 
 def repair_chords(terrain: Terrain, start_xy, dense: np.ndarray, min_clear_m: float = 1.0,
