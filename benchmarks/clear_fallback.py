@@ -29,14 +29,14 @@ VARIANTS = {"fallback": ("astar", "clear"), "repair": ("as-is", "repaired")}
 
 def variants_of(task, mode: str) -> list | None:
     """[(variant, task with its dense waypoints)] of ``mode``, or None where the mode does not apply to the task."""
-    from teacher.clear_route import clear_route, clear_waypoints, repair_chords
+    from teacher.clear_route import repair_chords
+    from teacher.dense import dense_waypoints
 
     terrain = task.terrain()
     if mode == "fallback":
         if task.dense_source == "mppi":
             return None
-        route = clear_route(terrain, np.asarray(task.start[:2]), np.asarray(task.goal))
-        return [("astar", task), ("clear", task.with_dense(clear_waypoints(terrain, route), "clear:mppi-failed"))]
+        return [("astar", task), ("clear", task.with_dense(*dense_waypoints(task, terrain, None, 6.0, clear=True)))]
     if task.dense_source != "mppi" or task.category == "slopes":
         return None
     fixed = repair_chords(terrain, task.start[:2], task.dense)
@@ -105,8 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         command = " ".join(["python -m benchmarks.clear_fallback", *(sys.argv[1:] if argv is None else argv)])
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"command": command, "checkpoint": args.checkpoint, "mode": args.mode,
-                                         "split": args.split,
-                                         "starts": args.starts, "tasks": by_task,
+                                         "split": args.split, "starts": args.starts, "tasks": by_task,
                                          "goals": {n: list(g) for n, g in totals.items()}}, indent=1) + "\n")
     return 0
 
