@@ -32,14 +32,14 @@ def variants_of(task, mode: str) -> list | None:
     from teacher.clear_route import repair_chords
     from teacher.dense import dense_waypoints
 
-    terrain = task.terrain()
     if mode == "fallback":
         if task.dense_source == "mppi":
             return None
-        return [("astar", task), ("clear", task.with_dense(*dense_waypoints(task, terrain, None, 6.0, clear=True)))]
+        clear = dense_waypoints(task, task.terrain(), None, 6.0, clear=True)
+        return [("astar", task), ("clear", task.with_dense(*clear))]
     if task.dense_source != "mppi" or task.category == "slopes":
         return None
-    fixed = repair_chords(terrain, task.start[:2], task.dense)
+    fixed = repair_chords(task.terrain(), task.start[:2], task.dense)
     if len(fixed) == len(task.dense) and np.allclose(fixed, task.dense):
         return None
     return [("as-is", task), ("repaired", task.with_dense(fixed, "mppi+repaired"))]

@@ -128,10 +128,10 @@ def plan_route(terrain: Terrain, start_xy: tuple[float, float], goal_xy: tuple[f
         return None
     pts = np.array([[(c + 0.5) * cell, (r + 0.5) * cell] for r, c in cells], dtype=np.float64)
     pts[0], pts[-1] = start_xy, goal_xy
-    return _smooth(pts)
+    return smooth(pts)
 
 
-def _smooth(pts: np.ndarray, iters: int = 3) -> np.ndarray:
+def smooth(pts: np.ndarray, iters: int = 3) -> np.ndarray:
     """A few passes of neighbour averaging, keeping the ends, to take the staircase out of 8-connected paths."""
     out = pts.copy()
     for _ in range(iters):

@@ -26,6 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sim.route import smooth
 from sim.terrain import Terrain
 from teacher.cost import CostConfig, ObstacleField, cell_costs, cell_obstacle_distance, geodesic
 
@@ -80,10 +81,7 @@ def clear_route(terrain: Terrain, start_xy, goal_xy, cfg: CostConfig | None = No
     cells = descend(dist, cell_of(start_xy), goal)
     pts = np.array([[c * cell, r * cell] for r, c in cells], np.float64)
     pts[0], pts[-1] = start_xy[:2], goal_xy[:2]
-    for _ in range(3):  # take the staircase out of the 8-connected path
-        if len(pts) > 2:
-            pts[1:-1] = 0.25 * pts[:-2] + 0.5 * pts[1:-1] + 0.25 * pts[2:]
-    return pts
+    return smooth(pts)
 
 
 def clearance_of(terrain: Terrain) -> Callable[[np.ndarray], np.ndarray]:
