@@ -47,6 +47,9 @@ def cmd_calibrate(args) -> int:
 
 def cmd_dense(args) -> int:
     _threads()
+    if args.no_drive and not args.clear:
+        print("tadpo: --no-drive makes the waypoints read clear: it needs --clear", file=sys.stderr)
+        return 2
     if args.retries < 0 or (args.retries and args.eval_json):
         print("tadpo: --retries must be >= 0, and with --eval-json it must be 0 (the eval row is one drive per task)",
               file=sys.stderr)
@@ -92,7 +95,7 @@ def _show_dense_row(row: dict) -> None:
 
 def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
     from sim.tasks import TaskFileError, generate_split, load_tasks, save_tasks
-    from teacher.dense import densify, report
+    from teacher.dense import densify, redo_clear, report
 
     out = Path(args.out) / split if args.split == "all" else Path(args.out)
     try:
@@ -106,18 +109,29 @@ def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
     old = json.loads(rpath.read_text())["tasks"] if rpath.exists() else []
     rows = {r["task"]: r for r in old}
     chosen = _chosen_tasks(args, tasks, set(rows))
-    print(f"{split}: {len(chosen)} of {len(tasks)} tasks to drive with {args.planner} ({args.budget})", flush=True)
     current = {t.id: t for t in tasks}
+    redone = chosen if args.no_drive else []
+    with progress_bar(len(redone), f"clear {split}", unit="task") as bar:  # no drive: the waypoints read, made clear
+        for t in redone:
+            current[t.id] = redo_clear(t, args.spacing)
+            bar.update()
+    chosen = [] if args.no_drive else chosen
+    print(f"{split}: {len(chosen)} of {len(tasks)} tasks to drive with {args.planner} ({args.budget})"
+          + (f", {len(redone)} made clear without a drive" if redone else ""), flush=True)
 
     def write() -> dict:
         merged = [current[t.id] for t in tasks]
         save_tasks(merged, out, split)
         full = report([rows[t.id] for t in merged if t.id in rows], args.spacing, args.planner, args.budget)
-        full["not_driven"] = [t.id for t in merged if t.id not in rows]
+        prior = json.loads(rpath.read_text()).get("redone", []) if rpath.exists() else []
+        gone_round = set(prior) | {t.id for t in redone}  # made clear without a drive: no drive row
+        full["not_driven"] = [t.id for t in merged if t.id not in rows and t.id not in gone_round]
         if cost_overrides:  # what this run's planner cost changed (a resumed run should pass the same)
             full["cost"] = cost_overrides
         if args.clear:  # so does --clear
             full["clear"] = True
+        if gone_round:
+            full["redone"] = sorted(gone_round)
         rpath.write_text(json.dumps(full, indent=1) + "\n")
         return full
 
@@ -183,7 +197,7 @@ def cmd_record(args) -> int:
 
     cfg = RecordConfig(tasks_dir=args.tasks_dir, categories=tuple(args.categories), drives=args.drives,
                        budget=args.budget, noise_std=tuple(args.noise_std), seed=args.seed, ids=tuple(args.ids),
-                       driver=args.driver)
+                       driver=args.driver, world=world_config(args) or {})
     bar = progress_bar(None, f"record -> {args.out}", unit="drive")  # its total comes with on_start
 
     def progress(entry, _total):
@@ -350,6 +364,11 @@ def _register_dense(tsub) -> None:
                    "cut a bend the drive made round an obstacle, and give a failed task teacher.clear_route's route "
                    "(marked 'clear:mppi-failed') instead of the A* one. Off by default: the committed tasks and "
                    "teacher.pt were made without it")
+    d.add_argument("--no-drive", action="store_true", help="with --clear: drive nothing; make the chosen tasks' "
+                   "waypoints as read (--tasks-dir) clear: a failed task (astar:mppi-failed) gets the clear route, "
+                   "a drive's waypoints get the chords that cut an obstacle bent round (dense_source "
+                   "'mppi:repaired'). For tasks driven by an older planner cost, whose drives today's would not "
+                   "reproduce; listed under 'redone' in the report")
     d.add_argument("--retries", type=int, default=0, help="drive a failed task again with the next seeds, up to this "
                    "many times (default 0); the report row names the seed that drove it. Not with --eval-json: a "
                    "best-of-several drive is not the planner's row")
@@ -406,6 +425,7 @@ def _register_record(tsub) -> None:
                    help="executed-action noise of the noisy drives (default 0.15 0.15)")
     r.add_argument("--workers", type=int, default=2, help="processes, one per core (default 2)")
     r.add_argument("--seed", type=int, default=0, help="seed of start offsets, noise and planners (default 0)")
+    add_world_config_option(r)
     r.set_defaults(func=cmd_record)
 
 

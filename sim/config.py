@@ -13,6 +13,7 @@ from typing import Any
 
 CATEGORIES = ("obstacles", "slopes", "hybrid")
 VIEWS = ("student", "teacher")
+STUCK_ROUTES = ("sparse", "dense")  # EpisodeConfig.stuck_route
 
 
 class ConfigError(ValueError):
@@ -166,10 +167,19 @@ class EpisodeConfig:
     goal_radius_m: float = 5.0  # r_accept: success when within this of the goal
     rollover_cos: float = 0.2  # terminate when the body z-axis' world z falls below this (about 78 deg)
     bounds_margin_m: float = 3.0  # terminate when the car comes this close to the map edge
-    stuck_s: float = 15.0  # terminate when the goal distance has not improved by stuck_m in this long
+    stuck_s: float = 15.0  # terminate when the route progress has not grown by stuck_m in this long
     stuck_m: float = 1.0
+    # Which route the stuck rule measures progress along: "sparse" (the student's waypoints, whatever view acts:
+    # the rule every Table 6.1 run used) or "dense" (the teacher's). A teacher on dense waypoints that leave the
+    # sparse route (a clear route round rocks, teacher.clear_route) passes a sparse waypoint wide, drives on away
+    # from it and is ended "stuck" at 5-6 m/s under "sparse" (docs/RESULTS.md ## Teacher, session 26).
+    stuck_route: str = "sparse"
     min_time_s: float = 60.0  # time limit = max(min_time_s, route length / min_avg_speed)
     min_avg_speed_ms: float = 2.0
+
+    def __post_init__(self):
+        if self.stuck_route not in STUCK_ROUTES:
+            raise ConfigError(f"episode.stuck_route: expected one of {STUCK_ROUTES}, got {self.stuck_route!r}")
 
 
 @dataclass(frozen=True)

@@ -207,6 +207,7 @@ class OffRoadEnv(gym.Env):
         self._t = 0
         self._max_steps = int(math.ceil(max(e.min_time_s, task.route_m / e.min_avg_speed_ms) / self._dt))
         self._stuck_steps = self.cfg.stuck_steps
+        self._stuck_view = "teacher" if e.stuck_route == "dense" else "student"  # the trackers' keys: views
         self._prev_action = np.zeros(2, np.float32)
         self._update_pose()
         self._last_moving = 0  # the step the car was last faster than obs.stall_speed_ms ("stalled" proprio entry)
@@ -362,7 +363,7 @@ class OffRoadEnv(gym.Env):
             progress, reached = tracker.update(prev_xy, self._xy)
             terms_by_view[view] = reward_terms(self.cfg.reward, progress, collided, dv, a, self._prev_action,
                                                self._dt, reached)
-            if view == "student":
+            if view == self._stuck_view:
                 self._route_progress += progress
         self._prev_action = a
         terms = terms_by_view[self.view]

@@ -26,6 +26,7 @@ from sim.tasks import Task
 
 FAILED_SOURCE = "astar:mppi-failed"
 CLEAR_FAILED_SOURCE = "clear:mppi-failed"  # with ``clear``: teacher.clear_route's route, not the A* one
+REPAIRED_SOURCE = "mppi:repaired"  # a drive's waypoints with the chords that cut an obstacle bent round (redo_clear)
 
 
 def dense_from_path(path_xy: np.ndarray, goal_xy, spacing_m: float = 6.0) -> np.ndarray:
@@ -142,6 +143,22 @@ def dense_waypoints(task: Task, terrain, path_xy, spacing_m: float, planner: str
         return clear_waypoints(terrain, route, spacing_m), CLEAR_FAILED_SOURCE
     pts = np.asarray(path_xy, np.float64).reshape(-1, 2)
     return clear_waypoints(terrain, np.vstack([pts, np.asarray(task.goal, np.float64)[None]]), spacing_m), planner
+
+
+def redo_clear(task: Task, spacing_m: float = 6.0) -> Task:
+    """``task`` with clear waypoints made without a drive: a failed drive's fallback replaced by the clear route, a
+    planner drive's waypoints with the chords that cut an obstacle bent round (teacher.clear_route.repair_chords;
+    the task as it was when none does). For tasks whose drives today's planner would not reproduce: the cost has
+    changed since some were driven, and the driven path itself is not stored."""
+    terrain = task.terrain()
+    if task.dense_source == FAILED_SOURCE:
+        return task.with_dense(*dense_waypoints(task, terrain, None, spacing_m, clear=True))
+    if task.dense_source in (CLEAR_FAILED_SOURCE, REPAIRED_SOURCE):  # clear already
+        return task
+    from teacher.clear_route import repair_chords
+
+    dense = repair_chords(terrain, task.start[:2], task.dense)
+    return task if dense.shape == task.dense.shape else task.with_dense(dense, REPAIRED_SOURCE)  # points only added
 
 
 def _drive_once(env, ctrl, task: Task, seed: int) -> dict:

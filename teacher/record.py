@@ -48,6 +48,9 @@ class RecordConfig:
     # a policy checkpoint (teacher view) that drives instead of the planner, which still labels every state it
     # visits: DAgger's data, the states the policy gets itself into; noise on drives >= 1 as for the planner
     driver: str = ""
+    # world config overrides (sim.config.WorldConfig fields) of the envs it drives in, e.g. {"episode":
+    # {"stuck_route": "dense"}} for dense waypoints that detour from the sparse route
+    world: dict = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RecordConfig:
@@ -57,7 +60,7 @@ class RecordConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["categories"], d["noise_std"], d["ids"] = list(self.categories), list(self.noise_std), list(self.ids)
-        for key in ("ids", "driver"):  # recordings made before these options lack them: they resume as before
+        for key in ("ids", "driver", "world"):  # recordings made before these options lack them: they resume as before
             if not d[key]:
                 del d[key]
         return d
@@ -188,7 +191,7 @@ def _worker_drive(job: tuple[dict, str, str, int]) -> dict[str, Any]:
 
     cat = task_id.split("-")[0]
     if cat not in state:
-        env = OffRoadEnv(category=cat, view="teacher", tasks_dir=cfg.tasks_dir)
+        env = OffRoadEnv(category=cat, view="teacher", tasks_dir=cfg.tasks_dir, config=cfg.world or None)
         planner = make_planner(cfg.planner, cfg.budget, seed=cfg.seed)
         state[cat] = (env, PlannerController(env, planner, route="dense", track=cfg.track))
     env, ctrl = state[cat]
@@ -237,8 +240,10 @@ def check_driver(path: str) -> None:
 def record(cfg: RecordConfig, root: str | Path, workers: int = 1, progress=None, on_start=None) -> DemoIndex:
     """Record every missing drive into ``root`` with ``workers`` processes; index.json is rewritten after each.
     ``on_start(n)`` hears how many drives are to be recorded, ``progress(entry, n)`` each one as it finishes."""
+    from sim.config import WorldConfig
     from teacher.workers import job_results
 
+    WorldConfig.from_dict(cfg.world)  # a ConfigError now, not one per worker
     config = cfg.to_dict()
     if cfg.driver:  # the driver's bytes are part of the config: resuming with another policy file is refused
         check_driver(cfg.driver)

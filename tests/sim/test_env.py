@@ -4,6 +4,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sim
+from sim.config import ConfigError
 from sim.env import OffRoadEnv
 from sim.rewards import TERMS
 from sim.scenarios import crest_heights, scenario_env
@@ -254,3 +255,30 @@ def test_an_actor_cannot_preload_an_env_without_task_worlds():
     with pytest.raises(ValueError, match="Pendulum-v1 has no task worlds to preload"):
         envs.preload_worlds()
     envs.close()
+
+
+def test_the_stuck_rule_counts_progress_along_the_route_it_is_told_to():
+    import dataclasses
+
+    from sim.route import resample
+    from sim.scenarios import scenario
+
+    # The car drives north along the dense waypoints; the sparse ones lead east, so it gets no nearer to them.
+    task, terrain = scenario([(40.0, 100.0), (40.0, 180.0)])
+    task = dataclasses.replace(task, sparse=resample(np.array([(40.0, 100.0), (160.0, 100.0)]), 40.0))
+
+    def end_of_drive(stuck_route: str) -> str | None:
+        cfg = {"episode": {"stuck_s": 3.0, "stuck_route": stuck_route}}
+        env = OffRoadEnv(view="teacher", tasks=[task], terrains={task.id: terrain}, config=cfg)
+        env.reset(seed=0)
+        for _ in range(40):
+            *_, term, trunc, info = env.step(np.array([0.5, 0.0], np.float32))
+            if term or trunc:
+                return info[sim.EPISODE_INFO]["reason"]
+        return None
+
+    assert end_of_drive("sparse") == "stuck"  # the default: the student's route, whatever view acts
+    assert end_of_drive("dense") is None  # 40 steps of progress along its own route
+    with pytest.raises(ConfigError, match="stuck_route"):
+        OffRoadEnv(view="teacher", tasks=[task], terrains={task.id: terrain},
+                   config={"episode": {"stuck_route": "acting"}})

@@ -254,3 +254,15 @@ def test_resuming_with_another_policy_in_the_driver_file_is_refused(tmp_path):
     shutil.copy(ROOT / "teacher" / "checkpoints" / "teacher_train50.pt", driver)  # same path, another policy
     with pytest.raises(DemoFormatError, match="another config"):
         record(cfg, tmp_path / "d", workers=1)
+
+
+def test_a_world_config_reaches_the_drives_and_an_unknown_key_is_refused_before_any(tmp_path):
+    from sim.config import ConfigError
+
+    short = {"episode": {"min_time_s": 0.5, "min_avg_speed_ms": 1000.0}}  # a 5-step time limit
+    index = record(_cfg(drives=1, world=short), tmp_path / "short", workers=1)
+    assert [d["steps"] for d in index.drives] == [5] and index.config["world"] == short
+    assert "world" not in _cfg().to_dict()  # recordings from before the option resume as they did
+    with pytest.raises(ConfigError, match="nope"):
+        record(_cfg(world={"episode": {"nope": 1}}), tmp_path / "bad", workers=1)
+    assert not (tmp_path / "bad" / "index.json").exists()

@@ -1,5 +1,7 @@
 """Dense waypoints (teacher/dense.py): the resampled path, and drives that do not depend on the worker count."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -125,3 +127,30 @@ def test_cost_overrides_reach_the_planner_and_an_unknown_one_is_refused(tmp_path
             "--out", str(tmp_path / "dense")]
     assert main([*argv, "--cost", "slip_facter=5"]) == 2
     assert "slip_facter" in capsys.readouterr().err
+
+
+def test_no_drive_makes_the_waypoints_read_clear_a_failed_task_gets_the_clear_route(tmp_path, capsys):
+    import json
+
+    from deploy.cli import main
+    from sim.tasks import load_tasks
+    from teacher.dense import REPAIRED_SOURCE
+
+    out = tmp_path / "dense"
+    tasks = str(Path(__file__).resolve().parents[2] / "teacher" / "tasks" / "test")
+    args = ["teacher", "dense", "--split", "test", "--tasks-dir", tasks, "--out", str(out), "--categories", "hybrid",
+            "--ids", "hybrid-test-003", "hybrid-test-007"]  # MPPI failed 003; 007's drive has a chord by a bush
+    assert main(args + ["--no-drive"]) == 2
+    assert "needs --clear" in capsys.readouterr().err
+    assert main(args + ["--clear", "--no-drive"]) == 0
+    read = {t.id: t for t in load_tasks(tasks, verify=False)}
+    got = {t.id: t for t in load_tasks(out, verify=False)}
+    assert got["hybrid-test-003"].dense_source == CLEAR_FAILED_SOURCE
+    assert got["hybrid-test-007"].dense_source == REPAIRED_SOURCE
+    assert len(got["hybrid-test-007"].dense) > len(read["hybrid-test-007"].dense)  # the chord is bent round
+    assert got["hybrid-test-001"].dense_source == "mppi"  # not chosen: as read
+    np.testing.assert_array_equal(got["hybrid-test-001"].dense, read["hybrid-test-001"].dense)
+    report = json.loads((out / "dense_report.json").read_text())
+    assert report["redone"] == ["hybrid-test-003", "hybrid-test-007"]
+    assert report["not_driven"][0] == "obstacles-test-000"
+    assert "hybrid-test-003" not in report["not_driven"] and report["categories"] == {}  # no drive
