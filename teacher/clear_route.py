@@ -17,7 +17,9 @@ cut the corners the route bends round).
 The same splitting repairs the dense waypoints of the drives that reached the goal: resampled every 6 m, the
 driven path's chords cut the bends it made round obstacles (0.4 m or less from one on 6 of the 16 obstacles and
 hybrid test tasks MPPI drove). Neither is the default: teacher.pt, fitted to the waypoints as they are, does not
-drive better on either (docs/RESULTS.md ## Teacher, session 26); `tadpo teacher dense --clear` makes tasks with them.
+drive better on either (docs/RESULTS.md ## Teacher, session 26), and a teacher refitted on them gains 5-6 of 35
+goals on the clear routes and none on the repaired chords (session 27); `tadpo teacher dense --clear` makes tasks
+with them.
 """
 
 from __future__ import annotations

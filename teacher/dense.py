@@ -9,8 +9,9 @@ A task where MPPI did not reach the goal keeps its A* dense waypoints and is mar
 
 With ``clear`` (`tadpo teacher dense --clear`) the waypoints keep room for the car (teacher.clear_route): a drive's
 chords that would cut a bend it made round an obstacle are split, and a failed task gets the clear route instead of
-the A* one (``dense_source="clear:mppi-failed"``). Off by default: the committed tasks and teacher.pt were made
-without it (docs/RESULTS.md ## Teacher, session 26).
+the A* one (``dense_source="clear:mppi-failed"``). With ``--no-drive`` as well, nothing is driven: the tasks read
+are made clear (``redo_clear``). Off by default: the committed tasks and teacher.pt were made without it, and a
+teacher refitted on teacher/tasks/*_clear was no better (docs/RESULTS.md ## Teacher, sessions 26 and 27).
 """
 
 from __future__ import annotations

@@ -25,3 +25,13 @@ def test_nested_dict_builds_typed_tree():
 def test_unknown_keys_are_refused(bad, where):
     with pytest.raises(ConfigError, match=where):
         WorldConfig.from_dict(bad)
+
+
+def test_every_committed_world_override_is_a_valid_world_config():
+    import json
+    from pathlib import Path
+
+    files = sorted((Path(__file__).resolve().parents[2] / "teacher" / "worlds").glob("*.json"))
+    assert files
+    for f in files:
+        WorldConfig.from_dict(json.loads(f.read_text()))
