@@ -174,6 +174,11 @@ class EpisodeConfig:
     # sparse route (a clear route round rocks, teacher.clear_route) passes a sparse waypoint wide, drives on away
     # from it and is ended "stuck" at 5-6 m/s under "sparse" (docs/RESULTS.md ## Teacher, session 26).
     stuck_route: str = "sparse"
+    # The dense tracker's skip-ahead also takes a later waypoint the car has passed within twice the dense radius
+    # (not only one it came within the radius of). Without it a car that runs 4-6 m off the dense route after
+    # missing a waypoint never reaches another one: its waypoint vector points back at the missed point for the
+    # rest of the episode (docs/WORLD.md). Off by default: the teacher's view and reward of every run so far.
+    dense_skip_passed: bool = False
     min_time_s: float = 60.0  # time limit = max(min_time_s, route length / min_avg_speed)
     min_avg_speed_ms: float = 2.0
 

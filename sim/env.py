@@ -201,7 +201,8 @@ class OffRoadEnv(gym.Env):
         start = np.array([x0, y0])
         self._trackers = {
             "student": WaypointTracker(start, task.sparse, e.sparse_radius_m, e.goal_radius_m),
-            "teacher": WaypointTracker(start, task.dense, e.dense_radius_m, e.goal_radius_m),
+            "teacher": WaypointTracker(start, task.dense, e.dense_radius_m, e.goal_radius_m,
+                                       skip_passed=e.dense_skip_passed),
         }
         self._goal = np.array(task.goal, dtype=np.float64)
         self._t = 0

@@ -25,12 +25,13 @@ class WaypointTracker:
     """Current waypoint along a route. A waypoint is reached within ``radius`` of it (``goal_radius`` for the last),
     or when the car has passed it (projection beyond it on the segment that ends there) within twice the radius."""
 
-    def __init__(self, start_xy, points: np.ndarray, radius: float, goal_radius: float):
+    def __init__(self, start_xy, points: np.ndarray, radius: float, goal_radius: float, skip_passed: bool = False):
         self.points = np.asarray(points, dtype=np.float64)
         self.points_list = [(float(x), float(y)) for x, y in self.points]
         self.start = np.asarray(start_xy, dtype=np.float64)
         self.radius = radius
         self.goal_radius = goal_radius
+        self.skip_passed = skip_passed  # the skip-ahead also takes a later waypoint passed within twice the radius
         self.index = 0
 
     @property
@@ -70,14 +71,18 @@ class WaypointTracker:
         current forever, and the reward and the observed waypoints point back at it for the rest of the episode."""
         last = len(self.points) - 1
         for j in range(self.index + 1, min(self.index + 1 + LOOKAHEAD, last)):
-            if math.dist(xy, self.points_list[j]) < self.radius:
+            d = math.dist(xy, self.points_list[j])
+            if d < self.radius or (self.skip_passed and d < 2 * self.radius and self._passed(xy, j)):
                 self.index = j + 1
                 return 1
         return 0
 
-    def _passed(self, xy: np.ndarray) -> bool:
-        a = self.points[self.index - 1] if self.index > 0 else self.start
-        b = self.points[self.index]
+    def _passed(self, xy: np.ndarray, j: int | None = None) -> bool:
+        """Whether the car's projection lies beyond waypoint ``j`` (default the current one) on the segment ending
+        there."""
+        j = self.index if j is None else j
+        a = self.points[j - 1] if j > 0 else self.start
+        b = self.points[j]
         ab = b - a
         denom = float(ab @ ab)
         return denom > 1e-9 and float((xy - a) @ ab) / denom > 1.0

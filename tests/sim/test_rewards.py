@@ -87,3 +87,17 @@ def test_a_waypoint_missed_wide_is_skipped_when_a_later_one_is_reached():
     assert tr2.index == 3 and not tr2.done
     tr2.update(np.array([18.5, 1.0]), np.array([18.5, 1.0]))  # the goal (2.5 m on) is only reached, never skipped
     assert tr2.index == 3
+
+
+@pytest.mark.parametrize("skip_passed, index", [(False, 0), (True, 2)])
+def test_a_car_running_off_the_route_after_a_miss_moves_on_only_with_skip_passed(skip_passed, index):
+    pts = np.array([[6.0, 0.0], [12.0, 0.0], [18.0, 0.0], [24.0, 0.0], [30.0, 0.0]])
+    tr = WaypointTracker((0, 0), pts, radius=3.0, goal_radius=2.0, skip_passed=skip_passed)
+    prev = np.array([0.0, 0.0])
+    # past the first 7 m wide (beyond twice its radius), then 4.5 m beside the route: within no waypoint's 3 m,
+    # past the second within 6 m at x = 13
+    for xy in ([3.0, 7.0], [7.0, 7.0], [10.0, 4.5], [13.0, 4.5]):
+        xy = np.array(xy)
+        tr.update(prev, xy)
+        prev = xy
+    assert tr.index == index  # without it the first waypoint stays current, behind the car
