@@ -29,20 +29,14 @@ VARIANTS = {"fallback": ("astar", "clear"), "repair": ("as-is", "repaired")}
 
 def variants_of(task, mode: str) -> list | None:
     """[(variant, task with its dense waypoints)] of ``mode``, or None where the mode does not apply to the task."""
-    from teacher.clear_route import repair_chords
-    from teacher.dense import dense_waypoints
+    from teacher.dense import redo_clear
 
     if mode == "fallback":
-        if task.dense_source == "mppi":
-            return None
-        clear = dense_waypoints(task, task.terrain(), None, 6.0, clear=True)
-        return [("astar", task), ("clear", task.with_dense(*clear))]
+        return None if task.dense_source == "mppi" else [("astar", task), ("clear", redo_clear(task))]
     if task.dense_source != "mppi" or task.category == "slopes":
         return None
-    fixed = repair_chords(task.terrain(), task.start[:2], task.dense)
-    if len(fixed) == len(task.dense) and np.allclose(fixed, task.dense):
-        return None
-    return [("as-is", task), ("repaired", task.with_dense(fixed, "mppi+repaired"))]
+    fixed = redo_clear(task)  # the task itself when no chord needed bending
+    return None if fixed is task else [("as-is", task), ("repaired", fixed)]
 
 
 def drive(ckpt: str, mode: str, split: str, starts: int, tasks_dir: str, max_tasks: int | None) -> dict[str, Any]:

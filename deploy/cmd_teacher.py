@@ -106,16 +106,16 @@ def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
     rpath = out / "dense_report.json"
-    old = json.loads(rpath.read_text())["tasks"] if rpath.exists() else []
-    rows = {r["task"]: r for r in old}
+    old = json.loads(rpath.read_text()) if rpath.exists() else {"tasks": []}
+    rows = {r["task"]: r for r in old["tasks"]}
     chosen = _chosen_tasks(args, tasks, set(rows))
     current = {t.id: t for t in tasks}
-    redone = chosen if args.no_drive else []
+    redone, chosen = (chosen, []) if args.no_drive else ([], chosen)
     with progress_bar(len(redone), f"clear {split}", unit="task") as bar:  # no drive: the waypoints read, made clear
         for t in redone:
             current[t.id] = redo_clear(t, args.spacing)
             bar.update()
-    chosen = [] if args.no_drive else chosen
+    without_drive = set(old.get("redone", [])) | {t.id for t in redone}  # made clear with no drive: no drive row
     print(f"{split}: {len(chosen)} of {len(tasks)} tasks to drive with {args.planner} ({args.budget})"
           + (f", {len(redone)} made clear without a drive" if redone else ""), flush=True)
 
@@ -123,15 +123,13 @@ def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
         merged = [current[t.id] for t in tasks]
         save_tasks(merged, out, split)
         full = report([rows[t.id] for t in merged if t.id in rows], args.spacing, args.planner, args.budget)
-        prior = json.loads(rpath.read_text()).get("redone", []) if rpath.exists() else []
-        gone_round = set(prior) | {t.id for t in redone}  # made clear without a drive: no drive row
-        full["not_driven"] = [t.id for t in merged if t.id not in rows and t.id not in gone_round]
+        full["not_driven"] = [t.id for t in merged if t.id not in rows and t.id not in without_drive]
         if cost_overrides:  # what this run's planner cost changed (a resumed run should pass the same)
             full["cost"] = cost_overrides
         if args.clear:  # so does --clear
             full["clear"] = True
-        if gone_round:
-            full["redone"] = sorted(gone_round)
+        if without_drive:
+            full["redone"] = sorted(without_drive)
         rpath.write_text(json.dumps(full, indent=1) + "\n")
         return full
 
