@@ -233,17 +233,39 @@ def _concat_stacks(parts: list[dict]) -> dict:
             "group": np.concatenate([p["group"] + o for p, o in zip(parts, offsets)])}
 
 
-def _dagger_states(root: str, before_stalls: bool) -> dict:
+def _dagger_states(index, before_stalls: bool) -> dict:
     """A driven recording's stacked teacher-view states: all of them, or each drive's before it stalls."""
     from sim.config import WorldConfig
-    from teacher.demos import DemoIndex
     from teacher.stalls import before_stalls as cut
 
-    index = DemoIndex.load(root)
     stacked = index.stack("teacher")
     if not before_stalls:
         return stacked
-    return cut(stacked, index.drives, WorldConfig().stuck_steps)
+    return cut(stacked, index.drives, WorldConfig.from_dict(index.config.get("world", {})).stuck_steps)
+
+
+def _fit_world(args, indexes: list, init_ckpt: dict | None) -> dict:
+    """The world config overrides the fitted policy is for; written into its checkpoint, where `tadpo eval`
+    builds its worlds with them. ``--config`` when given, else the recordings' own
+    (RecordConfig.world), which must then agree. --init's observation options must match either way: they are
+    the network's input."""
+    from policy.checkpoint import trained_world
+    from sim.config import WorldConfig
+
+    world = world_config(args)
+    if world is None:
+        seen = {json.dumps(i.config.get("world", {}), sort_keys=True): str(i.root) for i in indexes}
+        if len(seen) > 1:
+            raise ValueError("the recordings were made in different worlds (" + "; ".join(
+                f"{root}: {w}" for w, root in sorted(seen.items())) + "); pass --config JSON to say which one the "
+                "policy is for")
+        world = json.loads(next(iter(seen)))
+    WorldConfig.from_dict(world)  # a ConfigError (ValueError) now, not at the first eval
+    init_obs = trained_world(init_ckpt).get("obs", {}) if init_ckpt is not None else world.get("obs", {})
+    if init_obs != world.get("obs", {}):
+        raise ValueError(f"--init {args.init} was trained with observation options {init_obs}, the fit's world has "
+                         f"{world.get('obs', {})}")
+    return world
 
 
 def cmd_fit(args) -> int:
@@ -260,20 +282,23 @@ def cmd_fit(args) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    init = load_policy(args.init) if args.init else None
     try:
-        parts = [DemoIndex.load(d).stack("teacher", only_goal=args.only_goal) for d in args.demos] + \
-            [_dagger_states(d, args.dagger_before_stalls) for d in args.dagger]
-    except DemoFormatError as err:
+        indexes = [DemoIndex.load(d) for d in args.demos + args.dagger]
+        world = _fit_world(args, indexes, init[1] if init else None)
+        parts = [i.stack("teacher", only_goal=args.only_goal) for i in indexes[:len(args.demos)]] + \
+            [_dagger_states(i, args.dagger_before_stalls) for i in indexes[len(args.demos):]]
+    except (DemoFormatError, ValueError) as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
     arrays = _concat_stacks(parts)
     data = LabelledStates({k: torch.from_numpy(v) for k, v in arrays["obs"].items()},
                           torch.from_numpy(arrays["mean"]), torch.from_numpy(arrays["std"]), arrays["group"])
-    if args.init:
-        model, _ = load_policy(args.init)
+    if init:
+        model = init[0]
     else:
         torch.manual_seed(args.seed)
-        spec = PolicySpec.from_spaces(observation_space("teacher", WorldConfig()), action_space())
+        spec = PolicySpec.from_spaces(observation_space("teacher", WorldConfig.from_dict(world)), action_space())
         model = ActorCritic(spec, NetConfig.from_dict(parse_kv(args.net, "--net")))
     cfg = BCConfig(lr=args.lr, epochs=args.epochs, batch_size=args.batch_size, loss=args.loss, seed=args.seed)
     print(f"behaviour cloning on {len(data)} states of {len(np.unique(data.group))} drives from "
@@ -292,9 +317,9 @@ def cmd_fit(args) -> int:
         with torch.no_grad():  # the behaviour std for what comes next (PPO, teacher actors), not the labels' spread
             model.actor.log_std.fill_(float(np.log(args.std)))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    torch.save(policy_payload(model, "bc", 0, TEACHER_ENV), args.out)
+    torch.save(policy_payload(model, "bc", 0, TEACHER_ENV, world), args.out)
     Path(args.out).with_suffix(".fit.json").write_text(json.dumps(
-        {"demos": args.demos, "dagger": args.dagger, "dagger_before_stalls": args.dagger_before_stalls,
+        {"demos": args.demos, "dagger": args.dagger, "dagger_before_stalls": args.dagger_before_stalls, "world": world,
          "states": len(data), "config": vars(cfg),
          "wall_s": time.perf_counter() - t0, "history": history}, indent=1) + "\n")
     print(f"policy -> {args.out} ({time.perf_counter() - t0:.0f} s)")
@@ -455,4 +480,7 @@ def _register_fit(tsub) -> None:
                    "drives with it: PPO fine-tuning explores with it, teacher actors sample from it")
     f.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")
     f.add_argument("--seed", type=int, default=0, help="initialisation and minibatch seed (default 0)")
+    f.add_argument("--config", metavar="JSON", help="world config overrides the policy is for, written into its "
+                   "checkpoint for `tadpo eval` (default: those the recordings were made with, "
+                   "which must then agree)")
     f.set_defaults(func=cmd_fit)

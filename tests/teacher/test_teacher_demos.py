@@ -177,6 +177,37 @@ def test_tadpo_teacher_fit_writes_a_teacher_checkpoint(recorded, tmp_path):
     assert bad.returncode == 1 and "no index.json" in bad.stderr
 
 
+def test_fit_writes_the_recordings_world_into_the_checkpoint(recorded, tmp_path, capsys):
+    """`tadpo eval` builds the fitted policy's worlds with it; recordings of two worlds need
+    --config to say which, and --init's observation options must match the fit's."""
+    import shutil
+
+    from deploy.cli import main
+    from policy.checkpoint import load_policy, trained_world
+
+    dense = tmp_path / "dense"
+    shutil.copytree(recorded, dense)
+    index = DemoIndex.load(dense)
+    index.config["world"] = {"episode": {"stuck_route": "dense"}}
+    index.save()
+    out, cfg = tmp_path / "w.pt", tmp_path / "world.json"
+    fit = ["teacher", "fit", "--out", str(out), "--epochs", "1", "--threads", "1", "--demos"]
+    assert main(fit + [str(dense)]) == 0
+    assert trained_world(load_policy(out)[1]) == {"episode": {"stuck_route": "dense"}}
+    assert json.loads(out.with_suffix(".fit.json").read_text())["world"] == {"episode": {"stuck_route": "dense"}}
+    assert main(fit + [str(recorded), str(dense)]) == 1
+    assert "different worlds" in capsys.readouterr().err
+    cfg.write_text("{}")
+    assert main(fit + [str(recorded), str(dense), "--config", str(cfg)]) == 0
+    assert trained_world(load_policy(out)[1]) == {}
+    cfg.write_text(json.dumps({"episode": {"stuck_route": "nowhere"}}))
+    assert main(fit + [str(recorded), "--config", str(cfg)]) == 1
+    assert "stuck_route" in capsys.readouterr().err
+    cfg.write_text(json.dumps({"obs": {"student_stall_input": True}}))
+    assert main(fit + [str(recorded), "--config", str(cfg), "--init", TEACHER_CKPT]) == 1
+    assert "observation options" in capsys.readouterr().err
+
+
 TEACHER_CKPT = str(ROOT / "teacher" / "checkpoints" / "teacher.pt")
 
 
