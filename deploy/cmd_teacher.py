@@ -93,17 +93,26 @@ def _show_dense_row(row: dict) -> None:
         f"wall {row['wall_s']:.0f} s")
 
 
+def _dense_tasks(args, split: str, cfg, out: Path) -> list | None:
+    """The split's tasks for `teacher dense`: OUT's own when resuming (they keep their dense waypoints unless
+    redone), else --tasks-dir's, else generated; None after a clear error."""
+    from sim.tasks import TaskFileError, generate_split, load_tasks
+
+    try:
+        if (out / "index.json").exists():
+            return load_tasks(out, verify=False)
+        return load_tasks(args.tasks_dir, verify=True) if args.tasks_dir else generate_split(split, CATEGORIES, cfg)
+    except TaskFileError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return None
+
+
 def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
-    from sim.tasks import TaskFileError, generate_split, load_tasks, save_tasks
+    from sim.tasks import save_tasks
     from teacher.dense import densify, redo_clear, report
 
     out = Path(args.out) / split if args.split == "all" else Path(args.out)
-    try:
-        # resume: tasks already in OUT keep their dense waypoints unless redone
-        tasks = load_tasks(out, verify=False) if (out / "index.json").exists() else \
-            load_tasks(args.tasks_dir, verify=True) if args.tasks_dir else generate_split(split, CATEGORIES, cfg)
-    except TaskFileError as err:
-        print(f"tadpo: {err}", file=sys.stderr)
+    if (tasks := _dense_tasks(args, split, cfg, out)) is None:
         return 1
     rpath = out / "dense_report.json"
     old = json.loads(rpath.read_text()) if rpath.exists() else {"tasks": []}
@@ -135,15 +144,6 @@ def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
 
     episodes: list[dict] = []
 
-    def write_eval() -> None:
-        from sim.evaluate import summarize
-
-        name = f"{args.planner.upper()} + PID ({'RT' if args.budget == 'rt' else 'non-RT'})"
-        result = {"controller": name, "split": split, "categories": summarize(episodes), "episodes": episodes}
-        ej = Path(args.eval_json if args.split != "all" else f"{args.eval_json}.{split}")
-        ej.parent.mkdir(parents=True, exist_ok=True)
-        ej.write_text(json.dumps(result, indent=1))
-
     def task_done(task, row, episode):  # saved after every task, so an interrupted run keeps what it drove
         current[task.id] = task
         rows[row["task"]] = row
@@ -151,7 +151,7 @@ def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
         _show_dense_row(row)
         write()
         if args.eval_json:
-            write_eval()
+            _write_dense_eval(args, split, episodes)
         bar.set_postfix_str(f"{task.id} {'reached' if row['reached'] else 'failed'}", refresh=False)
         bar.update()
 
@@ -165,6 +165,17 @@ def _dense_split(args, split: str, cfg, cost, cost_overrides: dict) -> int:
               f"{', '.join(m['failed']) or '-'}")
     print(f"{split}: tasks -> {out}, report -> {rpath}; not driven yet: {len(full['not_driven'])}")
     return 0
+
+
+def _write_dense_eval(args, split: str, episodes: list[dict]) -> None:
+    """--eval-json: the drives so far as a planner eval row (MPPI + PID, non-RT unless --budget rt)."""
+    from sim.evaluate import summarize
+
+    name = f"{args.planner.upper()} + PID ({'RT' if args.budget == 'rt' else 'non-RT'})"
+    result = {"controller": name, "split": split, "categories": summarize(episodes), "episodes": episodes}
+    ej = Path(args.eval_json if args.split != "all" else f"{args.eval_json}.{split}")
+    ej.parent.mkdir(parents=True, exist_ok=True)
+    ej.write_text(json.dumps(result, indent=1))
 
 
 def cmd_eval(args) -> int:

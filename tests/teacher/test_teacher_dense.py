@@ -67,7 +67,10 @@ def test_skip_done_resumes_past_the_tasks_the_report_has_driven_failed_ones_too(
             "obstacles", "--max-tasks", "1", "--out", str(tmp_path / "dense")]
     # with cost overrides, which the report records (test_cost_overrides_... below checks they reach the planner)
     cost = ["--cost", "slip_factor=5", "--cost", "slip_grade_per_mu=0.4"]
-    assert main([*argv, *cost]) == 0 and main([*argv, *cost, "--skip-done"]) == 0
+    ej = tmp_path / "eval.json"
+    assert main([*argv, *cost, "--eval-json", str(ej)]) == 0 and main([*argv, *cost, "--skip-done"]) == 0
+    row = json.loads(ej.read_text())  # the first run's drive as a planner eval row
+    assert row["controller"] == "MPPI + PID (RT)" and [e["task"] for e in row["episodes"]] == ["obstacles-test-000"]
     out = capsys.readouterr().out
     assert out.count("test: 1 of 31 tasks to drive") == 2 and out.count("obstacles-test-000 ") == 1  # not redone
     report = json.loads((tmp_path / "dense" / "dense_report.json").read_text())
