@@ -183,6 +183,8 @@ def cmd_eval(args) -> int:
     except TaskFileError as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
+    if world:  # the episode rules (stuck_route ...) and views the figures were measured under
+        result["world"] = world
     write_eval_result(result, markdown_table([result]), args.json, args.markdown)
     if args.video:
         print(f"{len(result['episodes'])} episode videos (H.264 MP4) in {args.video}")

@@ -119,7 +119,8 @@ def test_eval_builds_the_checkpoint_s_world_and_refuses_a_policy_that_does_not_f
     js = tmp_path / "eval.json"
     assert main(["eval", "--controller", "policy", "--checkpoint", str(ckpt), "--categories", "obstacles",
                  "--max-tasks", "1", "--quiet", "--json", str(js)]) == 0
-    assert json.loads(js.read_text())["categories"]["obstacles"]["episodes"] == 1
+    result = json.loads(js.read_text())
+    assert result["categories"]["obstacles"]["episodes"] == 1 and result["world"] == STALL  # what it ran under
 
 
 def test_a_sampled_controller_draws_around_the_mode_and_restarts_its_noise_every_episode(tmp_path):
