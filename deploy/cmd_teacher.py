@@ -293,13 +293,13 @@ def cmd_fit(args) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    init = load_policy(args.init) if args.init else None
-    try:
+    try:  # a bad checkpoint, recording or world: a clear error before any state is stacked
+        init = load_policy(args.init) if args.init else None
         indexes = [DemoIndex.load(d) for d in args.demos + args.dagger]
         world = _fit_world(args, indexes, init[1] if init else None)
         parts = [i.stack("teacher", only_goal=args.only_goal) for i in indexes[:len(args.demos)]] + \
             [_dagger_states(i, args.dagger_before_stalls) for i in indexes[len(args.demos):]]
-    except (DemoFormatError, ValueError) as err:
+    except (DemoFormatError, ValueError, FileNotFoundError) as err:
         print(f"tadpo: {err}", file=sys.stderr)
         return 1
     arrays = _concat_stacks(parts)

@@ -206,6 +206,8 @@ def test_fit_writes_the_recordings_world_into_the_checkpoint(recorded, tmp_path,
     cfg.write_text(json.dumps({"obs": {"student_stall_input": True}}))
     assert main(fit + [str(recorded), "--config", str(cfg), "--init", TEACHER_CKPT]) == 1
     assert "observation options" in capsys.readouterr().err
+    assert main(fit + [str(recorded), "--init", str(tmp_path / "absent.pt")]) == 1
+    assert "no such file" in capsys.readouterr().err
 
 
 TEACHER_CKPT = str(ROOT / "teacher" / "checkpoints" / "teacher.pt")
