@@ -491,7 +491,6 @@ def _register_fit(tsub) -> None:
                    "drives with it: PPO fine-tuning explores with it, teacher actors sample from it")
     f.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")
     f.add_argument("--seed", type=int, default=0, help="initialisation and minibatch seed (default 0)")
-    f.add_argument("--config", metavar="JSON", help="world config overrides the policy is for, written into its "
-                   "checkpoint for `tadpo eval` (default: those the recordings were made with, "
-                   "which must then agree)")
+    add_world_config_option(f, help="world config overrides the policy is for, written into its checkpoint for "
+                            "`tadpo eval` (default: those the recordings were made with, which must then agree)")
     f.set_defaults(func=cmd_fit)

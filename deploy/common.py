@@ -106,9 +106,10 @@ def add_categories_option(parser: argparse.ArgumentParser) -> None:
                         help="categories (default all)")
 
 
-def add_world_config_option(parser: argparse.ArgumentParser) -> None:
+def add_world_config_option(parser: argparse.ArgumentParser,
+                            help: str = "world config overrides (JSON file of WorldConfig fields)") -> None:
     """``--config JSON``, which ``world_config`` reads."""
-    parser.add_argument("--config", metavar="JSON", help="world config overrides (JSON file of WorldConfig fields)")
+    parser.add_argument("--config", metavar="JSON", help=help)
 
 
 def world_config(args: Any) -> dict[str, Any] | None:
