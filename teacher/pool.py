@@ -1,6 +1,7 @@
 """A teacher pool that needs no trained policy: recorded MPPI drives streamed as teacher chunks.
 
     tadpo actor --role teacher --teacher demos:runs/demos --env tadpo/OffRoad-mixed-teacher-v0
+    tadpo actor --role teacher --teacher demos:runs/demos-train,runs/demos-extra ...   # one pool of both
 
 Each drive becomes teacher chunks of at most T steps: the STUDENT's view of every recorded state (stored with the
 drive), the executed action, log mu of that action under the planner's recorded Gaussian (mean = the clean action,
@@ -15,7 +16,7 @@ the learner. ``DemoStream`` is the math, ``DemoRollout`` the rollout the one act
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -62,28 +63,31 @@ def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float, 
 
 
 class DemoStream:
-    """Drives of a demonstration directory in a seeded random order, forever: (index entry, chunk fields) in
-    ``view`` (student: what a student learns from; teacher: a teacher's own view, to fine-tune it)."""
+    """Drives of one or more demonstration directories in a seeded random order, forever: (index entry, chunk
+    fields) in ``view`` (student: what a student learns from; teacher: a teacher's own view, to fine-tune it).
+    Several directories are one pool: recordings of other worlds (train, extra) replay side by side."""
 
-    def __init__(self, root: str, chunk_steps: int, gamma: float, seed: int = 0, only_goal: bool = False,
-                 view: str = "student", std: float = 0.0):
+    def __init__(self, roots: str | Sequence[str], chunk_steps: int, gamma: float, seed: int = 0,
+                 only_goal: bool = False, view: str = "student", std: float = 0.0):
         if view not in ("student", "teacher"):
             raise ValueError(f"demonstration view must be student or teacher, not {view!r}")
         self.view, self.std = view, std
         self.keys = tuple(f"{view}.{f}" for f in VIEW_FIELDS) + ("action", "mean", "std", f"reward_{view}",
                                                                   "terminated")
-        self.index = DemoIndex.load(root)  # every file verified once, up front
-        self.drives = [d for d in self.index.drives if d["outcome"]["sr"] or not only_goal]
+        self.roots = [roots] if isinstance(roots, str) else list(roots)
+        indexes = [DemoIndex.load(root) for root in self.roots]  # every file verified once, up front
+        self.drives = [(idx, d) for idx in indexes for d in idx.drives if d["outcome"]["sr"] or not only_goal]
         if not self.drives:
-            raise ValueError(f"{root}: no drives to replay" + (" that reached the goal" if only_goal else ""))
+            raise ValueError(f"{', '.join(self.roots)}: no drives to replay"
+                             + (" that reached the goal" if only_goal else ""))
         self.chunk_steps, self.gamma = chunk_steps, gamma
         self.rng = np.random.default_rng(seed)
 
     def __iter__(self) -> Iterator[tuple[dict[str, Any], list[dict[str, Any]]]]:
         while True:
             for i in self.rng.permutation(len(self.drives)):
-                entry = self.drives[i]
-                yield entry, drive_chunks(self.index.read(entry, self.keys), self.chunk_steps, self.gamma, self.view,
+                idx, entry = self.drives[i]
+                yield entry, drive_chunks(idx.read(entry, self.keys), self.chunk_steps, self.gamma, self.view,
                                           self.std)
 
 
@@ -152,9 +156,13 @@ def _episode_end(entry: dict[str, Any], view: str = "student") -> EpisodeEnd:
                       terminated=o["reason"] not in ("time_limit", "cap"), info=info)
 
 
-def run_demo_pool(cfg: ActorConfig, root: str, hooks: ProcessHooks | None = None) -> int:
-    """Stream ``root``'s drives as teacher chunks (version 0) until stopped; pause/resume like any actor."""
+def run_demo_pool(cfg: ActorConfig, roots: str, hooks: ProcessHooks | None = None) -> int:
+    """Stream the drives of ``roots`` (DIR or DIR,DIR,...) as teacher chunks (version 0) until stopped; pause/resume
+    like any actor."""
+    dirs = [r for r in roots.split(",") if r]
+    if not dirs:
+        raise ValueError("demos: names no directory (demos:DIR or demos:DIR,DIR,...)")
     # a damaged directory stops here, by name
-    stream = DemoStream(root, cfg.chunk_steps, cfg.gamma, cfg.seed, only_goal=cfg.demo_only_goal, view=cfg.demo_view,
+    stream = DemoStream(dirs, cfg.chunk_steps, cfg.gamma, cfg.seed, only_goal=cfg.demo_only_goal, view=cfg.demo_view,
                         std=cfg.demo_std)
-    return run_rollout(cfg, lambda member: DemoRollout(stream, cfg.replay_rate, root), hooks)
+    return run_rollout(cfg, lambda member: DemoRollout(stream, cfg.replay_rate, roots), hooks)

@@ -107,3 +107,20 @@ def test_only_goal_replays_the_goal_drives_and_says_when_there_are_none(demos):
         DemoStream(str(demos), chunk_steps=8, gamma=0.9, only_goal=True)
     with pytest.raises(ValueError, match="student or teacher"):
         DemoStream(str(demos), chunk_steps=8, gamma=0.9, view="both")
+
+
+def test_several_directories_replay_as_one_pool_and_a_damaged_one_is_named(demos, tmp_path):
+    from teacher.demos import DemoFormatError
+    from teacher.pool import DemoStream
+
+    other = tmp_path / "other"
+    record(RecordConfig(tasks_dir=TASKS, categories=("obstacles",), drives=1, max_steps=12, budget="rt",
+                        ids=("obstacles-train-002",)), other)
+    stream = DemoStream([str(demos), str(other)], chunk_steps=8, gamma=0.9)
+    assert len(stream.drives) == len(DemoIndex.load(demos).drives) + 1
+    drives = iter(stream)
+    seen = {next(drives)[0]["task"] for _ in range(2 * len(stream.drives))}  # two full passes
+    assert seen == {"obstacles-train-001", "obstacles-train-002"}
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DemoFormatError, match="empty"):
+        DemoStream([str(demos), str(tmp_path / "empty")], chunk_steps=8, gamma=0.9)
