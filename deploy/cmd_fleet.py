@@ -374,9 +374,8 @@ def _add_actor(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--id", help="actor id, unique in the run (default ROLE-0)")
     p.add_argument("--teacher", metavar="CKPT|mppi|cem|mppi-dense|demos:DIR",
                    help="teacher role: a teacher policy checkpoint, a planner (mu = Gaussian around its action), or "
-                        "demos:DIR[,DIR...], recorded drives (`tadpo teacher record`) streamed as teacher chunks (several "
-                        "directories are one pool); on a student, "
-                        "a deprecated spelling of --labeller")
+                        "demos:DIR[,DIR...], recorded drives (`tadpo teacher record`) streamed as teacher chunks "
+                        "(several directories are one pool); on a student, a deprecated spelling of --labeller")
     p.add_argument("--labeller", metavar="CKPT|mppi|cem|mppi-dense",
                    help="student role: a DAgger labeller (every state labelled, beta-mixed driving)")
     p.add_argument("--wait-for-weights", action="store_true",

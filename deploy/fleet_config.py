@@ -17,9 +17,9 @@ class FleetConfig:
 
     students: int = option(2, "student actors")
     teachers: int = option(0, "teacher actors")
-    teacher: str = option("", "teacher actors' mu: a policy checkpoint, a planner or demos:DIR[,DIR...], recorded drives "
-                          "(needed when --teachers > 0); with --algo dagger, the students' labeller (mppi-dense: MPPI "
-                          "+ PID along the dense waypoints)", metavar=TEACHER_METAVAR)
+    teacher: str = option("", "teacher actors' mu: a policy checkpoint, a planner or demos:DIR[,DIR...], recorded "
+                          "drives (needed when --teachers > 0); with --algo dagger, the students' labeller (mppi-dense:"
+                          " MPPI + PID along the dense waypoints)", metavar=TEACHER_METAVAR)
     teacher_num_envs: int = option(0, "environments per teacher actor (0: --num-envs)")
     teacher_env: str = option("", "env id of the teacher actors (none: --env with -student -> -teacher)")
     duration: float = option(0.0, "stop the fleet after this many seconds (0: never)")
