@@ -106,8 +106,8 @@ class DemoRollout:
 
     kind, needs_weights, weights_spec, version = "teacher", False, None, 0
 
-    def __init__(self, stream: DemoStream, rate: float, root: str = ""):
-        self.stream, self.rate, self.root = stream, rate, root
+    def __init__(self, stream: DemoStream, rate: float):
+        self.stream, self.rate = stream, rate
         self.envs = ReplayedSteps()
         self._drives = iter(stream)
         self._pending: list[dict[str, Any]] = []
@@ -126,7 +126,8 @@ class DemoRollout:
         return not self._pending  # at a drive's end
 
     def describe(self) -> str:
-        return f"replaying {len(self.stream.drives)} recorded drives from {self.root} at up to {self.rate:.0f} steps/s"
+        roots = ",".join(self.stream.roots)
+        return f"replaying {len(self.stream.drives)} recorded drives from {roots} at up to {self.rate:.0f} steps/s"
 
     def wait_s(self) -> float:
         if self._t0 is None:
@@ -165,4 +166,4 @@ def run_demo_pool(cfg: ActorConfig, roots: str, hooks: ProcessHooks | None = Non
     # a damaged directory stops here, by name
     stream = DemoStream(dirs, cfg.chunk_steps, cfg.gamma, cfg.seed, only_goal=cfg.demo_only_goal, view=cfg.demo_view,
                         std=cfg.demo_std)
-    return run_rollout(cfg, lambda member: DemoRollout(stream, cfg.replay_rate, roots), hooks)
+    return run_rollout(cfg, lambda member: DemoRollout(stream, cfg.replay_rate), hooks)
