@@ -21,6 +21,22 @@ def proprio_fields(view: str, obs: ObsConfig) -> tuple[str, ...]:
     return PROPRIO + tuple(name for name, on in extra if on)
 
 
+def stalled_entry(proprio: np.ndarray, obs: ObsConfig, control_dt: float) -> np.ndarray:
+    """[T] float32: the student's "stalled" proprio entry (``obs.student_stall_input``) of one drive's observations
+    0..T-1, from their 8 base entries (``proprio`` [T, >=8], observation 0 taken at the reset), as the env computes
+    it: after step t the car counts as moving when its horizontal world speed exceeds ``obs.stall_speed_ms``. That
+    speed is |v| without its world-vertical part, and the world's vertical axis in the body frame is (sin pitch,
+    cos pitch sin roll, cos pitch cos roll): so a recording made without the entry gets it after the fact."""
+    p = np.asarray(proprio, np.float64)
+    vb, roll, pitch = p[:, 0:3] * 10.0, p[:, 4], p[:, 5]
+    up = np.stack([np.sin(pitch), np.cos(pitch) * np.sin(roll), np.cos(pitch) * np.cos(roll)], axis=1)
+    vz = (vb * up).sum(axis=1)
+    speed = np.sqrt(np.maximum(0.0, (vb * vb).sum(axis=1) - vz * vz))
+    t = np.arange(len(p))
+    last_moving = np.maximum.accumulate(np.where((speed > obs.stall_speed_ms) & (t >= 1), t, 0))
+    return np.minimum(1.0, (t - last_moving) * control_dt / obs.stall_cap_s).astype(np.float32)
+
+
 def observation_space(view: str, config: dict | WorldConfig | None = None) -> spaces.Dict:
     """The Dict space of a view: map [3F, P, P] uint8, depth [F, H, W] uint8, proprio [8] (the student's one more with
     each of ``obs.student_stall_input`` and ``obs.student_contact_input``), waypoints [2K]."""

@@ -15,6 +15,7 @@ the learner. ``DemoStream`` is the math, ``DemoRollout`` the rollout the one act
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -31,13 +32,17 @@ from actors.worker import run_rollout
 from policy.networks import gaussian_log_prob
 from protocol.member import ProcessHooks
 from sim import EPISODE_INFO
+from sim.config import ObsConfig, WorldConfig
+from sim.spec import stalled_entry
 from teacher.demos import VIEW_FIELDS, DemoIndex
+from teacher.recovery import recovery_marks
 
 
 def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float, view: str = "student",
                  std: float = 0.0) -> list[dict[str, Any]]:
     """One recorded drive as teacher-chunk fields, [T, 1, ...] each, T <= chunk_steps: ``view``'s observations,
-    reward and return; mu's std ``std`` where > 0, else the recorded one."""
+    reward and return; mu's std ``std`` where > 0, else the recorded one; ``recovery``, the steps the planners'
+    pinned-car recovery drove (for a learner's supervised term on them: ``recovery_bc_coef``)."""
     n = int(arrays["action"].shape[0])
     if std > 0:
         arrays = {**arrays, "std": np.full_like(arrays["std"], std)}
@@ -45,6 +50,7 @@ def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float, 
     returns = discounted_returns(reward, gamma, 0.0)
     logp = gaussian_log_prob(*(torch.from_numpy(arrays[k]) for k in ("action", "mean", "std"))).numpy()
     ended_by_task = bool(arrays["terminated"][-1])
+    marks = recovery_marks(arrays["mean"])
     out = []
     for a in range(0, n, chunk_steps):
         sl = slice(a, min(n, a + chunk_steps))
@@ -57,7 +63,7 @@ def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float, 
             "actions": arrays["action"][sl, None], "logp_mu": logp[sl, None],
             "mu_mean": arrays["mean"][sl, None], "mu_std": arrays["std"][sl, None],
             "rewards": reward[sl, None].astype(np.float32), "returns": returns[sl, None],
-            "terminated": term, "truncated": trunc,
+            "terminated": term, "truncated": trunc, "recovery": marks[sl, None],
         })
     return out
 
@@ -65,17 +71,22 @@ def drive_chunks(arrays: dict[str, np.ndarray], chunk_steps: int, gamma: float, 
 class DemoStream:
     """Drives of one or more demonstration directories in a seeded random order, forever: (index entry, chunk
     fields) in ``view`` (student: what a student learns from; teacher: a teacher's own view, to fine-tune it).
-    Several directories are one pool: recordings of other worlds (train, extra) replay side by side."""
+    Several directories are one pool: recordings of other worlds (train, extra) replay side by side. ``world``, the
+    world config of the envs the chunks' learner acts in: the recordings must show the same view, except the
+    student's "stalled" entry, which is derived from the recorded proprio when ``world`` has it."""
 
     def __init__(self, roots: str | Sequence[str], chunk_steps: int, gamma: float, seed: int = 0,
-                 only_goal: bool = False, view: str = "student", std: float = 0.0):
+                 only_goal: bool = False, view: str = "student", std: float = 0.0, world: WorldConfig | None = None):
         if view not in ("student", "teacher"):
             raise ValueError(f"demonstration view must be student or teacher, not {view!r}")
-        self.view, self.std = view, std
+        self.view, self.std, self.world = view, std, world
         self.keys = tuple(f"{view}.{f}" for f in VIEW_FIELDS) + ("action", "mean", "std", f"reward_{view}",
                                                                   "terminated")
         self.roots = [roots] if isinstance(roots, str) else list(roots)
         indexes = [DemoIndex.load(root) for root in self.roots]  # every file verified once, up front
+        for idx in indexes if world is not None else ():
+            require_recorded_view(idx, world, view)
+        self.add_stalled = view == "student" and world is not None and world.obs.student_stall_input
         self.drives = [(idx, d) for idx in indexes for d in idx.drives if d["outcome"]["sr"] or not only_goal]
         if not self.drives:
             raise ValueError(f"{', '.join(self.roots)}: no drives to replay"
@@ -87,8 +98,32 @@ class DemoStream:
         while True:
             for i in self.rng.permutation(len(self.drives)):
                 idx, entry = self.drives[i]
-                yield entry, drive_chunks(idx.read(entry, self.keys), self.chunk_steps, self.gamma, self.view,
-                                          self.std)
+                arrays = idx.read(entry, self.keys)
+                if self.add_stalled:
+                    p = arrays["student.proprio"]
+                    stalled = stalled_entry(p, self.world.obs, self.world.control_dt)
+                    arrays["student.proprio"] = np.concatenate([p, stalled[:, None]], axis=1)
+                yield entry, drive_chunks(arrays, self.chunk_steps, self.gamma, self.view, self.std)
+
+
+def require_recorded_view(idx: DemoIndex, world: WorldConfig, view: str) -> None:
+    """Refuse a recording whose ``view`` differs from what ``world``'s envs show (another map, depth, waypoints or
+    control step), naming what differs; the student's "stalled" entry may differ (it is derived), the
+    "since_contact" entry cannot be (the recording holds no contacts)."""
+    recorded = WorldConfig.from_dict(idx.config.get("world") or None)
+    if view == "student" and world.obs.student_contact_input:
+        raise ValueError(f"{idx.root}: obs.student_contact_input cannot be replayed from recorded drives (they hold "
+                         "no contacts): record with it, or drop it")
+    other = "teacher_" if view == "student" else "student_"
+    skip = {"student_stall_input", "stall_speed_ms", "stall_cap_s", "student_contact_input", "contact_cap_s"}
+    diff = [f"obs.{f.name}" for f in dataclasses.fields(ObsConfig) if f.name not in skip
+            and not f.name.startswith(other) and getattr(world.obs, f.name) != getattr(recorded.obs, f.name)]
+    if world.control_dt != recorded.control_dt:
+        diff.append("control_dt")
+    if diff:
+        raise ValueError(f"{idx.root}: recorded with another {view} view than the learner's envs (differs in "
+                         f"{', '.join(diff)}): record again with their world config, or replay it to envs like "
+                         "the recording's")
 
 
 @dataclass
@@ -165,5 +200,5 @@ def run_demo_pool(cfg: ActorConfig, roots: str, hooks: ProcessHooks | None = Non
         raise ValueError("demos: names no directory (demos:DIR or demos:DIR,DIR,...)")
     # a damaged directory stops here, by name
     stream = DemoStream(dirs, cfg.chunk_steps, cfg.gamma, cfg.seed, only_goal=cfg.demo_only_goal, view=cfg.demo_view,
-                        std=cfg.demo_std)
+                        std=cfg.demo_std, world=WorldConfig.from_dict(cfg.env_kwargs.get("config")))
     return run_rollout(cfg, lambda member: DemoRollout(stream, cfg.replay_rate), hooks)

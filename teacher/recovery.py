@@ -78,6 +78,15 @@ class PinnedRecovery:
         return np.array([r.throttle, self._steer], np.float32)
 
 
+def recovery_marks(labels: np.ndarray, cfg: RecoveryConfig = DEFAULT_RECOVERY) -> np.ndarray:
+    """[T] bool: the steps of a recorded drive whose clean label ``labels`` [T, 2] is ``PinnedRecovery``'s reverse
+    action (throttle exactly ``cfg.throttle``, steering exactly +-1). The planners' drives back out with it but do not
+    mark it, and a planner's own action is never exactly that; the marks of the recorded drives come in runs of
+    ``cfg.steps`` (docs/RESULTS.md, session 31)."""
+    labels = np.asarray(labels, np.float32)
+    return (labels[:, 0] == np.float32(cfg.throttle)) & (np.abs(labels[:, 1]) == 1.0)
+
+
 class ObstacleMaps:
     """The obstacle field of each task an env drives, a few dozen kept (one is 1 MB; building one about 15 ms)."""
 

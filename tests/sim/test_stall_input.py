@@ -11,7 +11,7 @@ import pytest
 from sim.config import WorldConfig
 from sim.env import OffRoadEnv
 from sim.scenarios import scenario, wall
-from sim.spec import PROPRIO, STALLED, observation_space, proprio_fields
+from sim.spec import PROPRIO, STALLED, observation_space, proprio_fields, stalled_entry
 
 STALL = {"obs": {"student_stall_input": True}}
 
@@ -55,3 +55,23 @@ def test_stalled_counts_the_seconds_a_car_pushing_on_a_fence_has_not_moved():
     assert stalled[-1] == pytest.approx(1.0)
     env.reset(seed=1)
     assert env.observe("student")["proprio"][-1] == 0.0  # a new episode starts the count afresh
+
+
+@pytest.mark.parametrize("world", ["fence", "slopes"])
+def test_the_entry_derived_from_the_base_proprio_is_the_env_s(world):
+    """A recording made without the entry gets it from its 8 base entries (teacher.pool does): equal, step for step,
+    pushing on a fence and on a rolling, pitching slope task, stops included."""
+    env = _fence_env() if world == "fence" else OffRoadEnv(category="slopes", config=STALL)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    seen = [obs["proprio"]]
+    for t in range(200):  # drive, brake to a stop and reverse, so the entry rises, caps and falls back to 0
+        throttle = 1.0 if t % 80 < 40 else (-1.0 if t % 80 < 50 else 0.0)
+        obs, _, terminated, truncated, _ = env.step([throttle, float(rng.uniform(-1, 1))])
+        if terminated or truncated:
+            break
+        seen.append(obs["proprio"])
+    seen = np.array(seen)
+    derived = stalled_entry(seen[:, :8], env.cfg.obs, env.cfg.control_dt)
+    assert (seen[:, 8] > 0).any() and (seen[1:, 8] == 0).any()
+    np.testing.assert_array_equal(derived, seen[:, 8])

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -15,13 +16,16 @@ from fleet_utils import collect_teacher_chunks, free_port  # noqa: E402
 
 from actors.chunks import discounted_returns  # noqa: E402
 from policy.networks import gaussian_log_prob  # noqa: E402
+from sim.config import WorldConfig  # noqa: E402
 from sim.env import OffRoadEnv  # noqa: E402
 from teacher.demos import DemoIndex  # noqa: E402
-from teacher.pool import drive_chunks  # noqa: E402
+from teacher.pool import DemoStream, drive_chunks  # noqa: E402
 from teacher.record import RecordConfig, record, replay  # noqa: E402
+from teacher.recovery import DEFAULT_RECOVERY  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 TASKS = str(ROOT / "teacher" / "tasks" / "train")
+STALL = {"obs": {"student_stall_input": True}}
 
 
 @pytest.fixture(scope="module")
@@ -56,14 +60,17 @@ def test_a_drive_becomes_chunks_with_log_mu_and_student_returns(demos):
 
 
 def test_a_teacher_actor_streams_recorded_drives(demos, tmp_path):
+    """... to students whose env adds the "stalled" entry (--env-kwarg config=...), with the recovery marks."""
     run, port = "demo-pool", free_port()
     chunks = collect_teacher_chunks(run, port, ["--teacher", f"demos:{demos}", "--id", "teacher-0", "--env",
-                                                "tadpo/OffRoad-obstacles-teacher-v0", "--chunk-steps", "8"],
+                                                "tadpo/OffRoad-obstacles-teacher-v0", "--chunk-steps", "8",
+                                                "--env-kwarg", f"config={json.dumps(STALL)}"],
                                     n=6, timeout=60, log=tmp_path / "pool.log")
     idx = DemoIndex.load(demos)
     maps = {d["drive"]: idx.read(d)["student.map"] for d in idx.drives}
     for c in chunks[:6]:
         assert c["version"] == 0 and c["obs"]["map"].shape[1:] == (1, 9, 48, 48)
+        assert c["obs"]["proprio"].shape[1:] == (1, 9) and c["recovery"].shape == c["rewards"].shape
         assert any((c["obs"]["map"][0, 0] == m).all(axis=(1, 2, 3)).any() for m in maps.values())
         assert np.isfinite(c["logp_mu"]).all() and (c["mu_std"] > 0).all()
 
@@ -124,3 +131,49 @@ def test_several_directories_replay_as_one_pool_and_a_damaged_one_is_named(demos
     (tmp_path / "empty").mkdir()
     with pytest.raises(DemoFormatError, match="empty"):
         DemoStream([str(demos), str(tmp_path / "empty")], chunk_steps=8, gamma=0.9)
+
+
+def test_the_recovery_s_steps_go_out_marked_and_no_others(demos):
+    idx = DemoIndex.load(demos)
+    arrays = idx.read(idx.drives[0])
+    def marks(a):
+        return np.concatenate([c["recovery"][:, 0] for c in drive_chunks(a, chunk_steps=8, gamma=0.9)])
+    assert not marks(arrays).any()  # the planner's own labels
+    backing = np.zeros(len(arrays["mean"]), bool)
+    backing[3:3 + DEFAULT_RECOVERY.steps] = True  # as a recording holds a recovery: its reverse as the clean label
+    mean = arrays["mean"].copy()
+    mean[backing] = [DEFAULT_RECOVERY.throttle, -1.0]
+    np.testing.assert_array_equal(marks({**arrays, "mean": mean}), backing)
+
+
+def test_a_student_with_the_stalled_entry_gets_it_as_its_own_env_would_show_it(demos):
+    """The recordings hold the 8-entry proprio; a student whose env adds "stalled" gets the 9th entry derived, equal
+    to what that env shows in the replayed states."""
+    world = WorldConfig.from_dict(STALL)
+    stream = DemoStream(str(demos), chunk_steps=64, gamma=0.9, world=world)
+    env = OffRoadEnv(category="obstacles", view="student", tasks_dir=TASKS, config=STALL)
+    for _ in range(len(stream.drives)):
+        entry, chunks = next(iter(stream))
+        idx = DemoIndex.load(demos)
+        actions = idx.read(entry)["action"]
+        got = np.concatenate([c["obs"]["proprio"][:, 0] for c in chunks])
+        assert got.shape == (len(actions), 9)
+        obs, _ = env.reset(seed=entry["seed"], options={"task": entry["task"], "start_pose": entry["start_pose"]})
+        shown = [obs["proprio"]]
+        for a in actions[:-1]:
+            shown.append(env.step(a)[0]["proprio"])
+        np.testing.assert_array_equal(got, np.array(shown))
+    env.close()
+
+
+def test_a_recording_of_another_view_is_refused_by_name(demos):
+    with pytest.raises(ValueError, match=r"differs in obs.student_map_px"):
+        DemoStream(str(demos), chunk_steps=8, gamma=0.9, world=WorldConfig.from_dict({"obs": {"student_map_px": 24}}))
+    with pytest.raises(ValueError, match="differs in control_dt"):
+        DemoStream(str(demos), chunk_steps=8, gamma=0.9, world=WorldConfig.from_dict({"sim": {"substeps": 7}}))
+    with pytest.raises(ValueError, match="student_contact_input cannot be replayed"):
+        DemoStream(str(demos), chunk_steps=8, gamma=0.9,
+                   world=WorldConfig.from_dict({"obs": {"student_contact_input": True}}))
+    # the teacher's view does not carry the student's map
+    DemoStream(str(demos), chunk_steps=8, gamma=0.9, view="teacher",
+               world=WorldConfig.from_dict({"obs": {"student_contact_input": True}}))

@@ -15,7 +15,7 @@ import torch
 from sim.env import OffRoadEnv
 from sim.evaluate import run_episode
 from sim.scenarios import scenario, wall
-from teacher.recovery import DEFAULT_RECOVERY, Recovering
+from teacher.recovery import DEFAULT_RECOVERY, Recovering, recovery_marks
 
 torch.set_num_threads(1)
 FULL_AHEAD = np.array([1.0, 0.0], np.float32)
@@ -80,6 +80,19 @@ def test_a_controller_that_pushes_on_is_backed_off_the_fence_for_exactly_the_con
     assert np.array_equal(acts[first[-1] + 1], FULL_AHEAD)  # then the controller drives again
     # the reverse moved the car off the fence by more than a metre
     assert xs[first[0]] - xs[first[-1]] > 1.0
+
+
+def test_the_recovery_s_steps_are_found_again_in_the_labels_alone():
+    """A recording stores the clean labels, not who made them: the recovery's reverse is recognised by its value."""
+    env, task = _fence_env()
+    ctl = Recovering(PushOn())
+    acts, _ = _drive(env, ctl, task, 80)
+    by_recovery = ~(acts == FULL_AHEAD).all(axis=1)
+    assert ctl.recoveries >= 2 and by_recovery.sum() >= DEFAULT_RECOVERY.steps * (ctl.recoveries - 1)
+    np.testing.assert_array_equal(recovery_marks(acts), by_recovery)
+    near = acts.copy()
+    near[by_recovery, 0] = np.nextafter(np.float32(DEFAULT_RECOVERY.throttle), np.float32(0))
+    assert not recovery_marks(near).any()  # a planner's own reverse, however close, is not the recovery's
 
 
 def test_recovering_needs_the_env_and_says_so():
