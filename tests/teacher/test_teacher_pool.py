@@ -133,17 +133,19 @@ def test_several_directories_replay_as_one_pool_and_a_damaged_one_is_named(demos
         DemoStream([str(demos), str(tmp_path / "empty")], chunk_steps=8, gamma=0.9)
 
 
+def _marks(arrays):
+    return np.concatenate([c["recovery"][:, 0] for c in drive_chunks(arrays, chunk_steps=8, gamma=0.9)])
+
+
 def test_the_recovery_s_steps_go_out_marked_and_no_others(demos):
     idx = DemoIndex.load(demos)
     arrays = idx.read(idx.drives[0])
-    def marks(a):
-        return np.concatenate([c["recovery"][:, 0] for c in drive_chunks(a, chunk_steps=8, gamma=0.9)])
-    assert not marks(arrays).any()  # the planner's own labels
+    assert not _marks(arrays).any()  # the planner's own labels
     backing = np.zeros(len(arrays["mean"]), bool)
     backing[3:3 + DEFAULT_RECOVERY.steps] = True  # as a recording holds a recovery: its reverse as the clean label
     mean = arrays["mean"].copy()
     mean[backing] = [DEFAULT_RECOVERY.throttle, -1.0]
-    np.testing.assert_array_equal(marks({**arrays, "mean": mean}), backing)
+    np.testing.assert_array_equal(_marks({**arrays, "mean": mean}), backing)
 
 
 def test_a_student_with_the_stalled_entry_gets_it_as_its_own_env_would_show_it(demos):
