@@ -8,9 +8,13 @@ drive), the executed action, log mu of that action under the planner's recorded 
 std = its sampling spread), the student's reward and R, the discounted return of the drive under the student's
 reward (0 after the drive's end: a planner has no critic). ``--demo-view teacher`` replays the teacher's view and
 reward instead (to fine-tune a teacher against its own demonstrations), ``--demo-only-goal`` the goal drives alone,
-``--demo-std S`` gives mu the std S instead of the recorded spread. Drives are replayed in a seeded random order,
-again and again, paced at ``rate`` steps/s (by default about what one simulator core makes) so the pool does not flood
-the learner. ``DemoStream`` is the math, ``DemoRollout`` the rollout the one actor shell runs (actors/worker.py).
+``--demo-std S`` gives mu the std S instead of the recorded spread. The steps the planners' pinned-car recovery
+drove go out marked (``recovery``, for the learner's ``recovery_bc_coef`` term), and a student env with
+``student_stall_input`` (the actor's ``--env-kwarg config=...``) gets that proprio entry derived from the recorded
+ones; a recording of any other view than the student env's is refused by name. Drives are replayed in a seeded
+random order, again and again, paced at ``rate`` steps/s (by default about what one simulator core makes) so the pool
+does not flood the learner. ``DemoStream`` is the math, ``DemoRollout`` the rollout the one actor shell runs
+(actors/worker.py).
 """
 
 from __future__ import annotations
