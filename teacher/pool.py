@@ -88,9 +88,8 @@ class DemoStream:
                                                                   "terminated")
         self.roots = [roots] if isinstance(roots, str) else list(roots)
         indexes = [DemoIndex.load(root) for root in self.roots]  # every file verified once, up front
-        for idx in indexes if world is not None else ():
-            require_recorded_view(idx, world, view)
-        self.add_stalled = view == "student" and world is not None and world.obs.student_stall_input
+        # the recordings whose student proprio lacks the "stalled" entry the learner's envs show
+        self.derive_stalled = {idx.root for idx in indexes if world is not None and recorded_view(idx, world, view)}
         self.drives = [(idx, d) for idx in indexes for d in idx.drives if d["outcome"]["sr"] or not only_goal]
         if not self.drives:
             raise ValueError(f"{', '.join(self.roots)}: no drives to replay"
@@ -103,31 +102,45 @@ class DemoStream:
             for i in self.rng.permutation(len(self.drives)):
                 idx, entry = self.drives[i]
                 arrays = idx.read(entry, self.keys)
-                if self.add_stalled:
+                if idx.root in self.derive_stalled:
                     p = arrays["student.proprio"]
                     stalled = stalled_entry(p, self.world.obs, self.world.control_dt)
                     arrays["student.proprio"] = np.concatenate([p, stalled[:, None]], axis=1)
                 yield entry, drive_chunks(arrays, self.chunk_steps, self.gamma, self.view, self.std)
 
 
-def require_recorded_view(idx: DemoIndex, world: WorldConfig, view: str) -> None:
-    """Refuse a recording whose ``view`` differs from what ``world``'s envs show (another map, depth, waypoints or
-    control step), naming what differs; the student's "stalled" entry may differ (it is derived), the
-    "since_contact" entry cannot be (the recording holds no contacts)."""
+def recorded_view(idx: DemoIndex, world: WorldConfig, view: str) -> bool:
+    """Whether the recording's student proprio needs the "stalled" entry that ``world``'s envs add (derived from the
+    recorded entries: ``sim.spec.stalled_entry``). Refuses a recording whose ``view`` differs otherwise from what
+    those envs show (another map, depth, waypoints, extra entry or control step), naming what differs; the
+    "since_contact" entry cannot be derived (a recording holds no contacts)."""
     recorded = WorldConfig.from_dict(idx.config.get("world") or None)
-    if view == "student" and world.obs.student_contact_input:
-        raise ValueError(f"{idx.root}: obs.student_contact_input cannot be replayed from recorded drives (they hold "
+    if view == "student" and world.obs.student_contact_input and not recorded.obs.student_contact_input:
+        raise ValueError(f"{idx.root}: obs.student_contact_input cannot be derived from recorded drives (they hold "
                          "no contacts): record with it, or drop it")
-    other = "teacher_" if view == "student" else "student_"
-    skip = {"student_stall_input", "stall_speed_ms", "stall_cap_s", "student_contact_input", "contact_cap_s"}
-    diff = [f"obs.{f.name}" for f in dataclasses.fields(ObsConfig) if f.name not in skip
-            and not f.name.startswith(other) and getattr(world.obs, f.name) != getattr(recorded.obs, f.name)]
+    want, have = _shown(world.obs, view), _shown(recorded.obs, view)
+    derive = view == "student" and world.obs.student_stall_input and not recorded.obs.student_stall_input
+    if derive:
+        have.update({k: want[k] for k in ("student_stall_input", "stall_speed_ms", "stall_cap_s")})
+    diff = [f"obs.{k}" for k in sorted(set(want) | set(have)) if want.get(k) != have.get(k)]
     if world.control_dt != recorded.control_dt:
         diff.append("control_dt")
     if diff:
         raise ValueError(f"{idx.root}: recorded with another {view} view than the learner's envs (differs in "
                          f"{', '.join(diff)}): record again with their world config, or replay it to envs like "
                          "the recording's")
+    return derive
+
+
+def _shown(obs: ObsConfig, view: str) -> dict[str, Any]:
+    """The fields of ``obs`` that shape ``view``'s observations (a switched-off entry's parameters do not)."""
+    other = "teacher_" if view == "student" else "student_"
+    shown = {f.name: getattr(obs, f.name) for f in dataclasses.fields(obs) if not f.name.startswith(other)}
+    if view == "teacher" or not obs.student_stall_input:
+        del shown["stall_speed_ms"], shown["stall_cap_s"]
+    if view == "teacher" or not obs.student_contact_input:
+        del shown["contact_cap_s"]
+    return shown
 
 
 @dataclass

@@ -173,9 +173,26 @@ def test_a_recording_of_another_view_is_refused_by_name(demos):
         DemoStream(str(demos), chunk_steps=8, gamma=0.9, world=WorldConfig.from_dict({"obs": {"student_map_px": 24}}))
     with pytest.raises(ValueError, match="differs in control_dt"):
         DemoStream(str(demos), chunk_steps=8, gamma=0.9, world=WorldConfig.from_dict({"sim": {"substeps": 7}}))
-    with pytest.raises(ValueError, match="student_contact_input cannot be replayed"):
+    with pytest.raises(ValueError, match="student_contact_input cannot be derived"):
         DemoStream(str(demos), chunk_steps=8, gamma=0.9,
                    world=WorldConfig.from_dict({"obs": {"student_contact_input": True}}))
     # the teacher's view does not carry the student's map
     DemoStream(str(demos), chunk_steps=8, gamma=0.9, view="teacher",
                world=WorldConfig.from_dict({"obs": {"student_contact_input": True}}))
+
+
+def test_a_recording_with_the_stalled_entry_replays_as_recorded(tmp_path):
+    """Recorded with the entry (RecordConfig.world), the proprio goes out as stored: to students that have it, and
+    not to students without it, nor to ones with another stall cap."""
+    rec = tmp_path / "stall"
+    record(RecordConfig(tasks_dir=TASKS, categories=("obstacles",), drives=1, max_steps=12, budget="rt",
+                        ids=("obstacles-train-002",), world=STALL), rec)
+    arrays = DemoIndex.load(rec).read(DemoIndex.load(rec).drives[0])
+    _, chunks = next(iter(DemoStream(str(rec), chunk_steps=64, gamma=0.9, world=WorldConfig.from_dict(STALL))))
+    np.testing.assert_array_equal(chunks[0]["obs"]["proprio"][:, 0], arrays["student.proprio"])
+    assert arrays["student.proprio"].shape[1] == 9
+    with pytest.raises(ValueError, match=r"differs in .*obs.student_stall_input\)"):
+        DemoStream(str(rec), chunk_steps=8, gamma=0.9, world=WorldConfig())
+    with pytest.raises(ValueError, match=r"differs in obs.stall_cap_s\)"):
+        DemoStream(str(rec), chunk_steps=8, gamma=0.9,
+                   world=WorldConfig.from_dict({"obs": {"student_stall_input": True, "stall_cap_s": 3.0}}))
