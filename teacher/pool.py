@@ -89,7 +89,8 @@ class DemoStream:
         self.roots = [roots] if isinstance(roots, str) else list(roots)
         indexes = [DemoIndex.load(root) for root in self.roots]  # every file verified once, up front
         # the recordings whose student proprio lacks the "stalled" entry the learner's envs show
-        self.derive_stalled = {idx.root for idx in indexes if world is not None and recorded_view(idx, world, view)}
+        self.derive_stalled = {idx.root for idx in indexes
+                               if world is not None and check_recorded_view(idx, world, view)}
         self.drives = [(idx, d) for idx in indexes for d in idx.drives if d["outcome"]["sr"] or not only_goal]
         if not self.drives:
             raise ValueError(f"{', '.join(self.roots)}: no drives to replay"
@@ -109,7 +110,7 @@ class DemoStream:
                 yield entry, drive_chunks(arrays, self.chunk_steps, self.gamma, self.view, self.std)
 
 
-def recorded_view(idx: DemoIndex, world: WorldConfig, view: str) -> bool:
+def check_recorded_view(idx: DemoIndex, world: WorldConfig, view: str) -> bool:
     """Whether the recording's student proprio needs the "stalled" entry that ``world``'s envs add (derived from the
     recorded entries: ``sim.spec.stalled_entry``). Refuses a recording whose ``view`` differs otherwise from what
     those envs show (another map, depth, waypoints, extra entry or control step), naming what differs; the
