@@ -154,9 +154,9 @@ def test_a_student_with_the_stalled_entry_gets_it_as_its_own_env_would_show_it(d
     world = WorldConfig.from_dict(STALL)
     stream = DemoStream(str(demos), chunk_steps=64, gamma=0.9, world=world)
     env = OffRoadEnv(category="obstacles", view="student", tasks_dir=TASKS, config=STALL)
+    idx, drives = DemoIndex.load(demos), iter(stream)
     for _ in range(len(stream.drives)):
-        entry, chunks = next(iter(stream))
-        idx = DemoIndex.load(demos)
+        entry, chunks = next(drives)
         actions = idx.read(entry)["action"]
         got = np.concatenate([c["obs"]["proprio"][:, 0] for c in chunks])
         assert got.shape == (len(actions), 9)
@@ -187,7 +187,8 @@ def test_a_recording_with_the_stalled_entry_replays_as_recorded(tmp_path):
     rec = tmp_path / "stall"
     record(RecordConfig(tasks_dir=TASKS, categories=("obstacles",), drives=1, max_steps=12, budget="rt",
                         ids=("obstacles-train-002",), world=STALL), rec)
-    arrays = DemoIndex.load(rec).read(DemoIndex.load(rec).drives[0])
+    idx = DemoIndex.load(rec)
+    arrays = idx.read(idx.drives[0])
     _, chunks = next(iter(DemoStream(str(rec), chunk_steps=64, gamma=0.9, world=WorldConfig.from_dict(STALL))))
     np.testing.assert_array_equal(chunks[0]["obs"]["proprio"][:, 0], arrays["student.proprio"])
     assert arrays["student.proprio"].shape[1] == 9
