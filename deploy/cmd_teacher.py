@@ -231,6 +231,41 @@ def cmd_record(args) -> int:
     return 0
 
 
+def cmd_pack(args) -> int:
+    from teacher.demos import DemoFormatError
+    from teacher.packed import pack
+
+    try:
+        t = pack(args.dir, args.out)
+    except DemoFormatError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 1
+    print(f"{t['drives']} drives, {t['steps']} steps ({t['bytes'] / 2 ** 20:.0f} MiB of drive files) -> {args.out} "
+          f"({t['packed_bytes'] / 2 ** 20:.1f} MiB); `tadpo teacher unpack {args.out} --out DIR` rebuilds them")
+    return 0
+
+
+def cmd_unpack(args) -> int:
+    from teacher.demos import DemoFormatError
+    from teacher.packed import describe, unpack
+
+    bar = None
+    try:
+        print(describe(args.packed))
+        bar = progress_bar(None, f"unpack -> {args.out}", unit="drive")
+        index = unpack(args.packed, args.out, workers=args.workers, on_start=lambda todo: bar.reset(total=todo),
+                       progress=lambda entry, _total: bar.update())
+    except DemoFormatError as err:
+        print(f"tadpo: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if bar is not None:
+            bar.close()
+    t = index.totals()
+    print(f"{t['drives']} drives, {t['steps']} steps, every file's sha256 as recorded -> {args.out}/index.json")
+    return 0
+
+
 TEACHER_ENV = "tadpo/OffRoad-mixed-teacher-v0"
 
 
@@ -356,6 +391,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _register_dense(tsub)
     _register_eval(tsub)
     _register_record(tsub)
+    _register_packing(tsub)
     _register_fit(tsub)
 
 
@@ -461,6 +497,27 @@ def _register_record(tsub) -> None:
     r.add_argument("--seed", type=int, default=0, help="seed of start offsets, noise and planners (default 0)")
     add_world_config_option(r)
     r.set_defaults(func=cmd_record)
+
+
+def _register_packing(tsub) -> None:
+    p = tsub.add_parser("pack", help="pack a recording to its actions and labels (a few MB, for git)",
+                        description="Write one .npz with each drive's executed actions and the planner's Gaussian "
+                                    "(mean, std) and the recording's index.json, every file's sha256 with it: what a "
+                                    "replay in the deterministic world cannot give back (format in teacher/packed.py; "
+                                    "about 6 KiB a drive against 0.6 MiB). Every drive is verified first.")
+    p.add_argument("dir", help="a recording (`tadpo teacher record --out DIR`)")
+    p.add_argument("--out", required=True, help="the packed file to write (.npz)")
+    p.set_defaults(func=cmd_pack)
+    u = tsub.add_parser("unpack", help="rebuild a packed recording's drive files by replaying its actions",
+                        description="Drive every packed drive's actions again from its start pose (teacher view, "
+                                    "the recording's tasks and world config) and write its file as `teacher record` "
+                                    "did; each file's sha256 must equal the recorded one, else the drive is named "
+                                    "and not kept. Minutes for what took the planner half an hour. Resumable: "
+                                    "drives already in OUT with their recorded sha256 are skipped.")
+    u.add_argument("packed", help="a file written by `tadpo teacher pack`")
+    u.add_argument("--out", required=True, help="the recording directory to (re)build")
+    u.add_argument("--workers", type=int, default=2, help="processes, one per core (default 2)")
+    u.set_defaults(func=cmd_unpack)
 
 
 def _register_fit(tsub) -> None:

@@ -53,7 +53,7 @@ def drive_name(task_id: str, drive: int) -> str:
     return f"{task_id}.d{drive}.npz"
 
 
-def _savez_reproducible(path: Path, arrays: dict[str, np.ndarray]) -> None:
+def savez_reproducible(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """np.savez_compressed with fixed zip timestamps: the same drive gives the same bytes (and sha256) every time,
     so a re-recording can be checked against a committed index."""
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -73,7 +73,7 @@ def write_drive(path: Path, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
     if len(steps) != 1:
         raise ValueError(f"drive arrays disagree on the step count: {sorted(steps)}")
     tmp = path.with_suffix(".tmp.npz")
-    _savez_reproducible(tmp, {k: np.ascontiguousarray(arrays[k]) for k in DRIVE_KEYS})
+    savez_reproducible(tmp, {k: np.ascontiguousarray(arrays[k]) for k in DRIVE_KEYS})
     os.replace(tmp, path)
     return {"file": path.name, "steps": steps.pop(), "bytes": path.stat().st_size, "sha256": sha256(path)}
 
@@ -123,11 +123,14 @@ class DemoIndex:
                 idx.verify(d)
         return idx
 
-    def save(self) -> None:
-        body = {"format": FORMAT, "version": VERSION, "config": self.config, "drives": self.drives,
+    def body(self) -> dict[str, Any]:
+        """What index.json holds."""
+        return {"format": FORMAT, "version": VERSION, "config": self.config, "drives": self.drives,
                 "totals": self.totals()}
+
+    def save(self) -> None:
         tmp = self.root / "index.json.tmp"
-        tmp.write_text(json.dumps(body, indent=1) + "\n")
+        tmp.write_text(json.dumps(self.body(), indent=1) + "\n")
         os.replace(tmp, self.root / "index.json")
 
     def totals(self) -> dict[str, Any]:
