@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 LINT_STAMP := $(VENV)/.lint-installed
 SHELL_SCRIPTS := deploy/cluster/fleet.sbatch .ci/run
 
-.PHONY: demo test test-slow lint bench clean
+.PHONY: demo test test-slow lint bench clean recordings
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -25,6 +25,11 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
+
+# the recorded-drive pool of the table61 `demos` arms: replayed from the packed recordings, each file's sha256 checked
+recordings: $(STAMP)
+	$(BIN)/tadpo teacher unpack teacher/recordings/clear_train.packed.npz --out runs/demos-clear-train
+	$(BIN)/tadpo teacher unpack teacher/recordings/clear_extra.packed.npz --out runs/demos-clear-extra
 
 # the lint tools are an extra of their own, so that `make test` (and CI) installs none of them
 $(LINT_STAMP): $(STAMP)

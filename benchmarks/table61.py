@@ -209,8 +209,14 @@ def software() -> dict[str, str]:
     """What a segment ran on: a test episode's outcome changes with the simulator's version and the CPU's kernels."""
     from importlib.metadata import version
 
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")), "?") if Path("/proc/cpuinfo").is_file() else "?"
+    info = {}
+    if Path("/proc/cpuinfo").is_file():
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            info.setdefault(key.strip(), value.strip())
+    # "AMD EPYC" alone names two machines of this project: family and model tell them apart (docs/RESULTS.md)
+    cpu = " ".join(filter(None, [info.get("model name", "?"), *(f"{k} {info[k]}" for k in ("cpu family", "model")
+                                                                if k in info)]))
     return {**{p: version(p) for p in ("mujoco", "torch", "numpy", "opencv-python-headless")}, "cpu": cpu}
 
 
@@ -308,11 +314,24 @@ def finish_segment(rec: dict[str, Any], seg: dict[str, Any]) -> None:
     save_record(rec)
 
 
+def check_recordings(recipe: dict[str, Any]) -> None:
+    """A recipe that streams recorded drives (``teacher: demos:DIR,...``) needs them on disk; a fresh machine has
+    none, and `make recordings` rebuilds the committed ones in minutes."""
+    teacher = str(recipe.get("teacher", ""))
+    if not teacher.startswith("demos:"):
+        return
+    missing = [d for d in teacher.removeprefix("demos:").split(",") if not (Path(d) / "index.json").is_file()]
+    if missing:
+        raise SystemExit(f"{', '.join(missing)}: no recording here; `make recordings` rebuilds the demos arms' pool "
+                         "from teacher/recordings/*.packed.npz (`tadpo teacher unpack`)")
+
+
 def train(args: argparse.Namespace) -> int:
     name = arm_name(args.arm, args.seed)
     rec = load_record(name)
     rec.update(arm=args.arm, seed=args.seed, budget_s=args.budget_min * 60.0,
                recipe=json.loads((RECIPES / f"{args.arm}.json").read_text()))
+    check_recordings(rec["recipe"])
     session_left = args.segment_min * 60.0
     while spent_s(rec) < rec["budget_s"] - 30 and session_left > 60:
         dur = int(min(rec["budget_s"] - spent_s(rec), session_left))

@@ -463,3 +463,18 @@ def test_the_committed_docs_show_the_committed_figures():
         text = (Path(__file__).resolve().parents[2] / path).read_text()
         block = text.split(f"<!-- {name} -->\n", 1)[1].split(f"<!-- /{name} -->", 1)[0]
         assert block == make() + "\n", f"{path}: run `python -m benchmarks.table61 docs`"
+
+
+def test_a_demos_arm_without_its_recordings_is_refused_with_the_command_that_rebuilds_them(tmp_path):
+    (tmp_path / "here").mkdir()
+    (tmp_path / "here" / "index.json").write_text("{}")
+    t61.check_recordings({"teacher": "teacher/checkpoints/teacher.pt"})  # a policy teacher needs no recording
+    t61.check_recordings({"teacher": f"demos:{tmp_path / 'here'}"})
+    with pytest.raises(SystemExit, match=r"gone: no recording here; `make recordings`"):
+        t61.check_recordings({"teacher": f"demos:{tmp_path / 'here'},{tmp_path / 'gone'}"})
+
+
+def test_a_segment_names_the_cpu_by_family_and_model():
+    cpu = t61.software()["cpu"]
+    if Path("/proc/cpuinfo").is_file() and "cpu family" in Path("/proc/cpuinfo").read_text():
+        assert "cpu family" in cpu and "model" in cpu
