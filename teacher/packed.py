@@ -33,7 +33,8 @@ LABEL_KEYS = ("action", "mean", "std")
 def pack(root: str | Path, out: str | Path) -> dict[str, Any]:
     """Pack the recording in ``root`` (every drive verified first) into ``out``; returns its totals."""
     index = DemoIndex.load(root)
-    meta = json.dumps({"format": PACKED_FORMAT, "version": PACKED_VERSION, "index": index.body()}, sort_keys=True)
+    # keys in the index's own order, so that unpacking writes the same index.json
+    meta = json.dumps({"format": PACKED_FORMAT, "version": PACKED_VERSION, "index": index.body()})
     arrays = {"meta.json": np.frombuffer(meta.encode(), np.uint8)}
     for i, entry in enumerate(index.drives):
         for k, a in index.read(entry, LABEL_KEYS).items():

@@ -46,6 +46,7 @@ def test_unpacking_replays_the_drives_to_the_recorders_bytes(recorded, packed, t
         (d["file"], d["sha256"]) for d in original.drives]
     for d in original.drives:
         assert (out / d["file"]).read_bytes() == (recorded / d["file"]).read_bytes()
+    assert (out / "index.json").read_bytes() == (recorded / "index.json").read_bytes()
 
 
 def test_unpacking_again_skips_the_drives_already_there(packed, tmp_path):
