@@ -3,6 +3,7 @@ drive that replays otherwise is named and not kept; a damaged packed file is nam
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -81,8 +82,8 @@ def test_a_drive_that_replays_to_other_bytes_is_named_and_not_kept(packed, tmp_p
 
 
 def _meta_version(arrays):
-    arrays["meta.json"] = np.frombuffer(arrays["meta.json"].tobytes().replace(b'"version": 1}', b'"version": 7}'),
-                                        np.uint8)
+    meta = json.loads(arrays["meta.json"].tobytes())
+    arrays["meta.json"] = np.frombuffer(json.dumps({**meta, "version": 7}).encode(), np.uint8)
 
 
 @pytest.mark.parametrize("damage, message", [
