@@ -16,6 +16,7 @@ noise, the outcome (goal, reason, sr, cp), the step count, the file's byte size 
 
 Every read checks the index's format and version and each file's size and checksum: a missing, truncated, edited
 or other-version file raises ``DemoFormatError`` naming it, so a learner never trains on a damaged drive.
+teacher/packed.py keeps a recording in git as its actions and labels and rebuilds these files from them.
 """
 
 from __future__ import annotations
