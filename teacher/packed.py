@@ -65,7 +65,9 @@ def read_packed(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]
         raise DemoFormatError(f"{path}: not a {PACKED_FORMAT} file")
     if meta.get("version") != PACKED_VERSION:
         raise DemoFormatError(f"{path}: packed version {meta.get('version')!r}; this tadpo reads {PACKED_VERSION}")
-    index = meta["index"]
+    index = meta.get("index")
+    if not isinstance(index, dict) or not {"config", "drives", "totals"} <= set(index):
+        raise DemoFormatError(f"{path}: its meta.json holds no recording index")
     for i, entry in enumerate(index["drives"]):
         for k in LABEL_KEYS:
             a = arrays.get(f"d{i}.{k}")
@@ -77,10 +79,10 @@ def read_packed(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]
 def rebuild_drive(env, entry: dict[str, Any], labels: dict[str, np.ndarray], max_steps: int = 0) -> dict:
     """The arrays of one recorded drive, its views, rewards and ends rebuilt by driving ``labels['action']`` on
     ``env`` (teacher view, the recording's tasks and world) from the drive's start pose, in the recorder's order."""
-    from teacher.record import _Steps
+    from teacher.record import DriveSteps
 
     env.reset(seed=entry.get("seed", 0), options={"task": entry["task"], "start_pose": entry["start_pose"]})
-    steps, n = _Steps(), len(labels["action"])
+    steps, n = DriveSteps(), len(labels["action"])
     for t in range(n):
         views = {v: env.observe(v) for v in ("teacher", "student")}
         _, _, terminated, truncated, info = env.step(labels["action"][t])
@@ -135,14 +137,19 @@ def unpack(packed: str | Path, root: str | Path, workers: int = 1, progress=None
     if on_start:
         on_start(len(todo))
     differ = []
-    with job_results(_unpack_job, todo, workers) as results:
-        for entry in results:
-            if entry.pop("differs", False):
-                differ.append(entry["file"])
-            else:
-                index.add(entry)
-            if progress:
-                progress(entry, len(todo))
+    try:
+        with job_results(_unpack_job, todo, workers) as results:
+            for entry in results:
+                if entry.pop("differs", False):
+                    differ.append(entry["file"])
+                else:
+                    index.add(entry)
+                if progress:
+                    progress(entry, len(todo))
+    finally:  # the envs of an in-process unpack (pool processes take theirs with them)
+        for env in _ENVS.values():
+            env.close()
+        _ENVS.clear()
     if differ:
         raise DemoFormatError(f"{len(differ)} of {len(todo)} rebuilt drives differ from the recording's bytes (first: "
                               f"{sorted(differ)[0]}): this world (code, MuJoCo) is not the one that recorded "

@@ -78,7 +78,7 @@ def start_pose(cfg: RecordConfig, task, drive: int, rng: np.random.Generator) ->
     return jittered_start(task, cfg.start_offset_m, cfg.start_yaw_rad, rng)
 
 
-class _Steps:
+class DriveSteps:
     """Per-step arrays of one drive, appended as it goes."""
 
     def __init__(self):
@@ -112,7 +112,7 @@ def drive(env, controller, cfg: RecordConfig, task, drive_no: int,
     noise_std = np.asarray(cfg.noise_std if drive_no else (0.0, 0.0), np.float32)
     innov = noise_std * np.float32(np.sqrt(1.0 - cfg.noise_corr ** 2))
     noise = np.zeros(2, np.float32)
-    steps = _Steps()
+    steps = DriveSteps()
     while True:
         views = {v: env.observe(v) for v in ("teacher", "student")}
         clean = np.clip(controller.act(), -1.0, 1.0).astype(np.float32)

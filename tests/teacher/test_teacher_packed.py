@@ -81,6 +81,16 @@ def test_a_drive_that_replays_to_other_bytes_is_named_and_not_kept(packed, tmp_p
     assert [d["drive"] for d in DemoIndex.load(out).drives] == [0]  # the drive that matches is kept
 
 
+def test_a_replay_that_ends_before_the_recorded_drive_did_is_named(packed, tmp_path):
+    def cap_at_six(arrays):
+        meta = json.loads(arrays["meta.json"].tobytes())
+        meta["index"]["config"]["max_steps"] = 6  # another episode rule: the world ends the drive at step 6
+        arrays["meta.json"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+
+    with pytest.raises(DemoFormatError, match=r"obstacles-train-000\.d0\.npz: the replay ended at step 6 of 12"):
+        unpack(_rewrite(packed, tmp_path / "capped.npz", cap_at_six), tmp_path / "rebuilt")
+
+
 def _meta_version(arrays):
     meta = json.loads(arrays["meta.json"].tobytes())
     arrays["meta.json"] = np.frombuffer(json.dumps({**meta, "version": 7}).encode(), np.uint8)
@@ -92,6 +102,7 @@ def _meta_version(arrays):
     ("cut", "not a readable packed recording"),
     ("no_meta", "no readable meta.json"),
     ("version", "packed version 7"),
+    ("no_index", "holds no recording index"),
     ("no_labels", r"obstacles-train-000\.d1\.npz lacks its mean of 12 steps"),
 ])
 def test_a_damaged_packed_file_is_named(packed, tmp_path, damage, message):
@@ -104,6 +115,9 @@ def test_a_damaged_packed_file_is_named(packed, tmp_path, damage, message):
         _rewrite(packed, path, lambda a: a.pop("meta.json"))
     elif damage == "version":
         _rewrite(packed, path, _meta_version)
+    elif damage == "no_index":
+        _rewrite(packed, path, lambda a: a.update({"meta.json": np.frombuffer(json.dumps(
+            {"format": "tadpo-demos-packed", "version": 1}).encode(), np.uint8)}))
     elif damage == "no_labels":
         _rewrite(packed, path, lambda a: a.pop("d1.mean"))
     with pytest.raises(DemoFormatError, match=message):
