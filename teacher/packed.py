@@ -87,11 +87,7 @@ def rebuild_drive(env, entry: dict[str, Any], labels: dict[str, np.ndarray], max
         views = {v: env.observe(v) for v in ("teacher", "student")}
         _, _, terminated, truncated, info = env.step(labels["action"][t])
         truncated = truncated or bool(max_steps and t + 1 >= max_steps and not terminated)
-        steps.add_views(views)
-        steps.add(action=labels["action"][t], mean=labels["mean"][t], std=labels["std"][t],
-                  reward_teacher=np.float32(info["reward_by_view"]["teacher"]),
-                  reward_student=np.float32(info["reward_by_view"]["student"]),
-                  terminated=bool(terminated), truncated=bool(truncated))
+        steps.add_step(views, labels["action"][t], labels["mean"][t], labels["std"][t], info, terminated, truncated)
         if (terminated or truncated) and t + 1 < n:
             raise DemoFormatError(f"{entry['file']}: the replay ended at step {t + 1} of {n}: this world is not the "
                                   "one that recorded it")

@@ -87,14 +87,17 @@ class DriveSteps:
     def __len__(self) -> int:
         return len(self.cols.get("action", ()))
 
-    def add(self, **fields) -> None:
+    def add_step(self, views: dict[str, dict[str, np.ndarray]], action: np.ndarray, mean: np.ndarray,
+                 std: np.ndarray, info: dict, terminated: bool, truncated: bool) -> None:
+        """One step: the views seen before it, what was executed, the label, and what the env answered. The
+        recorder and the packed recording's replay (teacher.packed) both add steps here, so their bytes agree."""
+        fields = {f"{view}.{f}": obs[f] for view, obs in views.items() for f in VIEW_FIELDS}
+        fields.update(action=action, mean=mean, std=np.asarray(std, np.float32),
+                      reward_teacher=np.float32(info["reward_by_view"]["teacher"]),
+                      reward_student=np.float32(info["reward_by_view"]["student"]),
+                      terminated=bool(terminated), truncated=bool(truncated))
         for k, v in fields.items():
             self.cols.setdefault(k, []).append(v)
-
-    def add_views(self, views: dict[str, dict[str, np.ndarray]]) -> None:
-        for view, obs in views.items():
-            for f in VIEW_FIELDS:
-                self.cols.setdefault(f"{view}.{f}", []).append(obs[f])
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.stack(v) for k, v in self.cols.items()}
@@ -124,11 +127,7 @@ def drive(env, controller, cfg: RecordConfig, task, drive_no: int,
         _, _, terminated, truncated, info = env.step(action)
         if cfg.max_steps and len(steps) + 1 >= cfg.max_steps and not (terminated or truncated):
             truncated, info[EPISODE_INFO] = True, env.unwrapped.episode_summary("cap")
-        steps.add_views(views)
-        steps.add(action=action, mean=clean, std=np.asarray(std, np.float32),
-                  reward_teacher=np.float32(info["reward_by_view"]["teacher"]),
-                  reward_student=np.float32(info["reward_by_view"]["student"]),
-                  terminated=bool(terminated), truncated=bool(truncated))
+        steps.add_step(views, action, clean, std, info, terminated, truncated)
         if terminated or truncated:
             ep = info[EPISODE_INFO]
             outcome = {k: ep[k] for k in ("sr", "cp", "ms", "reason", "length", "collisions", "return_teacher",
