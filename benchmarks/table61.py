@@ -2,6 +2,7 @@
 
     python -m benchmarks.table61 arm --arm tadpo --seed 0 --budget-min 45      # train, evaluate, every figure
     python -m benchmarks.table61 train --arm tadpo --seed 0 --budget-min 45    # run again to continue
+    python -m benchmarks.table61 train --arm tadpo --seed 0 --budget-samples 2.6e6   # a budget in samples instead
     python -m benchmarks.table61 extend --arm tadpo --seed 0                   # then arm --arm tadpo-long ... 135
     python -m benchmarks.table61 eval                                          # every finished arm, test split
     python -m benchmarks.table61 table --json docs/figures/table61.json       # the table, Markdown on stdout
@@ -14,7 +15,9 @@
 
 An arm is a `tadpo run --config` recipe in benchmarks/recipes/table61/ARM.json (one learner, one student actor with
 8 envs, teacher actors where the method needs them). `train` runs it for at most ``--segment-min`` minutes at a time
-(with a `tadpo monitor --json` beside it) until its wall-clock budget is spent; each segment continues the last one:
+(with a `tadpo monitor --json` beside it) until its wall-clock budget is spent (or, with ``--budget-samples``, until it
+has trained on that many student samples: the budget that means the same on a faster machine); each segment continues
+the last one:
 ``--resume`` from the run directory at the version the record ends at (checkpoints of later training that no
 record counts, such as a learner stopped mid-segment writes, are moved to its unrecorded/ first), else
 ``--init-from`` the committed policy-only checkpoint (a fresh optimizer: the record says so), else from scratch.
@@ -326,17 +329,60 @@ def check_recordings(recipe: dict[str, Any]) -> None:
                          "from teacher/recordings/*.packed.npz (`tadpo teacher unpack`)")
 
 
+def samples_end(rec: dict[str, Any]) -> float:
+    """The student samples the record's run has trained on so far."""
+    segs = rec["segments"]
+    return float(segs[-1].get("student_samples_end") or 0.0) if segs else 0.0
+
+
+def budget_spent(rec: dict[str, Any]) -> bool:
+    """A samples budget (``budget_samples``) is spent once the run has trained on that many; a wall-clock one within
+    half a minute of its end (a segment's learner stops a few seconds early)."""
+    if rec.get("budget_samples"):
+        return samples_end(rec) >= rec["budget_samples"]
+    return spent_s(rec) >= rec["budget_s"] - 30
+
+
+def next_segment_s(rec: dict[str, Any], session_left: float) -> int:
+    """Seconds of the next segment (0: none). Against a samples budget, what is left of it at the last segment's
+    rate, 5 % over plus a minute for the fleet's start (a short segment trains slower than a long one), and 2 minutes
+    at least; before any segment, or against a wall-clock budget, what is left of this call or of the budget."""
+    if budget_spent(rec) or session_left <= 60:
+        return 0
+    segs = rec["segments"]
+    if not rec.get("budget_samples"):
+        return int(min(rec["budget_s"] - spent_s(rec), session_left))
+    if not segs:
+        return int(session_left)
+    before = float(segs[-2].get("student_samples_end") or 0.0) if len(segs) > 1 else 0.0
+    rate = (samples_end(rec) - before) / max(segs[-1]["wall_s"], 1.0)
+    need = (rec["budget_samples"] - samples_end(rec)) / rate * 1.05 + 60 if rate > 0 else session_left
+    return int(min(max(need, 120.0), session_left))
+
+
+def set_budget(rec: dict[str, Any], args: argparse.Namespace) -> None:
+    """The budget of this call: ``--budget-samples`` if given (the record's wall clock then reads what the samples
+    took, once they are trained), else ``--budget-min``."""
+    samples = getattr(args, "budget_samples", None)
+    if samples:
+        rec["budget_samples"] = float(samples)
+        rec.setdefault("budget_s", 0.0)
+    else:
+        rec.pop("budget_samples", None)
+        rec["budget_s"] = args.budget_min * 60.0
+
+
 def train(args: argparse.Namespace) -> int:
     name = arm_name(args.arm, args.seed)
     rec = load_record(name)
-    rec.update(arm=args.arm, seed=args.seed, budget_s=args.budget_min * 60.0,
-               recipe=json.loads((RECIPES / f"{args.arm}.json").read_text()))
+    rec.update(arm=args.arm, seed=args.seed, recipe=json.loads((RECIPES / f"{args.arm}.json").read_text()))
+    set_budget(rec, args)
     check_recordings(rec["recipe"])
     session_left = args.segment_min * 60.0
-    while spent_s(rec) < rec["budget_s"] - 30 and session_left > 60:
-        dur = int(min(rec["budget_s"] - spent_s(rec), session_left))
-        print(f"{name}: segment {len(rec['segments'])}, {dur} s (spent {spent_s(rec):.0f} of "
-              f"{rec['budget_s']:.0f} s)", flush=True)
+    while dur := next_segment_s(rec, session_left):
+        goal = (f"{samples_end(rec):.0f} of {rec['budget_samples']:.0f} samples" if rec.get("budget_samples")
+                else f"spent {spent_s(rec):.0f} of {rec['budget_s']:.0f} s")
+        print(f"{name}: segment {len(rec['segments'])}, {dur} s ({goal})", flush=True)
         seg = run_segment(args.arm, args.seed, dur)
         finish_segment(rec, seg)
         session_left -= seg["wall_s"]
@@ -346,7 +392,9 @@ def train(args: argparse.Namespace) -> int:
             log = RUNS / name / f"segment{seg['segment']}.log"
             print("\n".join(log.read_text(errors="replace").splitlines()[-15:]), file=sys.stderr)
             return seg["returncode"]
-    rec["done"] = spent_s(rec) >= rec["budget_s"] - 30
+    rec["done"] = budget_spent(rec)
+    if rec["done"] and rec.get("budget_samples"):
+        rec["budget_s"] = spent_s(rec)  # the wall clock the samples took: the table's budget column
     save_record(rec)
     return 0
 
@@ -1031,6 +1079,8 @@ def main(argv: list[str] | None = None) -> int:
         t.add_argument("--arm", required=True, help=f"a recipe in {RECIPES}")
         t.add_argument("--seed", type=int, default=0)
         t.add_argument("--budget-min", type=float, default=45.0, help="wall clock of training per arm (default 45)")
+        t.add_argument("--budget-samples", type=float, help="train until this many student samples instead (the "
+                       "way to compare runs across machines of other speeds); --budget-min is then ignored")
         t.add_argument("--segment-min", type=float, default=1e9, help="stop after this many minutes of this call")
     ex = sub.add_parser("extend", help="continue a trained arm and seed under a longer budget, as an arm of its own")
     ex.add_argument("--arm", required=True, help="the trained arm")

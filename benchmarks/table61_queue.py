@@ -1,4 +1,4 @@
-"""A session's queue of Table 6.1 runs: each ARM:SEED:BUDGET_MIN in turn, one segment at a time, until its record is
+"""A session's queue of Table 6.1 runs: each ARM:SEED:BUDGET in turn, one segment at a time, until its record is
 done (then evaluated, as `arm` does), with the finished files copied into another checkout after every segment.
 
 The copy is for the way long runs are kept safe here: they train from a frozen worktree (so that code edits beside
@@ -9,13 +9,17 @@ when it was made, and would drop every run finished in the main checkout since. 
 are drawn again in the main checkout (`table61 figures` there), from all of its records. Every spec is checked
 before the first segment starts, so a typo in the third does not surface hours later.
 
-    python -m benchmarks.table61 queue tadpo-mu0.25-vnorm-worlds-omax:0:45 ppo-vnorm-worlds-long:0:135 \\
+    python -m benchmarks.table61 queue tadpo-mu0.25-vnorm-worlds-omax:0:45 ppo-vnorm-worlds-long:0:2.6M \\
         --copy-to /work/main
+
+BUDGET is minutes of wall clock (45), or student samples with a k or M after the number (2600k, 2.6M): a samples
+budget trains until the run has learned from that many, whatever the machine's speed (`train --budget-samples`).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 import subprocess
 import sys
@@ -31,21 +35,28 @@ COPIED = ("benchmarks/records/", "benchmarks/recipes/")
 class Spec(NamedTuple):
     arm: str
     seed: int
-    budget_min: float
+    budget_min: float  # 0 when the budget is in samples
+    budget_samples: float | None = None
+
+
+SAMPLE_UNITS = {"k": 1e3, "M": 1e6}
 
 
 def parse_spec(text: str) -> Spec:
-    """ARM:SEED:BUDGET_MIN, e.g. ``tadpo:0:45``; a clear error for anything else."""
+    """ARM:SEED:BUDGET, e.g. ``tadpo:0:45`` (minutes) or ``tadpo:0:2.6M`` (student samples); a clear error for
+    anything else."""
     parts = text.rsplit(":", 2)
     if len(parts) != 3 or not parts[0]:
-        raise ValueError(f"{text!r}: a run is ARM:SEED:BUDGET_MIN, e.g. tadpo:0:45")
+        raise ValueError(f"{text!r}: a run is ARM:SEED:BUDGET, e.g. tadpo:0:45 (minutes) or tadpo:0:2.6M (samples)")
+    budget, unit = parts[2], SAMPLE_UNITS.get(parts[2][-1:])
     try:
-        spec = Spec(parts[0], int(parts[1]), float(parts[2]))
+        seed, amount = int(parts[1]), float(budget[:-1] if unit else budget)
     except ValueError:
-        raise ValueError(f"{text!r}: SEED must be an integer and BUDGET_MIN a number of minutes") from None
-    if spec.budget_min <= 0 or spec.seed < 0:
-        raise ValueError(f"{text!r}: the seed must be >= 0 and the budget > 0 minutes")
-    return spec
+        raise ValueError(f"{text!r}: SEED must be an integer and BUDGET a number of minutes, or of samples with "
+                         "k or M after it") from None
+    if not 0 < amount < math.inf or seed < 0:
+        raise ValueError(f"{text!r}: the seed must be >= 0 and the budget a finite number > 0")
+    return Spec(parts[0], seed, 0.0, amount * unit) if unit else Spec(parts[0], seed, amount)
 
 
 def check_specs(specs: list[Spec]) -> None:
@@ -98,7 +109,8 @@ def run_one(spec: Spec, segment_min: float, evaluate: bool, copy_to: Path | None
     step = t61.train_and_evaluate if evaluate else t61.train
     for call in range(1, max_calls + 1):
         print(f"{datetime.now(UTC):%FT%TZ} {name}: call {call}", flush=True)
-        args = argparse.Namespace(arm=spec.arm, seed=spec.seed, budget_min=spec.budget_min, segment_min=segment_min)
+        args = argparse.Namespace(arm=spec.arm, seed=spec.seed, budget_min=spec.budget_min,
+                                  budget_samples=spec.budget_samples, segment_min=segment_min)
         try:
             rc = step(args)
         except (Exception, SystemExit) as e:  # a failed step ends this run, not the queue's record keeping
@@ -137,7 +149,8 @@ def queue(args: argparse.Namespace) -> int:
 def add_parser(sub) -> None:
     q = sub.add_parser("queue", help="train runs one after the other in segments, copying their files after each",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    q.add_argument("specs", nargs="+", metavar="ARM:SEED:BUDGET_MIN")
+    q.add_argument("specs", nargs="+", metavar="ARM:SEED:BUDGET",
+                   help="BUDGET: minutes (45), or student samples (2600k, 2.6M)")
     q.add_argument("--segment-min", type=float, default=15.0, help="minutes per segment (default 15)")
     q.add_argument("--copy-to", type=Path, help="a git checkout that receives the changed records, recipes and "
                    "figures after every segment (the main checkout, when the queue runs from a worktree)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -354,6 +355,52 @@ def test_children_cpu_counts_a_finished_child_and_its_own_children():
 
 def test_two_arms_get_different_ports():
     assert t61.port_of("ppo_s0") != t61.port_of("tadpo_s0")
+
+
+def _samples_rec(budget: float, *segs: tuple[float, float]) -> dict:
+    return {"budget_samples": budget, "budget_s": 0.0,
+            "segments": [{"wall_s": w, "student_samples_end": n} for w, n in segs]}
+
+
+def test_a_samples_budget_sizes_the_last_segment_by_the_last_rate_and_ends_once_reached():
+    assert t61.next_segment_s(_samples_rec(1e6), 900.0) == 900  # no rate yet: the whole call
+    # 400 k in the last 900 s: 200 k more take 450 s, +5 % and a minute for the start
+    assert t61.next_segment_s(_samples_rec(1.5e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == int(450 * 1.05 + 60)
+    assert t61.next_segment_s(_samples_rec(3e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == 900  # the call's end
+    assert t61.next_segment_s(_samples_rec(1.31e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == 120  # 2 min at least
+    assert t61.next_segment_s(_samples_rec(1.5e6, (900.0, 900e3), (900.0, 1.3e6)), 60.0) == 0  # no time in this call
+    done = _samples_rec(1.3e6, (900.0, 900e3), (900.0, 1.3e6))
+    assert t61.budget_spent(done) and t61.next_segment_s(done, 900.0) == 0
+    stalled = _samples_rec(2e6, (900.0, 900e3), (900.0, 900e3))  # no samples last time: not a division by zero
+    assert t61.next_segment_s(stalled, 900.0) == 900
+
+
+def test_a_wall_clock_budget_is_what_is_left_of_it_and_the_flags_choose_which_budget():
+    rec = {"budget_s": 2700.0, "segments": [{"wall_s": 900.0}, {"wall_s": 900.0}]}
+    assert t61.next_segment_s(rec, 1e9) == 900 and t61.next_segment_s(rec, 300.0) == 300
+    rec["segments"].append({"wall_s": 880.0})  # within half a minute of the budget: spent
+    assert t61.budget_spent(rec) and t61.next_segment_s(rec, 1e9) == 0
+    t61.set_budget(rec, argparse.Namespace(budget_min=45.0, budget_samples=2.6e6))
+    assert (rec["budget_samples"], rec["budget_s"]) == (2.6e6, 2700.0)  # a wall clock so far, until it is trained
+    t61.set_budget(rec, argparse.Namespace(budget_min=90.0, budget_samples=None))
+    assert "budget_samples" not in rec and rec["budget_s"] == 5400.0
+
+
+@pytest.mark.slow
+def test_a_samples_budget_trains_a_real_arm_to_its_samples_and_records_the_wall_clock_they_took(dirs, capsys):
+    """A Pendulum arm: one 72 s segment against a budget it cannot reach, then a budget 3,000 samples past its
+    end, which the next call's segment (sized from the first one's rate) reaches."""
+    recipe = {"env": "Pendulum-v1", "algo": "ppo", "students": 1, "num_envs": 2, "chunk_steps": 64,
+              "batch_steps": 256, "torch_threads": 1, "checkpoint_every_min": 0.5}
+    (t61.RECIPES / "pend.json").write_text(json.dumps(recipe))
+    assert t61.main(["train", "--arm", "pend", "--budget-samples", "1e9", "--segment-min", "1.2"]) == 0
+    first = t61.load_record("pend_s0")
+    assert not first["done"] and t61.samples_end(first) > 0
+    goal = t61.samples_end(first) + 3000
+    assert t61.main(["train", "--arm", "pend", "--budget-samples", str(goal)]) == 0
+    rec = t61.load_record("pend_s0")
+    assert rec["done"] and t61.samples_end(rec) >= goal and len(rec["segments"]) == 2
+    assert rec["budget_s"] == t61.spent_s(rec) and rec["budget_samples"] == goal
 
 
 @pytest.mark.slow

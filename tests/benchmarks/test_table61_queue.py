@@ -37,7 +37,10 @@ def checkout(tmp_path, monkeypatch):
 def test_a_spec_is_arm_seed_budget_and_anything_else_is_refused_by_name():
     assert parse_spec("tadpo-mu0.25-vnorm-worlds:2:45") == Spec("tadpo-mu0.25-vnorm-worlds", 2, 45.0)
     assert parse_spec("a:b:0:7.5") == Spec("a:b", 0, 7.5)  # the arm may hold a colon; seed and budget may not
-    for bad in ("tadpo", "tadpo:0", ":0:45", "tadpo:x:45", "tadpo:0:soon", "tadpo:0:0", "tadpo:-1:45"):
+    assert parse_spec("tadpo:1:2.6M") == Spec("tadpo", 1, 0.0, 2.6e6)  # a budget of student samples
+    assert parse_spec("tadpo:1:2600k") == Spec("tadpo", 1, 0.0, 2.6e6)
+    for bad in ("tadpo", "tadpo:0", ":0:45", "tadpo:x:45", "tadpo:0:soon", "tadpo:0:0", "tadpo:-1:45", "tadpo:0:M",
+                "tadpo:0:2.6G", "tadpo:0:nan", "tadpo:0:infk", "tadpo:0:-3k"):
         with pytest.raises(ValueError, match=bad.replace("-", r"\-")):
             parse_spec(bad)
 
@@ -51,7 +54,7 @@ def test_every_spec_is_checked_before_anything_runs(checkout):
         check_specs([Spec("ppo", 0, 45.0), Spec("ppo", 0, 90.0)])
     with pytest.raises(SystemExit, match="no recipe"):
         t61.main(["queue", "ppo:0:45", "tadpo-typo:0:45"])
-    with pytest.raises(SystemExit, match="BUDGET_MIN"):
+    with pytest.raises(SystemExit, match="ARM:SEED:BUDGET"):
         t61.main(["queue", "ppo:0"])
 
 
