@@ -574,7 +574,8 @@ def headline_rows(arms: tuple[str, ...] = HEADLINE) -> list[dict[str, Any]]:
                 res = {k: json.loads(p.read_text()) for k, p in ev.items()}
                 sr = {k: category_sr(r) for k, r in res.items()}
                 seeds.append({"seed": rec["seed"], "samples": rec["timeline"][-1]["student_samples"], **sr,
-                              "pinned": pinned_share(res["starts"]), "budget_min": rec.get("budget_s", 0.0) / 60})
+                              "pinned": pinned_share(res["starts"]), "budget_min": rec.get("budget_s", 0.0) / 60,
+                              "budget_samples": rec.get("budget_samples")})
         if seeds:
             mean = {k: {c: sum(s[k][c] for s in seeds) / len(seeds) for c in CATEGORIES}
                     for k in ("starts", "fit", "pinned")}
@@ -653,11 +654,20 @@ def recipe_changes(arm: str, base: str) -> list[str]:
 
 def budget_change(row: dict[str, Any], base_seeds: dict[int, dict[str, Any]]) -> list[str]:
     """The variants table's note of a budget: "budget N min" when a variant's seeds trained under other wall-clock
-    budgets than its base's (an extension), else nothing."""
-    budgets = sorted({round(s.get("budget_min", 0)) for s in row["seeds"]})
-    if not base_seeds or budgets == sorted({round(s.get("budget_min", 0)) for s in base_seeds.values()}):
+    budgets than its base's (an extension), else nothing; a seed trained to a samples budget reads "budget S M
+    samples (N min)", N being the wall clock the samples took on its machine."""
+    def minutes(seeds) -> list[int]:
+        return sorted({round(s.get("budget_min", 0)) for s in seeds})
+
+    by_samples = sorted({(s["budget_samples"], round(s.get("budget_min", 0))) for s in row["seeds"]
+                         if s.get("budget_samples")})
+    if not base_seeds or (minutes(row["seeds"]) == minutes(base_seeds.values()) and not by_samples):
         return []
-    return [f"budget {' / '.join(map(str, budgets))} min"]
+    if not by_samples:
+        return [f"budget {' / '.join(map(str, minutes(row['seeds'])))} min"]
+    by_time = minutes(s for s in row["seeds"] if not s.get("budget_samples"))
+    return ["budget " + " / ".join([*(f"{m} min" for m in by_time),
+                                    *(f"{n / 1e6:.2g} M samples ({m} min)" for n, m in by_samples)])]
 
 
 def variants_table() -> str:

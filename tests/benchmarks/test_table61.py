@@ -173,6 +173,18 @@ def test_the_variants_table_pairs_a_variant_with_its_bases_same_seeds_and_says_w
     assert rows[2].endswith("| `p=0.25`, `rho_floor=0.1`, `teacher_recovery=true`, `-teachers`, budget 45 / 135 min |")
 
 
+def test_the_budget_note_names_a_samples_budget_with_the_minutes_it_took():
+    base = {0: {"budget_min": 45.0}, 1: {"budget_min": 45.0}}
+    assert t61.budget_change({"seeds": [{"budget_min": 45.0}]}, base) == []
+    assert t61.budget_change({"seeds": [{"budget_min": 96.2}, {"budget_min": 135.0}]}, base) == [
+        "budget 96 / 135 min"]
+    mixed = {"seeds": [{"budget_min": 135.0}, {"budget_min": 104.0, "budget_samples": 2.6e6}]}
+    assert t61.budget_change(mixed, base) == ["budget 135 min / 2.6 M samples (104 min)"]
+    # at the base's minutes, a samples budget is still named: it is how the seeds were stopped
+    assert t61.budget_change({"seeds": [{"budget_min": 45.0, "budget_samples": 8.2e5}]}, base) == [
+        "budget 0.82 M samples (45 min)"]
+
+
 def test_arm_evaluates_a_finished_arm_then_redoes_every_figure_and_an_unfinished_one_not(dirs, monkeypatch):
     calls: list[tuple] = []
     done = {"v": False}
