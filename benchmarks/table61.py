@@ -403,7 +403,9 @@ def extend(args: argparse.Namespace) -> int:
     """A trained arm and seed continued under a longer budget as an arm of its own (ARM-long unless --to): its
     record, run directory and policy copied under the new name and its recipe copied (or, if NEW has one, found
     equal), so that `train --arm NEW --budget-min M` resumes where the equal-budget table left it, the optimizer
-    and sample count with it, and the table keeps its equal-budget row."""
+    and sample count with it, and the table keeps its equal-budget row. With ``--changed-recipe`` NEW's own recipe
+    may differ (a fine-tune, e.g. an lr schedule): the run directory is not copied, so its first segment starts
+    ``--init-from`` the policy, and the record lists the changes (``fine_tuned_with``)."""
     src, new = arm_name(args.arm, args.seed), args.to or f"{args.arm}-long"
     dst = arm_name(new, args.seed)
     rec = load_record(src)
@@ -412,11 +414,15 @@ def extend(args: argparse.Namespace) -> int:
         raise SystemExit(f"{src}: no segment recorded in {RECORDS}: train it first")
     if (RECORDS / f"{dst}.json").is_file():
         raise SystemExit(f"{dst}: already recorded; `train --arm {new} --seed {args.seed}` continues it")
-    if new_recipe.is_file() and json.loads(new_recipe.read_text()) != json.loads(recipe.read_text()):
-        raise SystemExit(f"{new_recipe} is not {recipe}: an extension continues the same recipe")
+    changed = new_recipe.is_file() and json.loads(new_recipe.read_text()) != json.loads(recipe.read_text())
+    if changed and not args.changed_recipe:
+        raise SystemExit(f"{new_recipe} is not {recipe}: an extension continues the same recipe (--changed-recipe "
+                         "for a fine-tune under another one)")
     if not new_recipe.is_file():
+        if args.changed_recipe:
+            raise SystemExit(f"--changed-recipe: write {new_recipe} first (the recipe the fine-tune trains under)")
         shutil.copyfile(recipe, new_recipe)
-    if (RUNS / src).is_dir():  # latest.pt: the next segment resumes (optimizer, counters) rather than init-from
+    if (RUNS / src).is_dir() and not changed:  # latest.pt: the next segment resumes (optimizer, counters)
         shutil.copytree(RUNS / src, RUNS / dst, symlinks=True)
     if "policy" in rec:
         shutil.copyfile(rec["policy"], RECORDS / f"{dst}.pt")
@@ -425,6 +431,8 @@ def extend(args: argparse.Namespace) -> int:
         shutil.copyfile(snap, SNAPSHOTS / snap.name.replace(src, dst, 1))
     rec.pop("eval_of", None)
     rec.update(name=dst, arm=new, done=False, extended_from=src)
+    if changed:  # the first segment under it starts --init-from the policy: a fresh optimizer, whatever ran before
+        rec["fine_tuned_with"] = recipe_changes(new, args.arm)
     save_record(rec)
     print(f"{dst}: {src}'s {spent_s(rec) / 60:.0f} min copied ({start_mode(dst)[0]} next); continue it with "
           f"`python -m benchmarks.table61 arm --arm {new} --seed {args.seed} --budget-min M`")
@@ -1096,6 +1104,8 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("--arm", required=True, help="the trained arm")
     ex.add_argument("--seed", type=int, default=0)
     ex.add_argument("--to", help="the new arm's name (default: ARM-long)")
+    ex.add_argument("--changed-recipe", action="store_true", help="NEW has a recipe of its own that differs from "
+                    "ARM's (a fine-tune): start it --init-from the policy, and record the changes")
     e = sub.add_parser("eval", help="evaluate every arm's policy on the test split")
     e.add_argument("--arms", nargs="*", help="only these arms")
     e.add_argument("--force", action="store_true", help="evaluate again even if evaluated")

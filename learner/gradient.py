@@ -50,6 +50,15 @@ class MetricAccumulator:
         return {**{k: self.sums[k] / self.counts[k] for k in self.sums}, **self.totals}
 
 
+def linear_decay(base: float, final_frac: float, done: float, span: float) -> float:
+    """``base`` falling linearly to ``final_frac * base`` as ``done`` goes from 0 to ``span``, then held; ``base``
+    throughout when ``span`` is 0."""
+    if span <= 0:
+        return base
+    left = max(0.0, 1.0 - done / span)
+    return base * (final_frac + (1.0 - final_frac) * left)
+
+
 class GradientAlgorithm(Algorithm):
     """One Adam over all parameters, steps that skip non-finite losses or gradients, RNG and metrics."""
 
@@ -62,11 +71,18 @@ class GradientAlgorithm(Algorithm):
         self.teacher_rng = np.random.default_rng(teacher_seq)
         self.optimizer = torch.optim.Adam(model.parameters(), lr=self.cfg.lr, eps=self.cfg.adam_eps)
         self.updates = 0  # completed update() calls
+        self.samples_trained = 0  # student samples of those updates (the lr schedule's clock)
         self.nonfinite_skips = 0  # steps skipped over the whole run
+
+    def current_lr(self) -> float:
+        """The lr of the next update: ``cfg.lr`` on the linear schedule of ``lr_anneal_samples`` (constant without
+        one, or for a Config that has none)."""
+        span = getattr(self.cfg, "lr_anneal_samples", 0)
+        return linear_decay(float(self.cfg.lr), getattr(self.cfg, "lr_final_frac", 0.0), self.samples_trained, span)
 
     def _set_lr(self) -> None:
         for g in self.optimizer.param_groups:
-            g["lr"] = float(self.cfg.lr)
+            g["lr"] = self.current_lr()
 
     def _step(self, loss: torch.Tensor, params: list[torch.nn.Parameter], acc: MetricAccumulator,
               norm_key: str = "losses/grad_norm") -> bool:
@@ -94,8 +110,10 @@ class GradientAlgorithm(Algorithm):
         return False
 
     def _finish(self, acc: MetricAccumulator, n_samples: int) -> dict[str, float]:
-        self.updates += 1
         out = acc.means()
+        out["charts/lr"] = self.current_lr()  # the one this update stepped with
+        self.updates += 1
+        self.samples_trained += n_samples
         out.setdefault("charts/nonfinite_skips", 0.0)
         out["charts/nonfinite_skips_total"] = float(self.nonfinite_skips)
         out["charts/batch_samples"] = float(n_samples)
@@ -107,7 +125,8 @@ class GradientAlgorithm(Algorithm):
     def optimizer_state(self) -> dict[str, Any]:
         return {"optimizer": self.optimizer.state_dict(), "rng": self.rng.bit_generator.state,
                 "teacher_rng": self.teacher_rng.bit_generator.state,
-                "updates": self.updates, "nonfinite_skips": self.nonfinite_skips}
+                "updates": self.updates, "nonfinite_skips": self.nonfinite_skips,
+                "samples_trained": self.samples_trained}
 
     def load_optimizer_state(self, state: dict[str, Any]) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
@@ -117,6 +136,7 @@ class GradientAlgorithm(Algorithm):
             self.teacher_rng.bit_generator.state = state["teacher_rng"]
         self.updates = int(state.get("updates", 0))
         self.nonfinite_skips = int(state.get("nonfinite_skips", 0))
+        self.samples_trained = int(state.get("samples_trained", 0))
 
 
 def teacher_minibatch(teacher: TeacherBuffer, n: int, rng: np.random.Generator) -> dict[str, Any]:

@@ -52,6 +52,9 @@ class PPOConfig:
     critic_warmup_updates: int = 0  # the first this-many updates train the critic alone (value loss on the critic
     #                                 group; encoder and actor frozen): fine-tuning an imitated policy, a cold critic's
     #                                 advantages would otherwise undo the imitation in the first updates
+    lr_anneal_samples: int = 0  # the lr falls linearly to lr_final_frac x lr over this many student samples trained
+    #                             by this learner (counted from 0 by --init-from, kept by --resume); 0 = constant
+    lr_final_frac: float = 0.0  # where that fall ends, then held
 
     def __post_init__(self) -> None:
         if self.lr <= 0 or self.n_epochs < 1 or self.batch_size < 1:
@@ -61,6 +64,9 @@ class PPOConfig:
             raise ValueError("gamma and gae_lambda must lie in [0, 1]")
         if self.max_batch_steps < 0 or self.critic_warmup_updates < 0:
             raise ValueError("max_batch_steps and critic_warmup_updates must be >= 0")
+        if self.lr_anneal_samples < 0 or not 0.0 <= self.lr_final_frac <= 1.0:
+            raise ValueError(f"need lr_anneal_samples >= 0 and lr_final_frac in [0, 1] (got {self.lr_anneal_samples}, "
+                             f"{self.lr_final_frac})")
         if self.clip_range <= 0 or self.clip_range_vf < 0 or self.max_grad_norm <= 0:
             raise ValueError("need clip_range > 0, clip_range_vf >= 0, max_grad_norm > 0")
 

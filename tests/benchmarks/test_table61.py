@@ -501,6 +501,13 @@ def test_extend_continues_a_trained_arm_as_one_of_its_own_and_refuses_to_overwri
         t61.main(["extend", "--arm", "tadpo", "--seed", "1", "--to", "tadpo-other"])
     with pytest.raises(SystemExit, match="no segment recorded"):
         t61.main(["extend", "--arm", "tadpo", "--seed", "7"])
+    # a fine-tune under that other recipe: its own name, the changes recorded, and init-from (no run directory)
+    assert t61.main(["extend", "--arm", "tadpo", "--seed", "1", "--to", "tadpo-other", "--changed-recipe"]) == 0
+    tuned = t61.load_record("tadpo-other_s1")
+    assert tuned["fine_tuned_with"] == ["students=2"] and tuned["extended_from"] == "tadpo_s1"
+    assert not (t61.RUNS / "tadpo-other_s1").exists() and t61.start_mode("tadpo-other_s1")[0] == "init-from"
+    with pytest.raises(SystemExit, match="write .*tadpo-new.json first"):
+        t61.main(["extend", "--arm", "tadpo", "--seed", "1", "--to", "tadpo-new", "--changed-recipe"])
 
 
 def test_docs_rewrites_each_generated_block_and_refuses_a_doc_without_one(tmp_path, monkeypatch, capsys):

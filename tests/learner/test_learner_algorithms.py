@@ -195,6 +195,39 @@ def test_optimizer_state_roundtrips_through_weights_only_load():
         assert torch.equal(v, model2.state_dict()[k]), k
 
 
+def test_linear_decay_falls_to_its_floor_and_holds_it():
+    from learner.gradient import linear_decay
+
+    assert [linear_decay(1.0, 0.1, done, 100) for done in (0, 50, 100, 250)] == pytest.approx([1.0, 0.55, 0.1, 0.1])
+    assert linear_decay(3e-4, 0.0, 10**9, 0) == 3e-4  # no span: constant
+
+
+@pytest.mark.parametrize("name", ["ppo", "tadpo", "dagger"])
+def test_an_lr_schedule_steps_each_update_with_its_lr_and_resumes_on_its_clock(name):
+    opts = {**FAST, "lr": 1e-3, "lr_anneal_samples": 128, "lr_final_frac": 0.25} if name != "dagger" else FAST
+    model = small_model()
+    algo = make_algorithm(name, model, opts, seed=0)
+    teacher = filled_teacher_buffer(model.spec)
+    lrs = []
+    for s in range(3):  # 64 samples an update
+        out = algo.update([student_chunk(model, seed=2 * s + k) for k in range(2)], teacher)
+        lrs.append(out["charts/lr"])
+        assert algo.optimizer.param_groups[0]["lr"] == pytest.approx(lrs[-1])
+    if name == "dagger":  # its Config has no schedule: constant
+        assert lrs == [FAST.get("lr", algo.cfg.lr)] * 3
+        return
+    assert lrs == pytest.approx([1e-3, 1e-3 * (0.25 + 0.75 * 0.5), 2.5e-4])
+    again = make_algorithm(name, small_model(), opts, seed=0)
+    again.load_optimizer_state(algo.optimizer_state())  # --resume: the schedule goes on where it stood
+    assert again.current_lr() == pytest.approx(2.5e-4) and again.samples_trained == 192
+
+
+def test_a_bad_lr_schedule_is_refused_by_name():
+    for bad in ({"lr_anneal_samples": -1}, {"lr_final_frac": 1.5}):
+        with pytest.raises(ValueError, match="lr_anneal_samples"):
+            make_algorithm("ppo", small_model(), bad)
+
+
 def test_ppo_bc_moves_actor_towards_teacher():
     # no PPO signal (vf/pg terms see zero rewards is not guaranteed), so compare the KL before and after
     model = small_model(image=False)
