@@ -195,7 +195,7 @@ def timeline_rows(mon_file: Path, t_offset: float, every_s: float = 60.0,
         last, ls = d["time"], d["learner"]
         row = {"t_s": round(t_offset + d["time"] - t0, 1), "version": ls.get("version"),
                "student_samples": None if ls.get("trained_steps") is None else ls["trained_steps"] + samples_offset,
-               **{k: ls[k] for k in DIAGNOSTICS if k in ls}}
+               **{k: ls[k] for k in (*DIAGNOSTICS, "charts/lr") if k in ls}}  # the lr: a schedule's, as run
         for role, e in (d.get("episodes") or {}).items():
             row[f"{role}_sr"] = e.get("sr")
             for cat, m in (e.get("by_category") or {}).items():
