@@ -195,11 +195,17 @@ def cmd_learner(args: argparse.Namespace) -> int:
     apply_config_file(args)
     setup_logging(args.log_level)
     from actors.envs import EnvError
-    from deploy.process import CONFIG_EXIT, process_hooks
+    from deploy.process import CONFIG_EXIT, heap_for_large_blocks, process_hooks
     from learner.checkpoint import CheckpointError
     from learner.record import WandbMissing
     from learner.service import run_learner
 
+    heap_for_large_blocks()  # an update's image blocks from the heap, not a page fault per page (deploy/process.py)
+    import torch
+
+    # denormal floats (Adam's moments and activations of long-trained weights decay into them) take a slow path on
+    # x86: flushed to zero, an update of the demos-rbc-long s0 policy took 18 % less CPU (session 33) (docs/BENCHMARKS.md)
+    torch.set_flush_denormal(True)
     session = session_config_from_args(args, listens=True)
     try:
         env_kwargs = parse_kv(getattr(args, "env_kwarg", None), "--env-kwarg")

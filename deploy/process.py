@@ -30,7 +30,7 @@ def rss_mb() -> float:
         return -1.0
 
 
-M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD, M_MMAP_MAX = -1, -3, -4  # glibc's mallopt parameter numbers
 
 
 def fix_mmap_threshold(nbytes: int = 128 * 1024) -> bool:
@@ -44,6 +44,22 @@ def fix_mmap_threshold(nbytes: int = 128 * 1024) -> bool:
         import ctypes
 
         return bool(ctypes.CDLL("libc.so.6").mallopt(M_MMAP_THRESHOLD, int(nbytes)))
+    except (OSError, AttributeError):
+        return False
+
+
+def heap_for_large_blocks() -> bool:
+    """Serve every block from the heap, and keep what is freed there (glibc; False elsewhere). For the learner: an
+    update converts each minibatch's images to float32 in blocks above glibc's 32 MB mmap ceiling (42 MB for 512
+    student maps), so each got a fresh mapping and a page fault per 4 KiB page on first touch: 10,700 faults and 47
+    ms a conversion on this 2-core VM, where from the heap they take 730 faults and 20 ms (docs/BENCHMARKS.md,
+    "Learner: page faults"). Its blocks recur in the same sizes every minibatch, so the heap stays at its peak
+    instead of fragmenting; actors keep ``fix_mmap_threshold`` (their buffers vary, and fragmented a heap)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(M_MMAP_MAX, 0)) and bool(libc.mallopt(M_TRIM_THRESHOLD, 2**31 - 1))
     except (OSError, AttributeError):
         return False
 
