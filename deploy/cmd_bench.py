@@ -11,6 +11,7 @@ BENCHMARKS = {
     "sim": "off-road world control steps/s with full observations vs physics only, reset time",
     "inference": "policy inference latency for one observation on CPU",
     "learner": "samples/s through full PPO and TADPO updates on CPU",
+    "alloc": "the learner's allocator and flush-to-zero settings against glibc's defaults: page faults, CPU s",
     "mppi": "ms per MPPI plan at the real-time and non-real-time budgets",
     "serve": "round trip of `tadpo serve` from another network namespace: paced at 10 Hz and back to back",
     "soak": "RSS slope per hour of every process of a real off-road fleet, inbox depth, counters, versions/s",

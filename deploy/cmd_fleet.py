@@ -204,7 +204,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
     import torch
 
     # denormal floats (Adam's moments and activations of long-trained weights decay into them) take a slow path on
-    # x86: flushed to zero, an update of the demos-rbc-long s0 policy took 18 % less CPU (session 33) (docs/BENCHMARKS.md)
+    # x86: flushed to zero, an update of the demos-rbc-long s0 policy took 18 % less CPU (docs/BENCHMARKS.md)
     torch.set_flush_denormal(True)
     session = session_config_from_args(args, listens=True)
     try:
