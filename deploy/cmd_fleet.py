@@ -203,8 +203,8 @@ def cmd_learner(args: argparse.Namespace) -> int:
     heap_for_large_blocks()  # an update's image blocks from the heap, not a page fault per page (deploy/process.py)
     import torch
 
-    # denormal floats (Adam's moments and activations of long-trained weights decay into them) take a slow path on
-    # x86: flushed to zero, an update of the demos-rbc-long s0 policy took 18 % less CPU (docs/BENCHMARKS.md)
+    # denormal floats (they arise inside the update of a long-trained policy) take a slow path on x86: flushed to
+    # zero, an update of the demos-rbc-long s0 policy took 18 % less CPU (docs/BENCHMARKS.md)
     torch.set_flush_denormal(True)
     session = session_config_from_args(args, listens=True)
     try:
