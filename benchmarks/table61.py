@@ -364,6 +364,8 @@ def set_budget(rec: dict[str, Any], args: argparse.Namespace) -> None:
     """The budget of this call: ``--budget-samples`` if given (the record's wall clock then reads what the samples
     took, once they are trained), else ``--budget-min``."""
     samples = getattr(args, "budget_samples", None)
+    if samples is not None and not 0 < samples < float("inf"):
+        raise SystemExit(f"--budget-samples {samples}: a number of student samples > 0")
     if samples:
         rec["budget_samples"] = float(samples)
         rec.setdefault("budget_s", 0.0)

@@ -396,6 +396,9 @@ def test_a_wall_clock_budget_is_what_is_left_of_it_and_the_flags_choose_which_bu
     assert (rec["budget_samples"], rec["budget_s"]) == (2.6e6, 2700.0)  # a wall clock so far, until it is trained
     t61.set_budget(rec, argparse.Namespace(budget_min=90.0, budget_samples=None))
     assert "budget_samples" not in rec and rec["budget_s"] == 5400.0
+    for bad in (0.0, -5.0, float("nan")):
+        with pytest.raises(SystemExit, match="--budget-samples"):
+            t61.set_budget(rec, argparse.Namespace(budget_min=45.0, budget_samples=bad))
 
 
 @pytest.mark.slow
