@@ -53,7 +53,7 @@ def heap_for_large_blocks() -> bool:
     update converts each minibatch's images to float32 in blocks above glibc's 32 MB mmap ceiling (42 MB for 512
     student maps), so each got a fresh mapping and a page fault per 4 KiB page on first touch: 10,700 faults and 47
     ms a conversion on this 2-core VM, where from the heap they take 730 faults and 20 ms (docs/BENCHMARKS.md,
-    "Learner: page faults"). Its blocks recur in the same sizes every minibatch, so the heap stays at its peak
+    "Page faults and denormals"). Its blocks recur in the same sizes every minibatch, so the heap stays at its peak
     instead of fragmenting; actors keep ``fix_mmap_threshold`` (their buffers vary, and fragmented a heap)."""
     try:
         import ctypes
