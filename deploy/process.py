@@ -33,6 +33,17 @@ def rss_mb() -> float:
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD, M_MMAP_MAX = -1, -3, -4  # glibc's mallopt parameter numbers
 
 
+def _mallopt(*settings: tuple[int, int]) -> bool:
+    """glibc's mallopt for each (parameter, value) in turn; False where any is refused or libc is not glibc."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        return all(bool(libc.mallopt(param, int(value))) for param, value in settings)
+    except (OSError, AttributeError):
+        return False
+
+
 def fix_mmap_threshold(nbytes: int = 128 * 1024) -> bool:
     """Serve every block above ``nbytes`` with its own mmap, returned to the system when freed (glibc; False
     elsewhere). glibc's default raises this threshold to the largest block freed so far (up to 32 MB), after which an
@@ -40,12 +51,7 @@ def fix_mmap_threshold(nbytes: int = 128 * 1024) -> bool:
     soak the teacher actor grew 6.2 %/h with the default and 1.6 %/h with 128 KB fixed (docs/BENCHMARKS.md ## Soak).
     For actors only: the learner's torch tensors would pay an mmap and its page faults per allocation (35 % fewer
     versions/s when the whole fleet ran with it)."""
-    try:
-        import ctypes
-
-        return bool(ctypes.CDLL("libc.so.6").mallopt(M_MMAP_THRESHOLD, int(nbytes)))
-    except (OSError, AttributeError):
-        return False
+    return _mallopt((M_MMAP_THRESHOLD, nbytes))
 
 
 def heap_for_large_blocks() -> bool:
@@ -55,13 +61,7 @@ def heap_for_large_blocks() -> bool:
     ms a conversion on this 2-core VM, where from the heap they take 730 faults and 20 ms (docs/BENCHMARKS.md,
     "Page faults and denormals"). Its blocks recur in the same sizes every minibatch, so the heap stays at its peak
     instead of fragmenting; actors keep ``fix_mmap_threshold`` (their buffers vary, and fragmented a heap)."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6")
-        return bool(libc.mallopt(M_MMAP_MAX, 0)) and bool(libc.mallopt(M_TRIM_THRESHOLD, 2**31 - 1))
-    except (OSError, AttributeError):
-        return False
+    return _mallopt((M_MMAP_MAX, 0), (M_TRIM_THRESHOLD, 2**31 - 1))
 
 
 def sigterm_event() -> threading.Event:
