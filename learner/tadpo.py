@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from learner.augment import shift_image_inputs
 from learner.buffers import TeacherBuffer
 from learner.gradient import MetricAccumulator, marked_minibatch, minibatches, teacher_minibatch
 from learner.losses import DELTA_NORMS, bc_kl_loss, tadpo_loss
@@ -51,6 +52,9 @@ class TADPOConfig(PPOConfig):
     recovery_bc_coef: float = 0.0
     recovery_batch_size: int = 64
     recovery_bc_unmarked: int = 0  # unmarked teacher steps in the same term: where NOT to back out (0 = none)
+    # not in the thesis (0 = off): L_mu reads its teacher minibatch's images (map, depth) each shifted by a random
+    # whole-pixel offset in [-distill_shift_px, distill_shift_px] (learner/augment.py; DrQ / RAD)
+    distill_shift_px: int = 0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -66,6 +70,8 @@ class TADPOConfig(PPOConfig):
             raise ValueError("teacher_batch_size must be >= 0")
         if not 0.0 <= self.rho_floor < 1.0 + self.eps_mu:
             raise ValueError(f"rho_floor must lie in [0, 1 + eps_mu), got {self.rho_floor}")
+        if self.distill_shift_px < 0:
+            raise ValueError(f"distill_shift_px must be >= 0, got {self.distill_shift_px}")
         if self.recovery_bc_coef < 0.0 or self.recovery_batch_size < 1 or self.recovery_bc_unmarked < 0:
             raise ValueError(f"need recovery_bc_coef >= 0, recovery_batch_size >= 1 and recovery_bc_unmarked >= 0, "
                              f"got {self.recovery_bc_coef}, {self.recovery_batch_size}, {self.recovery_bc_unmarked}")
@@ -140,7 +146,7 @@ class TADPO(PPO):
         """One TADPO minibatch: eq. 3.1-3.4 on teacher samples; moves encoder and actor only."""
         n = self.cfg.teacher_batch_size or self.cfg.batch_size
         tb = teacher_minibatch(teacher, n, self.teacher_rng)
-        obs = tb["obs"]
+        obs = shift_image_inputs(tb["obs"], self.cfg.distill_shift_px, self.teacher_rng)  # V_old reads the unshifted
         mean, std = self.model.policy(obs)  # the critic is not read with gradient
         logp_pi = gaussian_log_prob(tb["actions"], mean, std)
         v_old = self._v_old(tb, len(teacher))
