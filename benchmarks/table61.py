@@ -484,12 +484,19 @@ def run_records(arms: list[str] | None = None) -> list[dict[str, Any]]:
     return [r for r in recs if not arms or r["arm"] in arms]
 
 
+def unfinished(rec: dict[str, Any]) -> bool:
+    """A record whose budget is not spent yet (``done`` false). Its policy is not the arm's final one: an extension
+    or a fine-tune copied it from the run it continues, so evaluating it would measure that run again."""
+    return rec.get("done") is False
+
+
 def eval_all(args: argparse.Namespace) -> int:
-    """Each record with a policy and no evaluation of that policy yet (``--force``: all), then the scripted row."""
+    """Each finished record with a policy and no evaluation of that policy yet (``--force``: all), then the scripted
+    row."""
     for rec in run_records(args.arms):
         out = RECORDS / f"{rec['name']}.eval.json"
         last = rec["segments"][-1]["end_utc"] if rec["segments"] else None
-        if "policy" not in rec or (out.is_file() and not args.force and rec.get("eval_of") == last):
+        if "policy" not in rec or unfinished(rec) or (out.is_file() and not args.force and rec.get("eval_of") == last):
             continue
         print(f"{rec['name']}: evaluating {rec['policy']} on the test split", flush=True)
         evaluate(Path(rec["policy"]), out)
@@ -524,7 +531,7 @@ def second_eval(args: argparse.Namespace) -> int:
     rows = []
     for rec in run_records(args.arms):
         test = RECORDS / f"{rec['name']}.eval.json"
-        if "policy" not in rec or not test.is_file():
+        if "policy" not in rec or unfinished(rec) or not test.is_file():
             continue
         out, last = out_dir / f"{rec['name']}.eval.json", rec["segments"][-1]["end_utc"]
         res = json.loads(out.read_text()) if out.is_file() else {}

@@ -257,6 +257,26 @@ def test_fit_puts_train_sr_beside_test_sr_and_evaluates_a_policy_once(dirs, monk
     assert len(calls) == 1  # the same policy (its last segment's end) is not evaluated again
 
 
+def test_an_unfinished_record_is_not_evaluated_its_policy_is_the_run_it_continues(dirs, monkeypatch):
+    """An extension's record holds the policy of the run it continues until its first segment: evaluating it then
+    would measure that run again under the new name."""
+    rec = {"name": "ppo-long_s1", "arm": "ppo-long", "seed": 1, "policy": "p.pt", "segments": [{"end_utc": "T0"}],
+           "done": False}
+    (t61.RECORDS / "ppo-long_s1.json").write_text(json.dumps(rec))
+    (t61.RECORDS / "ppo-long_s1.eval.json").write_text(json.dumps(_result(0.0)))  # the copied run's, say
+    monkeypatch.setattr(t61, "evaluate", lambda *a, **k: pytest.fail("an unfinished record was evaluated"))
+    monkeypatch.setattr(t61, "eval_snapshots", lambda args: None)
+    monkeypatch.setattr(t61, "eval_history", lambda args: None)
+    (t61.RECORDS / "scripted.eval.json").write_text("{}")
+    args = type("Args", (), {"cmd": "starts", "arms": None, "force": False, "json": None})()
+    assert t61.eval_all(args) == 0 and t61.second_eval(args) == 0
+    (t61.RECORDS / "ppo-long_s1.json").write_text(json.dumps({**rec, "done": True}))
+    calls = []
+    monkeypatch.setattr(t61, "evaluate", lambda ckpt, out, **k: calls.append(str(ckpt)) or _result(0.5))
+    t61.eval_all(args)
+    assert calls == ["p.pt"]  # finished, its policy is its own: evaluated
+
+
 def test_a_segment_resumes_the_run_else_starts_from_the_committed_policy(dirs):
     assert t61.start_mode("ppo_s0") == ("fresh", [])
     (t61.RECORDS / "ppo_s0.pt").write_bytes(b"x")
