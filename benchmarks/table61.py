@@ -343,10 +343,14 @@ def budget_spent(rec: dict[str, Any]) -> bool:
     return spent_s(rec) >= rec["budget_s"] - 30
 
 
+FLEET_START_S = 150.0  # a segment's first seconds that train nothing: processes, first weights, first batch (136 s
+#                        fitted from session 34's 900 s and 358 s segments of one run: 381 k and 111 k samples)
+
+
 def next_segment_s(rec: dict[str, Any], session_left: float) -> int:
-    """Seconds of the next segment (0: none). Against a samples budget, what is left of it at the last segment's
-    rate, 5 % over plus a minute for the fleet's start (a short segment trains slower than a long one), and 2 minutes
-    at least; before any segment, or against a wall-clock budget, what is left of this call or of the budget."""
+    """Seconds of the next segment (0: none). Against a samples budget, the fleet's start plus what is left of it at
+    the last segment's rate once started, 5 % over, and 2 minutes at least; before any segment, or against a
+    wall-clock budget, what is left of this call or of the budget."""
     if budget_spent(rec) or session_left <= 60:
         return 0
     segs = rec["segments"]
@@ -355,8 +359,9 @@ def next_segment_s(rec: dict[str, Any], session_left: float) -> int:
     if not segs:
         return int(session_left)
     before = float(segs[-2].get("student_samples_end") or 0.0) if len(segs) > 1 else 0.0
-    rate = (samples_end(rec) - before) / max(segs[-1]["wall_s"], 1.0)
-    need = (rec["budget_samples"] - samples_end(rec)) / rate * 1.05 + 60 if rate > 0 else session_left
+    wall = max(segs[-1]["wall_s"], 1.0)
+    rate = (samples_end(rec) - before) / max(wall - FLEET_START_S, wall / 2)  # samples a second once started
+    need = FLEET_START_S + (rec["budget_samples"] - samples_end(rec)) / rate * 1.05 if rate > 0 else session_left
     return int(min(max(need, 120.0), session_left))
 
 

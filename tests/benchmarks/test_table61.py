@@ -396,10 +396,18 @@ def _samples_rec(budget: float, *segs: tuple[float, float]) -> dict:
 
 def test_a_samples_budget_sizes_the_last_segment_by_the_last_rate_and_ends_once_reached():
     assert t61.next_segment_s(_samples_rec(1e6), 900.0) == 900  # no rate yet: the whole call
-    # 400 k in the last 900 s: 200 k more take 450 s, +5 % and a minute for the start
-    assert t61.next_segment_s(_samples_rec(1.5e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == int(450 * 1.05 + 60)
+    # 400 k in the last 900 s, of which the fleet's start trained nothing: 200 k more take the start again plus
+    # 200 / 400 of the 900 - 150 s that trained, 5 % over
+    start = t61.FLEET_START_S
+    assert t61.next_segment_s(_samples_rec(1.5e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == int(
+        start + 0.5 * (900 - start) * 1.05)
     assert t61.next_segment_s(_samples_rec(3e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == 900  # the call's end
-    assert t61.next_segment_s(_samples_rec(1.31e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == 120  # 2 min at least
+    assert t61.next_segment_s(_samples_rec(1.3001e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == max(120, int(
+        start + 100 / 400e3 * (900 - start) * 1.05))  # the start, and 2 min at least
+    # a short last segment (the start half of it, at most): 111 k in 358 s -> 9 k more need the start and 9 / 111 of
+    # the 208 s that trained (session 34's more_s1 fell 9 k short of its budget with the old "+ a minute")
+    short = _samples_rec(2.999e6, (900.0, 2.879e6), (358.0, 2.990e6))
+    assert t61.next_segment_s(short, 900.0) == int(start + 9e3 / 111e3 * (358 - start) * 1.05)
     assert t61.next_segment_s(_samples_rec(1.5e6, (900.0, 900e3), (900.0, 1.3e6)), 60.0) == 0  # no time in this call
     done = _samples_rec(1.3e6, (900.0, 900e3), (900.0, 1.3e6))
     assert t61.budget_spent(done) and t61.next_segment_s(done, 900.0) == 0
