@@ -13,6 +13,8 @@ import numpy as np
 import torch
 from numpy.lib.stride_tricks import sliding_window_view
 
+from policy.networks import is_image
+
 
 def random_shift(images: torch.Tensor, pad: int, rng: np.random.Generator) -> torch.Tensor:
     """Each image moved by its own whole-pixel offset in [-pad, pad] on both axes, edges repeated into the gap.
@@ -33,8 +35,10 @@ def random_shift(images: torch.Tensor, pad: int, rng: np.random.Generator) -> to
 
 
 def shift_image_inputs(obs: dict[str, torch.Tensor], pad: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-    """``obs`` with ``random_shift`` applied to its image inputs (uint8 [B, C, H, W]: the map and the depth view);
-    vectors (proprioception, waypoints) are kept as they are. Each image input draws its own offsets."""
+    """``obs`` with ``random_shift`` applied to its image inputs (the fields the network encodes as images,
+    ``policy.networks.is_image``: the map and the depth view, [B, C, H, W]); vectors (proprioception, waypoints) are
+    kept as they are. Each image input draws its own offsets."""
     if pad == 0:
         return obs
-    return {k: random_shift(v, pad, rng) if v.dtype == torch.uint8 and v.dim() == 4 else v for k, v in obs.items()}
+    return {k: random_shift(v, pad, rng) if is_image(tuple(v.shape[1:]), str(v.dtype).removeprefix("torch.")) else v
+            for k, v in obs.items()}
