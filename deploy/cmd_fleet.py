@@ -154,6 +154,11 @@ def run_configs(args: argparse.Namespace) -> tuple[FleetConfig, LearnerConfig, A
                                        init_from="" if args.resume else args.init_from)
     if learner.algo == "dagger" and not fleet.teacher:
         raise SystemExit("tadpo run --algo dagger: needs --teacher CKPT|mppi (the students' labeller)")
+    if fleet.labeller and learner.algo == "dagger":
+        raise SystemExit("tadpo run --algo dagger: its labeller is --teacher; --labeller is for the other algos")
+    if fleet.labeller and not learner.algo_options.get("label_coef"):
+        log.warning("tadpo run --labeller %s: the students label every state, but no --set label_coef=C uses the "
+                    "labels", fleet.labeller)
     if learner.wandb:  # here, not in the learner child: the supervisor would restart it until it gave up
         from learner.record import WandbMissing, require_wandb
 

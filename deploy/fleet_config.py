@@ -20,6 +20,10 @@ class FleetConfig:
     teacher: str = option("", "teacher actors' mu: a policy checkpoint, a planner or demos:DIR[,DIR...], recorded "
                           "drives (needed when --teachers > 0); with --algo dagger, the students' labeller (mppi-dense:"
                           " MPPI + PID along the dense waypoints)", metavar=TEACHER_METAVAR)
+    labeller: str = option("", "students' labeller under any --algo but dagger (which takes --teacher): a policy "
+                           "checkpoint or a planner that labels every student state with its action on the teacher "
+                           "view, for the learner's label term (tadpo: --set label_coef=C); it never drives",
+                           metavar="CKPT|mppi|cem|mppi-dense")
     teacher_num_envs: int = option(0, "environments per teacher actor (0: --num-envs)")
     teacher_env: str = option("", "env id of the teacher actors (none: --env with -student -> -teacher)")
     duration: float = option(0.0, "stop the fleet after this many seconds (0: never)")
@@ -35,6 +39,8 @@ class FleetConfig:
             raise ValueError("students, teachers and teacher_num_envs must be >= 0")
         if self.teachers > 0 and not self.teacher:
             raise ValueError("--teachers > 0 needs --teacher CKPT (a teacher policy checkpoint)")
+        if self.labeller.startswith("demos:"):
+            raise ValueError("--labeller must label states it has not seen: a checkpoint or a planner, not demos:DIR")
 
     def teacher_env_for(self, student_env: str) -> str:
         """The teacher actors' env: --teacher-env, else the students' with -student -> -teacher (the privileged

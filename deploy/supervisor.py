@@ -81,9 +81,10 @@ def child_actor_config(fleet: FleetConfig, learner: LearnerConfig, actor: ActorC
         return replace(actor, role=role, actor_id=f"{role}-{index}", seed=seed, teacher=fleet.teacher,
                        env_id=fleet.teacher_env_for(actor.env_id), num_envs=fleet.teacher_num_envs or actor.num_envs,
                        wait_for_weights=True)
-    # a DAgger student's labeller (its beta schedule comes with the weights); students discount no returns, so a
-    # deprecated --gamma pinned for the teachers is not theirs
-    labeller = fleet.teacher if learner.algo == "dagger" and fleet.teacher else None
+    # a DAgger student's labeller (its beta schedule comes with the weights), or --labeller's under another algo
+    # (whose learner sends beta 0); students discount no returns, so a deprecated --gamma pinned for the teachers is
+    # not theirs
+    labeller = (fleet.teacher if learner.algo == "dagger" else fleet.labeller) or None
     return replace(actor, role=role, actor_id=f"{role}-{index}", seed=seed, teacher=labeller,
                    pinned=tuple(p for p in actor.pinned if p != "gamma"),
                    gamma=actor.gamma if "gamma" not in actor.pinned else ActorConfig.gamma)

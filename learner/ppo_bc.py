@@ -16,7 +16,7 @@ import torch
 from learner.buffers import TeacherBuffer
 from learner.gradient import MetricAccumulator, teacher_minibatch
 from learner.losses import bc_kl_loss
-from learner.ppo import PPO, PPOConfig
+from learner.ppo import PPO, PPOConfig, StudentBatch
 from protocol.codec import Message
 
 
@@ -42,7 +42,8 @@ class PPOBC(PPO):
         self.cfg.bc_coef *= self.cfg.bc_decay
         return out
 
-    def _extra_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator) -> torch.Tensor | None:
+    def _extra_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator, data: StudentBatch, i: torch.Tensor,
+                    mean: torch.Tensor) -> torch.Tensor | None:
         if self.cfg.bc_coef == 0.0:
             return None
         if len(teacher) == 0:

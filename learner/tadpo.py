@@ -28,7 +28,7 @@ import torch
 from learner.augment import shift_image_inputs
 from learner.buffers import TeacherBuffer
 from learner.gradient import MetricAccumulator, marked_minibatch, minibatches, teacher_minibatch
-from learner.losses import DELTA_NORMS, bc_kl_loss, tadpo_loss
+from learner.losses import DELTA_NORMS, bc_kl_loss, dagger_loss, tadpo_loss
 from learner.ppo import PPO, PPOConfig, StudentBatch
 from policy.networks import ActorCritic, gaussian_entropy, gaussian_log_prob
 from protocol.codec import Message
@@ -55,6 +55,10 @@ class TADPOConfig(PPOConfig):
     # not in the thesis (0 = off): L_mu reads its teacher minibatch's images (map, depth) each shifted by a random
     # whole-pixel offset in [-distill_shift_px, distill_shift_px] (learner/augment.py; DrQ / RAD)
     distill_shift_px: int = 0
+    # not in the thesis (0 = off): each PPO step adds label_coef * |mean_pi - label|^2 on its student minibatch, the
+    # label being the mean action of the students' labeller (`tadpo run --labeller CKPT`) on the teacher view of the
+    # same state: DAgger's supervised term on the states the student reaches, where L_mu sees only the teacher's
+    label_coef: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -70,6 +74,8 @@ class TADPOConfig(PPOConfig):
             raise ValueError("teacher_batch_size must be >= 0")
         if not 0.0 <= self.rho_floor < 1.0 + self.eps_mu:
             raise ValueError(f"rho_floor must lie in [0, 1 + eps_mu), got {self.rho_floor}")
+        if self.label_coef < 0.0:
+            raise ValueError(f"label_coef must be >= 0, got {self.label_coef}")
         if self.distill_shift_px < 0:
             raise ValueError(f"distill_shift_px must be >= 0, got {self.distill_shift_px}")
         if self.recovery_bc_coef < 0.0 or self.recovery_batch_size < 1 or self.recovery_bc_unmarked < 0:
@@ -96,6 +102,25 @@ class TADPO(PPO):
         if name == "eps_mu" and float(value) <= -1.0:
             raise ValueError(f"eps_mu must be > -1, got {value}")
         super().set_hparam(name, value)
+
+    def prepare(self, batch: list[Message]) -> StudentBatch:
+        """The student batch, with the labeller's ``teacher_mean`` [N, A] when the label term is on."""
+        if self.cfg.label_coef == 0.0:
+            return super().prepare(batch)
+        unlabelled = sum(m.get("teacher_mean") is None for m in batch)
+        if unlabelled:
+            raise ValueError(f"label_coef > 0 needs labelled student chunks, but {unlabelled} of {len(batch)} have no "
+                             "teacher_mean: give the students a labeller (tadpo run --labeller CKPT)")
+        return StudentBatch.from_messages(batch, self.cfg.gamma, self.cfg.gae_lambda, extras=("teacher_mean",))
+
+    def _extra_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator, data: StudentBatch, i: torch.Tensor,
+                    mean: torch.Tensor) -> torch.Tensor | None:
+        """label_coef * DAgger's mean-squared error to the labels of this student minibatch (pi's std is PPO's)."""
+        if self.cfg.label_coef == 0.0:
+            return None
+        err, _ = dagger_loss(mean, torch.ones_like(mean), data.extras["teacher_mean"][i], None)
+        acc.add({"tadpo/label_mse": err.detach()})
+        return self.cfg.label_coef * err
 
     def _begin_update(self) -> None:
         if self.cfg.v_old == "snapshot":

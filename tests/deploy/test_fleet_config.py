@@ -100,6 +100,22 @@ def test_resume_continues_a_recipe_that_started_from_init_from():
     assert student.teacher == "mppi-dense" and student.pinned == ()  # the labeller; beta comes with the weights
 
 
+def test_a_labeller_reaches_the_students_of_any_algo_and_is_refused_where_it_cannot_serve(caplog):
+    args = ("--config", str(TADPO), "--labeller", "teacher/checkpoints/teacher.pt")
+    fleet, learner, actor = run_configs(run_args(*args, "--set", "label_coef=0.5"))
+    student = child_actor_config(fleet, learner, actor, "student", 0, 0)
+    teacher = child_actor_config(fleet, learner, actor, "teacher", 0, 0)
+    assert student.teacher == "teacher/checkpoints/teacher.pt" and teacher.teacher == fleet.teacher != student.teacher
+    assert "--labeller teacher/checkpoints/teacher.pt" in " ".join(actor_argv(student, fleet.log_level))
+    assert actor_config_from_args(child_args(actor_argv(student, fleet.log_level), "actor")) == student
+    run_configs(run_args(*args))  # labels nobody reads: allowed, and said
+    assert "no --set label_coef=C uses the labels" in caplog.text
+    with pytest.raises(SystemExit, match="its labeller is --teacher"):
+        run_configs(run_args(*args, "--algo", "dagger"))
+    with pytest.raises(SystemExit, match="not demos:DIR"):
+        run_configs(run_args("--config", str(TADPO), "--labeller", "demos:runs/x"))
+
+
 def test_key_value_flags_parse_back_to_their_values():
     from deploy.common import parse_kv
 

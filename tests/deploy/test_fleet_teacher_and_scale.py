@@ -127,20 +127,28 @@ def test_a_slow_teacher_with_a_horizon_streams_n_step_chunks_into_the_learners_b
             kill_group(p)
 
 
-def test_dagger_through_the_fleet_students_carry_teacher_labels(tmp_path):
+@pytest.mark.parametrize("algo", ["dagger", "tadpo"])
+def test_students_carry_their_labeller_s_labels_through_the_fleet(tmp_path, algo):
+    """DAgger's labeller is its --teacher; any other algo's is --labeller, whose labels TADPO's label term reads (no
+    teacher actor here: its drawn TADPO minibatches fall back to PPO ones)."""
     ckpt = tmp_path / "teacher.pt"
     make_teacher_checkpoint(ckpt)
-    run, port = "dagger", free_port()
-    log = tmp_path / "dagger.log"
-    fleet = tadpo("run", "--run", run, "--env", ENV, "--algo", "dagger", "--teacher", str(ckpt), "--students", "1",
+    run, port = algo, free_port()
+    log = tmp_path / f"{algo}.log"
+    labeller = ["--teacher", str(ckpt)] if algo == "dagger" else ["--labeller", str(ckpt), "--set", "label_coef=1.0"]
+    fleet = tadpo("run", "--run", run, "--env", ENV, "--algo", algo, *labeller, "--students", "1",
                   "--batch-steps", "256", "--num-envs", "2", "--chunk-steps", "32", "--endpoint", endpoint(port),
                   "--checkpoint-dir", str(tmp_path / "ckpt"), log=log)
     watcher = Watcher(run, port)
     try:
-        watcher.wait(lambda: watcher.learner().get("version", 0) >= 3, 120, "DAgger updates")
+        watcher.wait(lambda: watcher.learner().get("version", 0) >= 3, 120, f"{algo} updates")
         lr = watcher.learner()
-        assert lr.get("dagger/unlabelled_chunks", 0) == 0 and lr["dagger/aggregate_size"] >= 256, lr
-        assert lr["update_errors"] == 0 and lr["losses/dagger_loss"] == lr["losses/dagger_loss"]  # finite
+        assert lr["update_errors"] == 0, lr
+        if algo == "dagger":
+            assert lr.get("dagger/unlabelled_chunks", 0) == 0 and lr["dagger/aggregate_size"] >= 256, lr
+            assert lr["losses/dagger_loss"] == lr["losses/dagger_loss"]  # finite
+        else:
+            assert 0.0 < lr["tadpo/label_mse"] < float("inf"), lr
     finally:
         watcher.close()
         code = stop(fleet, timeout=60)

@@ -362,4 +362,33 @@ def test_dagger_sends_its_schedule_and_ppo_its_gamma_with_the_weights():
     model = ActorCritic(spec, NetConfig(hidden=8, vec_hidden=8, feature_dim=8))
     assert make_algorithm("dagger", model, {"beta0": 0.25}).actor_hparams() == {
         "dagger_beta0": 0.25, "dagger_decay": 0.9, "dagger_beta_min": 0.0}
-    assert make_algorithm("ppo", model, {"gamma": 0.95}).actor_hparams() == {"gamma": 0.95}
+    # the PPO family's students may carry a labeller (tadpo run --labeller): it labels, and never drives
+    assert make_algorithm("ppo", model, {"gamma": 0.95}).actor_hparams() == {
+        "gamma": 0.95, "dagger_beta0": 0.0, "dagger_beta_min": 0.0}
+    assert make_algorithm("tadpo", model, {"label_coef": 1.0}).actor_hparams()["dagger_beta0"] == 0.0
+
+
+def test_tadpo_label_term_pulls_the_mean_to_the_labels_of_student_states_and_needs_them():
+    model = small_model(image=False)
+    teacher = filled_teacher_buffer(model.spec)
+    target = np.array([0.4, -0.3], np.float32)  # one action everywhere: a label a small net can fit
+    msgs = [Message("rollout", {**m.body, "teacher_mean": np.broadcast_to(target, m["actions"].shape)})
+            for m in (student_chunk(model, seed=s, labels=True) for s in range(2))]
+    labels = torch.from_numpy(np.concatenate([m["teacher_mean"].reshape(-1, 2) for m in msgs]))
+    obs = StudentBatch.from_messages(msgs, 0.99, 0.95).obs
+
+    def label_err() -> float:
+        with torch.no_grad():
+            return float((model.policy(obs)[0] - labels).pow(2).sum(-1).mean())
+
+    before = label_err()
+    algo = make_algorithm("tadpo", model, {**FAST, "p": 0.0, "label_coef": 5.0, "lr": 3e-3}, seed=0)
+    for _ in range(5):
+        out = algo.update(msgs, teacher)
+    assert label_err() < 0.5 * before and out["tadpo/label_mse"] > 0.0
+    with pytest.raises(ValueError, match="--labeller"):  # a fleet whose students have no labeller: said plainly
+        algo.update([student_chunk(model)], teacher)
+    off = make_algorithm("tadpo", small_model(image=False), FAST, seed=0).update(msgs, teacher)
+    assert "tadpo/label_mse" not in off  # label_coef 0: the labels are ignored
+    with pytest.raises(ValueError, match="label_coef"):
+        make_algorithm("tadpo", model, {"label_coef": -1.0})
