@@ -47,7 +47,9 @@ class ActorConfig:
     teacher_recovery: bool = option(False, "the planners' pinned-car recovery in front of the teacher, and of a "
                                     "student's DAgger labeller (teacher.recovery.RecoveringTeacher: 1 s pinned "
                                     "against an obstacle -> 1.5 s of reverse; mu's mean, or the label, is the reverse "
-                                    "then, so logp_mu stays exact); a student without a labeller ignores it")
+                                    "then, so logp_mu stays exact); a student without a labeller ignores it, and "
+                                    "`tadpo run` leaves recorded drives (demos:DIR) without it: then it serves the "
+                                    "labeller alone")
     student_recovery: bool = option(False, "student: in training, the pinned-car recovery backs the student's own "
                                     "pinned car out (1 s pinned -> 1.5 s of reverse), and those steps go to the "
                                     "learner with the student's log-prob of the reverse, so that PPO sees what "

@@ -156,6 +156,9 @@ def run_configs(args: argparse.Namespace) -> tuple[FleetConfig, LearnerConfig, A
         raise SystemExit("tadpo run --algo dagger: needs --teacher CKPT|mppi (the students' labeller)")
     if fleet.labeller and learner.algo == "dagger":
         raise SystemExit("tadpo run --algo dagger: its labeller is --teacher; --labeller is for the other algos")
+    if args.teacher_recovery and fleet.teacher.startswith("demos:") and not fleet.labeller:
+        raise SystemExit("tadpo run --teacher-recovery: recorded drives (demos:DIR) are replayed, not driven; the flag "
+                         "then serves a students' --labeller, and there is none")
     if fleet.labeller and not learner.algo_options.get("label_coef"):
         log.warning("tadpo run --labeller %s: the students label every state, but no --set label_coef=C uses the "
                     "labels", fleet.labeller)

@@ -77,10 +77,12 @@ def child_actor_config(fleet: FleetConfig, learner: LearnerConfig, actor: ActorC
     one at each restart, so that a restarted actor does not replay its episodes); teachers get their env, env count
     and mu, and wait for the weights, whose gamma discounts their returns."""
     seed = actor.seed + 1000 * (index + 1) + (500_000 if role == "teacher" else 0) + 100_000 * restarts
+    # recorded drives keep the recovery they were recorded with; teacher_recovery then is the labeller's
     if role == "teacher":
         return replace(actor, role=role, actor_id=f"{role}-{index}", seed=seed, teacher=fleet.teacher,
                        env_id=fleet.teacher_env_for(actor.env_id), num_envs=fleet.teacher_num_envs or actor.num_envs,
-                       wait_for_weights=True)
+                       wait_for_weights=True,
+                       teacher_recovery=actor.teacher_recovery and not fleet.teacher.startswith("demos:"))
     # a DAgger student's labeller (its beta schedule comes with the weights), or --labeller's under another algo
     # (whose learner sends beta 0); students discount no returns, so a deprecated --gamma pinned for the teachers is
     # not theirs

@@ -114,6 +114,15 @@ def test_a_labeller_reaches_the_students_of_any_algo_and_is_refused_where_it_can
         run_configs(run_args(*args, "--algo", "dagger"))
     with pytest.raises(SystemExit, match="not demos:DIR"):
         run_configs(run_args("--config", str(TADPO), "--labeller", "demos:runs/x"))
+    # beside recorded drives, which are replayed, the pinned-car recovery goes in front of the labeller alone
+    demos = ("--config", str(TADPO), "--teacher", "demos:runs/x", "--teacher-recovery")
+    fleet, learner, actor = run_configs(run_args(*demos, "--labeller", "teacher/checkpoints/teacher.pt"))
+    student = child_actor_config(fleet, learner, actor, "student", 0, 0)
+    teacher = child_actor_config(fleet, learner, actor, "teacher", 0, 0)
+    assert student.teacher_recovery and not teacher.teacher_recovery
+    assert actor_config_from_args(child_args(actor_argv(teacher, fleet.log_level), "actor")) == teacher
+    with pytest.raises(SystemExit, match="there is none"):
+        run_configs(run_args(*demos))
 
 
 def test_key_value_flags_parse_back_to_their_values():
