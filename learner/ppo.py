@@ -180,7 +180,7 @@ class PPO(GradientAlgorithm):
                                  gaussian_entropy(std), clip_range=self.cfg.clip_range,
                                  clip_range_vf=self.cfg.clip_range_vf, vf_coef=self.cfg.vf_coef,
                                  ent_coef=self.cfg.ent_coef, normalize_advantage=self.cfg.normalize_advantage)
-        extra = self._extra_loss(teacher, acc, data, i, mean)
+        extra = self._extra_loss(teacher, acc, data, i, mean, std)
         if extra is not None:
             loss = loss + extra
         acc.add(metrics)
@@ -193,7 +193,7 @@ class PPO(GradientAlgorithm):
         return {**super().actor_hparams(), "dagger_beta0": 0.0, "dagger_beta_min": 0.0}
 
     def _extra_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator, data: StudentBatch, i: torch.Tensor,
-                    mean: torch.Tensor) -> torch.Tensor | None:
+                    mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor | None:
         """Hook: a term added to every PPO minibatch's loss (PPO+BC's KL to the teacher; TADPO's label term on the
-        minibatch ``data[i]``, whose policy mean is ``mean`` [B, A])."""
+        minibatch ``data[i]``, whose policy is ``mean``, ``std`` [B, A])."""
         return None

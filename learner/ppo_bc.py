@@ -43,7 +43,7 @@ class PPOBC(PPO):
         return out
 
     def _extra_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator, data: StudentBatch, i: torch.Tensor,
-                    mean: torch.Tensor) -> torch.Tensor | None:
+                    mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor | None:
         if self.cfg.bc_coef == 0.0:
             return None
         if len(teacher) == 0:
@@ -51,7 +51,7 @@ class PPOBC(PPO):
             return None
         tb = teacher_minibatch(teacher, self.cfg.teacher_batch_size or self.cfg.batch_size,
                                 self.teacher_rng)
-        mean, std = self.model.policy(tb["obs"])
-        loss, metrics = bc_kl_loss(mean, std, tb["mu_mean"], tb["mu_std"], bc_coef=self.cfg.bc_coef)
+        pi_mean, pi_std = self.model.policy(tb["obs"])  # on the teacher's states, not the student minibatch's
+        loss, metrics = bc_kl_loss(pi_mean, pi_std, tb["mu_mean"], tb["mu_std"], bc_coef=self.cfg.bc_coef)
         acc.add(metrics)
         return loss

@@ -114,11 +114,11 @@ class TADPO(PPO):
         return StudentBatch.from_messages(batch, self.cfg.gamma, self.cfg.gae_lambda, extras=("teacher_mean",))
 
     def _extra_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator, data: StudentBatch, i: torch.Tensor,
-                    mean: torch.Tensor) -> torch.Tensor | None:
+                    mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor | None:
         """label_coef * DAgger's mean-squared error to the labels of this student minibatch (pi's std is PPO's)."""
         if self.cfg.label_coef == 0.0:
             return None
-        err, _ = dagger_loss(mean, torch.ones_like(mean), data.extras["teacher_mean"][i], None)
+        err, _ = dagger_loss(mean, std, data.extras["teacher_mean"][i], None)  # no label std: the mean alone
         acc.add({"tadpo/label_mse": err.detach()})
         return self.cfg.label_coef * err
 
