@@ -347,9 +347,28 @@ FLEET_START_S = 150.0  # a segment's first seconds that train nothing: processes
 #                        fitted from session 34's 900 s and 358 s segments of one run: 381 k and 111 k samples)
 
 
+def recipe_rate(segs: list[dict[str, Any]]) -> float:
+    """Student samples a second once started, pooled over the trailing segments that ran the last one's recipe: one
+    short segment's rate is mostly the error in FLEET_START_S, and a fine-tune's first segment (``--init-from``)
+    says little about its parent recipe's."""
+    config = recipe_of(segs[-1])
+    first = len(segs) - 1
+    while first > 0 and recipe_of(segs[first - 1]) == config:
+        first -= 1
+    before = float(segs[first - 1].get("student_samples_end") or 0.0) if first else 0.0
+    trained_s = sum(max(s["wall_s"] - FLEET_START_S, s["wall_s"] / 2, 1.0) for s in segs[first:])
+    return (float(segs[-1].get("student_samples_end") or 0.0) - before) / trained_s
+
+
+def recipe_of(seg: dict[str, Any]) -> str | None:
+    """The ``--config`` a segment's command ran (None for a segment recorded without its command)."""
+    words = str(seg.get("command") or "").split()
+    return words[words.index("--config") + 1] if "--config" in words[:-1] else None
+
+
 def next_segment_s(rec: dict[str, Any], session_left: float) -> int:
     """Seconds of the next segment (0: none). Against a samples budget, the fleet's start plus what is left of it at
-    the last segment's rate once started, 5 % over, and 2 minutes at least; before any segment, or against a
+    the recipe's rate (``recipe_rate``), 5 % over, and 2 minutes at least; before any segment, or against a
     wall-clock budget, what is left of this call or of the budget."""
     if budget_spent(rec) or session_left <= 60:
         return 0
@@ -358,9 +377,7 @@ def next_segment_s(rec: dict[str, Any], session_left: float) -> int:
         return int(min(rec["budget_s"] - spent_s(rec), session_left))
     if not segs:
         return int(session_left)
-    before = float(segs[-2].get("student_samples_end") or 0.0) if len(segs) > 1 else 0.0
-    wall = max(segs[-1]["wall_s"], 1.0)
-    rate = (samples_end(rec) - before) / max(wall - FLEET_START_S, wall / 2)  # samples a second once started
+    rate = recipe_rate(segs)
     need = FLEET_START_S + (rec["budget_samples"] - samples_end(rec)) / rate * 1.05 if rate > 0 else session_left
     return int(min(max(need, 120.0), session_left))
 

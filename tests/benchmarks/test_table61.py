@@ -389,30 +389,40 @@ def test_two_arms_get_different_ports():
     assert t61.port_of("ppo_s0") != t61.port_of("tadpo_s0")
 
 
-def _samples_rec(budget: float, *segs: tuple[float, float]) -> dict:
+def _samples_rec(budget: float, *segs: tuple) -> dict:
+    """A samples-budget record of segments (wall_s, student_samples_end[, recipe]); the recipe is "arm" unless said."""
     return {"budget_samples": budget, "budget_s": 0.0,
-            "segments": [{"wall_s": w, "student_samples_end": n} for w, n in segs]}
+            "segments": [{"wall_s": w, "student_samples_end": n,
+                          "command": f"tadpo run --config {rest[0] if rest else 'arm'}.json --seed 0"}
+                         for w, n, *rest in segs]}
 
 
-def test_a_samples_budget_sizes_the_last_segment_by_the_last_rate_and_ends_once_reached():
+def test_a_samples_budget_sizes_the_last_segment_by_its_recipes_rate_and_ends_once_reached():
     assert t61.next_segment_s(_samples_rec(1e6), 900.0) == 900  # no rate yet: the whole call
-    # 400 k in the last 900 s, of which the fleet's start trained nothing: 200 k more take the start again plus
-    # 200 / 400 of the 900 - 150 s that trained, 5 % over
+    # 400 k in the arm's one 900 s segment (after its parent recipe's), of which the fleet's start trained nothing:
+    # 200 k more take the start again plus 200 / 400 of the 900 - 150 s that trained, 5 % over
     start = t61.FLEET_START_S
-    assert t61.next_segment_s(_samples_rec(1.5e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == int(
-        start + 0.5 * (900 - start) * 1.05)
-    assert t61.next_segment_s(_samples_rec(3e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == 900  # the call's end
-    assert t61.next_segment_s(_samples_rec(1.3001e6, (900.0, 900e3), (900.0, 1.3e6)), 900.0) == max(120, int(
+    parent_then_arm = ((900.0, 900e3, "parent"), (900.0, 1.3e6))
+    assert t61.next_segment_s(_samples_rec(1.5e6, *parent_then_arm), 900.0) == int(start + 0.5 * (900 - start) * 1.05)
+    assert t61.next_segment_s(_samples_rec(3e6, *parent_then_arm), 900.0) == 900  # the call's end
+    assert t61.next_segment_s(_samples_rec(1.3001e6, *parent_then_arm), 900.0) == max(120, int(
         start + 100 / 400e3 * (900 - start) * 1.05))  # the start, and 2 min at least
-    # a short last segment (the start half of it, at most): 111 k in 358 s -> 9 k more need the start and 9 / 111 of
-    # the 208 s that trained (session 34's more_s1 fell 9 k short of its budget with the old "+ a minute")
-    short = _samples_rec(2.999e6, (900.0, 2.879e6), (358.0, 2.990e6))
-    assert t61.next_segment_s(short, 900.0) == int(start + 9e3 / 111e3 * (358 - start) * 1.05)
-    assert t61.next_segment_s(_samples_rec(1.5e6, (900.0, 900e3), (900.0, 1.3e6)), 60.0) == 0  # no time in this call
-    done = _samples_rec(1.3e6, (900.0, 900e3), (900.0, 1.3e6))
+    assert t61.next_segment_s(_samples_rec(1.5e6, *parent_then_arm), 60.0) == 0  # no time in this call
+    done = _samples_rec(1.3e6, *parent_then_arm)
     assert t61.budget_spent(done) and t61.next_segment_s(done, 900.0) == 0
-    stalled = _samples_rec(2e6, (900.0, 900e3), (900.0, 900e3))  # no samples last time: not a division by zero
+    stalled = _samples_rec(2e6, (900.0, 900e3, "parent"), (900.0, 900e3))  # no samples: not a division by zero
     assert t61.next_segment_s(stalled, 900.0) == 900
+
+
+def test_the_rate_pools_the_segments_of_the_last_recipe():
+    # session 35's label_s1: a 693 s init-from segment (221 k) and a 210 s one (82 k) of its recipe; the short one's
+    # rate alone (82 k in 105 s) is twice the truth and left the next segment 58 k short
+    segs = _samples_rec(2.5e6, (900.0, 2.0e6, "parent"), (693.0, 2.221e6), (210.0, 2.303e6))["segments"]
+    assert t61.recipe_rate(segs) == pytest.approx(303e3 / (693.0 - t61.FLEET_START_S + 105.0))
+    assert t61.recipe_rate(segs[:2]) == pytest.approx(221e3 / (693.0 - t61.FLEET_START_S))
+    assert t61.recipe_rate(segs[:1]) == pytest.approx(2.0e6 / (900.0 - t61.FLEET_START_S))  # the parent's, from 0
+    assert [t61.recipe_of(s) for s in segs] == ["parent.json", "arm.json", "arm.json"]
+    assert t61.recipe_of({"wall_s": 1.0}) is None and t61.recipe_of({"command": "tadpo run --config"}) is None
 
 
 def test_a_wall_clock_budget_is_what_is_left_of_it_and_the_flags_choose_which_budget():
