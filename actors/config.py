@@ -8,6 +8,16 @@ from typing import Any
 from protocol.options import option
 from protocol.session import SessionConfig
 
+DEMOS_PREFIX = "demos:"  # a teacher spec that names recorded drives instead of a checkpoint or planner
+
+
+def demo_roots(spec: str | None) -> list[str] | None:
+    """The directories a ``demos:DIR[,DIR...]`` teacher spec names (recorded drives, replayed), or None when the spec
+    names a checkpoint or a planner (or nothing)."""
+    if not spec or not spec.startswith(DEMOS_PREFIX):
+        return None
+    return [d for d in spec[len(DEMOS_PREFIX):].split(",") if d]
+
 
 @dataclass
 class ActorConfig:
@@ -77,7 +87,7 @@ class ActorConfig:
             raise ValueError(f"actor role must be student or teacher, not {self.role!r}")
         if self.role == "teacher" and not self.teacher:
             raise ValueError("a teacher actor needs --teacher CKPT (a teacher policy checkpoint)")
-        if self.role == "teacher" and self.teacher_recovery and self.teacher.startswith("demos:"):
+        if self.role == "teacher" and self.teacher_recovery and demo_roots(self.teacher) is not None:
             raise ValueError("teacher_recovery backs a driving teacher out of a rock; recorded drives (demos:DIR) are "
                              "replayed, not driven")
         if self.teacher_bootstrap not in ("critic", "zero"):

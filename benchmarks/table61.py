@@ -48,6 +48,7 @@ from itertools import accumulate
 from pathlib import Path
 from typing import Any
 
+from actors.config import demo_roots
 from deploy.demo_student import committed_rows, markdown_table
 
 RECIPES = Path("benchmarks/recipes/table61")
@@ -320,10 +321,7 @@ def finish_segment(rec: dict[str, Any], seg: dict[str, Any]) -> None:
 def check_recordings(recipe: dict[str, Any]) -> None:
     """A recipe that streams recorded drives (``teacher: demos:DIR,...``) needs them on disk; a fresh machine has
     none, and `make recordings` rebuilds the committed ones in minutes."""
-    teacher = str(recipe.get("teacher", ""))
-    if not teacher.startswith("demos:"):
-        return
-    missing = [d for d in teacher.removeprefix("demos:").split(",") if not (Path(d) / "index.json").is_file()]
+    missing = [d for d in demo_roots(recipe.get("teacher")) or [] if not (Path(d) / "index.json").is_file()]
     if missing:
         raise SystemExit(f"{', '.join(missing)}: no recording here; `make recordings` rebuilds the demos arms' pool "
                          "from teacher/recordings/*.packed.npz (`tadpo teacher unpack`)")

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from actors.config import ActorConfig
+from actors.config import ActorConfig, demo_roots
 from deploy.common import apply_config_file, env_policy_spec, parse_kv, setup_logging
 from deploy.config_cli import add_config_args, config_values
 from deploy.fleet_config import FleetConfig
@@ -156,7 +156,7 @@ def run_configs(args: argparse.Namespace) -> tuple[FleetConfig, LearnerConfig, A
         raise SystemExit("tadpo run --algo dagger: needs --teacher CKPT|mppi (the students' labeller)")
     if fleet.labeller and learner.algo == "dagger":
         raise SystemExit("tadpo run --algo dagger: its labeller is --teacher; --labeller is for the other algos")
-    if args.teacher_recovery and fleet.teacher.startswith("demos:") and not fleet.labeller:
+    if args.teacher_recovery and demo_roots(fleet.teacher) is not None and not fleet.labeller:
         raise SystemExit("tadpo run --teacher-recovery: recorded drives (demos:DIR) are replayed, not driven; the flag "
                          "then serves a students' --labeller, and there is none")
     if fleet.labeller and not learner.algo_options.get("label_coef"):
@@ -248,10 +248,10 @@ def _run_actor(args: argparse.Namespace) -> int:
     fix_mmap_threshold()  # an actor runs for hours: its heap must not fragment (deploy/process.py)
     cfg = actor_config_from_args(args)
     name = f"{cfg.role}/{cfg.actor_id}"
-    if cfg.role == "teacher" and cfg.teacher.startswith("demos:"):  # recorded drives: no env, no policy
+    if cfg.role == "teacher" and (roots := demo_roots(cfg.teacher)) is not None:  # recorded drives: no env, no policy
         from teacher.pool import run_demo_pool
 
-        return run_demo_pool(cfg, cfg.teacher[len("demos:"):], hooks=process_hooks(name, args.heartbeat))
+        return run_demo_pool(cfg, roots, hooks=process_hooks(name, args.heartbeat))
     return run_actor(cfg, teacher_for_actor(cfg), process_hooks(name, args.heartbeat), override_for_actor(cfg))
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from actors.config import demo_roots
 from protocol.options import option
 from protocol.session import DEFAULT_ENDPOINT
 
@@ -39,7 +40,7 @@ class FleetConfig:
             raise ValueError("students, teachers and teacher_num_envs must be >= 0")
         if self.teachers > 0 and not self.teacher:
             raise ValueError("--teachers > 0 needs --teacher CKPT (a teacher policy checkpoint)")
-        if self.labeller.startswith("demos:"):
+        if demo_roots(self.labeller) is not None:
             raise ValueError("--labeller must label states it has not seen: a checkpoint or a planner, not demos:DIR")
 
     def teacher_env_for(self, student_env: str) -> str:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import zenoh
 
-from actors.config import ActorConfig
+from actors.config import ActorConfig, demo_roots
 from deploy.cmd_fleet import DEPRECATED_ACTOR_FLAGS
 from deploy.config_cli import config_argv, config_values, kv_argv
 from deploy.fleet_config import FleetConfig
@@ -82,7 +82,7 @@ def child_actor_config(fleet: FleetConfig, learner: LearnerConfig, actor: ActorC
         return replace(actor, role=role, actor_id=f"{role}-{index}", seed=seed, teacher=fleet.teacher,
                        env_id=fleet.teacher_env_for(actor.env_id), num_envs=fleet.teacher_num_envs or actor.num_envs,
                        wait_for_weights=True,
-                       teacher_recovery=actor.teacher_recovery and not fleet.teacher.startswith("demos:"))
+                       teacher_recovery=actor.teacher_recovery and demo_roots(fleet.teacher) is None)
     # a DAgger student's labeller (its beta schedule comes with the weights), or --labeller's under another algo
     # (whose learner sends beta 0); students discount no returns, so a deprecated --gamma pinned for the teachers is
     # not theirs

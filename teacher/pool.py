@@ -210,10 +210,9 @@ def _episode_end(entry: dict[str, Any], view: str = "student") -> EpisodeEnd:
                       terminated=o["reason"] not in ("time_limit", "cap"), info=info)
 
 
-def run_demo_pool(cfg: ActorConfig, roots: str, hooks: ProcessHooks | None = None) -> int:
-    """Stream the drives of ``roots`` (DIR or DIR,DIR,...) as teacher chunks (version 0) until stopped; pause/resume
-    like any actor."""
-    dirs = [r for r in roots.split(",") if r]
+def run_demo_pool(cfg: ActorConfig, dirs: list[str], hooks: ProcessHooks | None = None) -> int:
+    """Stream the drives of ``dirs`` (a ``demos:DIR[,DIR...]`` spec's, ``actors.config.demo_roots``) as teacher
+    chunks (version 0) until stopped; pause/resume like any actor."""
     if not dirs:
         raise ValueError("demos: names no directory (demos:DIR or demos:DIR,DIR,...)")
     # a damaged directory stops here, by name
