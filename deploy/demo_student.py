@@ -28,11 +28,15 @@ STARTS = ROOT / "docs/figures/table61_starts.json"
 TEACHER_STARTS = {"mppi-teacher": ROOT / "docs/figures/teacher_starts_test.json",
                   "mppi-teacher-rec": ROOT / "docs/figures/teacher_rec_starts_test.json"}
 # the student the demo drives: the first of these arms with a committed policy in the table (its lowest seed)
-STUDENT_ARMS = ("tadpo-mu0.25-vnorm-worlds", "tadpo")
+STUDENT_ARMS = ("tadpo-mu0.25-vnorm-worlds-demos-long-anneal", "tadpo-mu0.25-vnorm-worlds", "tadpo")
 FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
-# the best TADPO arm, PPO on the same footing, the first seed-0 arms, then the teacher TADPO follows; a row is shown
-# when the table has it
-SHOWN = {"tadpo-mu0.25-vnorm-worlds": "TADPO (value_norm, 250 worlds)",
+# the best TADPO arms (the recorded-drive pool, about 3.1 M student samples) and PPO at its longest budget, the
+# 45-minute arms on the same footing, the first seed-0 arms, then the teacher TADPO follows; a row is shown when the
+# table has it
+SHOWN = {"tadpo-mu0.25-vnorm-worlds-demos-long-anneal": "TADPO (recorded drives, 3.1 M samples, lr annealed)",
+         "tadpo-mu0.25-vnorm-worlds-demos-long-anneal-label": "TADPO (the same + labels of its own states)",
+         "ppo-vnorm-worlds-long": "PPO (value_norm, 250 worlds, 3.3 M samples)",
+         "tadpo-mu0.25-vnorm-worlds": "TADPO (value_norm, 250 worlds)",
          "tadpo-mu0.25-vnorm-worlds-rec-stall": "TADPO (+ stall input, rho floor)",
          "tadpo-mu0.25-vnorm-worlds-rec-stall-rbc": "TADPO (+ stall input, recovery BC)",
          "tadpo-mu0.25-vnorm-worlds-rec-stall-rbc-bal": "TADPO (+ stall input, recovery BC with contrast)",

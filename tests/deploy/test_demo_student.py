@@ -96,7 +96,7 @@ def test_unknown_task_is_refused_before_driving(tmp_path, capsys):
 
 def test_committed_student_drives_a_test_task_into_an_h264_mp4_and_a_png(tmp_path, capsys):
     """The committed table, checkpoint and evaluation; the shortest goal episode reached from all 5 starts
-    (hybrid-test-009, 194 steps): about 15 s on two busy cores."""
+    (slopes-test-003, 165 steps): 15-60 s on two busy cores."""
     import cv2
     import imageio_ffmpeg
 
