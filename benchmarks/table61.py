@@ -69,6 +69,12 @@ CATEGORIES = ("slopes", "obstacles", "hybrid")
 # teacher's own std and at TADPO's 0.25 (the std its teacher actors sample with, so its demonstrations are TADPO's)
 HEADLINE = ("tadpo-mu0.25-vnorm-worlds", "ppo-vnorm-worlds", "ppo-bc-vnorm-worlds", "ppo-bc-mu0.25-vnorm-worlds",
             "dagger-vnorm-worlds")
+# the test-split curves with seed bands (`plot --bands-out`): the best TADPO arms (the recorded-drive pool, a fine-tune
+# with the lr annealed; each arm's snapshots hold its parents', so a curve runs from 0), PPO at the same samples with
+# and without that fine-tune, and the 45-minute arms of the headline
+BANDS = ("tadpo-mu0.25-vnorm-worlds-demos-long-anneal", "tadpo-mu0.25-vnorm-worlds-demos-long-anneal-label",
+         "ppo-vnorm-worlds-long-anneal", "ppo-vnorm-worlds-long", "tadpo-mu0.25-vnorm-worlds",
+         "ppo-bc-mu0.25-vnorm-worlds", "dagger-vnorm-worlds")
 # the other target: 0.9 x "MPPI + Teacher" for the teacher the first arm's teacher actors run (teacher.pt, no
 # recovery), measured as the arms are (5 starts a task)
 TEACHER_ROW = Path("docs/figures/teacher_starts_test.json")
@@ -486,7 +492,8 @@ def figures(args: argparse.Namespace) -> int:
     headline(argparse.Namespace(json=FIGURES / "table61_headline.json"))
     return plot(argparse.Namespace(headline_out=Path("docs/img/table61_headline.png"),
                                    out=Path("docs/img/table61_curves.png"),
-                                   test_out=Path("docs/img/table61_test_curves.png")))
+                                   test_out=Path("docs/img/table61_test_curves.png"),
+                                   bands_out=Path("docs/img/table61_test_bands.png")))
 
 
 def evaluate(ckpt: Path | None, out: Path, controller: str = "policy", extra: tuple[str, ...] = (),
@@ -1096,8 +1103,8 @@ def diag(args: argparse.Namespace) -> int:
 
 def plot(args: argparse.Namespace) -> int:
     """Each arm's sr per category against student samples and wall clock, mean and min-max over seeds: the
-    headline methods' training episodes (--headline-out), every arm's (--out), and the test split at each segment's
-    policy (--test-out)."""
+    headline methods' training episodes (--headline-out), every arm's (--out), the test split at each segment's
+    policy (--test-out), and that for the BANDS arms with the min-max band of their seeds (--bands-out)."""
     recs = run_records()
     training = lambda cat, x_of: training_curves(recs, cat, x_of)  # noqa: E731
     curve_figure(training, "Table 6.1 on one footing (value_norm, 250 worlds): the student's training episodes, "
@@ -1107,6 +1114,9 @@ def plot(args: argparse.Namespace) -> int:
                  "training-episode sr (last 50)", args.out)
     curve_figure(test_curves, "Table 6.1 arms: test split (31 tasks, mode action) at each segment's policy and "
                  f"every {HISTORY_EVERY_MIN:.0f} min of training", "test sr", args.test_out, marker="o")
+    if getattr(args, "bands_out", None):
+        curve_figure(test_curves, "Table 6.1: test split (31 tasks, one start, mode action) at each segment's policy, "
+                     "mean and min-max over seeds", "test sr", args.bands_out, arms=BANDS)
     return 0
 
 
@@ -1158,6 +1168,7 @@ def main(argv: list[str] | None = None) -> int:
     pl.add_argument("--headline-out", type=Path, default=Path("docs/img/table61_headline.png"))
     pl.add_argument("--out", type=Path, default=Path("docs/img/table61_curves.png"))
     pl.add_argument("--test-out", type=Path, default=Path("docs/img/table61_test_curves.png"))
+    pl.add_argument("--bands-out", type=Path, default=Path("docs/img/table61_test_bands.png"))
     rn = sub.add_parser("runs", help="the per-run ledger: one Markdown row per run record (UTC, samples, CPU share, "
                         "train and test sr, pinned ends, training sr by sample and wall-clock windows)")
     rn.add_argument("--arms", nargs="*", help="only these arms")

@@ -92,15 +92,26 @@ def test_plot_draws_the_headline_methods_and_every_arm(dirs, monkeypatch, tmp_pa
                 for i in range(6)]
     for arm in ("ppo-vnorm-worlds", "some-ablation"):
         (t61.RECORDS / f"{arm}_s0.json").write_text(json.dumps({"arm": arm, "seed": 0, "timeline": timeline}))
-    out = {k: tmp_path / f"{k}.png" for k in ("headline", "all", "test")}
-    args = t61.argparse.Namespace(headline_out=out["headline"], out=out["all"], test_out=out["test"])
+    for run in ("ppo-vnorm-worlds-long_s0", "ppo-vnorm-worlds-long_s1", "some-ablation_s0"):  # segment snapshots
+        for seg in range(3):
+            (snapshots / f"{run}.seg{seg}.eval.json").write_text(json.dumps({
+                "categories": {c: {"sr": 0.1 * seg} for c in t61.CATEGORIES},
+                "snapshot": {"student_samples": 1000.0 * seg, "t_s": 60.0 * seg}}))
+    out = {k: tmp_path / f"{k}.png" for k in ("headline", "all", "test", "bands")}
+    args = t61.argparse.Namespace(headline_out=out["headline"], out=out["all"], test_out=out["test"],
+                                  bands_out=out["bands"])
     assert t61.plot(args) == 0
     assert all(p.stat().st_size > 10_000 for p in out.values())
     panels = 2 * len(t61.CATEGORIES)
-    # the headline figure: only its methods (ppo-vnorm-worlds here), smoothed; then every arm, as recorded
+    # the headline figure: only its methods (ppo-vnorm-worlds here), smoothed; then every arm, as recorded; the
+    # test split at every snapshot, each arm's points; then only the BANDS arms, mean and band over their seeds
     assert [label for label, _ in drawn[:panels]] == ["ppo-vnorm-worlds"] * panels
     assert all(a[-1] == 5 for _, a in drawn[:panels])
-    assert sorted({label for label, _ in drawn[panels:]}) == ["ppo-vnorm-worlds", "some-ablation"]
+    assert sorted({label for label, _ in drawn[panels:3 * panels]}) == ["ppo-vnorm-worlds", "some-ablation"]
+    assert sorted({label for label, _ in drawn[3 * panels:5 * panels]}) == ["ppo-vnorm-worlds-long", "some-ablation"]
+    assert all(rest[1] == "o" for _, rest in drawn[3 * panels:5 * panels])  # points: a marker
+    assert [label for label, _ in drawn[5 * panels:]] == ["ppo-vnorm-worlds-long"] * panels
+    assert all(rest[1] == "" for _, rest in drawn[5 * panels:])  # a band: no marker
 
 
 def _eval_json(path: Path, sr: float, episodes: list | None = None) -> None:
