@@ -65,6 +65,11 @@ class ActorConfig:
                                     "learner with the student's log-prob of the reverse, so that PPO sees what "
                                     "backing out earns (teacher.recovery.RecoveryOverride; evaluation drives the "
                                     "policy alone); a teacher actor ignores it")
+    label_abstain_pinned: bool = option(False, "student with a labeller: no label where its car is pinned (touching "
+                                        "an obstacle, slower than 0.5 m/s; teacher.recovery.AbstainingLabeller): "
+                                        "the chunks' label_weight is 0 there, which TADPO's label_coef term reads; "
+                                        "on a student it replaces teacher_recovery's reverse labels (a fleet's "
+                                        "teacher actors keep their recovery); a teacher actor ignores it")
     replay_rate: float = option(1500.0, "teacher --teacher demos:DIR: at most this many recorded steps/s (1500: about "
                                 "one simulator core)")
     preload_worlds: bool = option(False, "build every task's world when the actor starts (off-road: about 40 ms "

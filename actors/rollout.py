@@ -104,7 +104,8 @@ class Override(Protocol):
 class StudentRollout:
     """The behaviour policy on E envs, T-step ``rollout`` chunks. ``labeller``: DAgger; per env step the labeller's
     mean action is executed with probability ``beta(version)``, else the student's sample, and every state is
-    labelled with the labeller's mean/std on the teacher view (``teacher_mean`` / ``teacher_std``). ``override``: where
+    labelled with the labeller's mean/std on the teacher view (``teacher_mean`` / ``teacher_std``), and a weight
+    (``label_weight``, sent by a labeller with ``unlabelled`` only: 0 where it abstained, else 1). ``override``: where
     it takes over (a pinned car), its action is executed instead; like the labeller's, it is stored with the student's
     log-prob of it, so that PPO weighs what the override earned as if the student had sampled it (off-policy, and
     bounded by PPO's clip)."""
@@ -130,6 +131,7 @@ class StudentRollout:
         self.chunk = StudentChunk(chunk_steps, envs.num_envs, self.weights_spec.action_dim, self.obs)
         self.label_mean = np.zeros_like(self.chunk.actions)
         self.label_std = np.ones_like(self.chunk.actions)
+        self.label_weight = np.ones(self.chunk.actions.shape[:2], np.float32)  # 0 where the labeller abstained
 
     def set_policy(self, model: ActorCritic, version: int) -> None:
         self.model, self.version = model, int(version)
@@ -178,6 +180,8 @@ class StudentRollout:
             fields = self.chunk.fields(values(model, self.obs))
             if self.labeller is not None:
                 fields["teacher_mean"], fields["teacher_std"] = self.label_mean, self.label_std
+                if hasattr(self.labeller, "unlabelled"):  # only a labeller that abstains sends weights
+                    fields["label_weight"] = self.label_weight
             out.chunks.append(Chunk(self.kind, self.version, fields))
         return out
 
@@ -188,6 +192,8 @@ class StudentRollout:
         if self.labeller is not None:
             mean, std = self.labeller.distribution(observe(self.envs, "teacher", self.obs), self.envs)
             self.label_mean[self.chunk.t], self.label_std[self.chunk.t] = mean, std
+            abstain = getattr(self.labeller, "unlabelled", None)  # teacher.recovery.AbstainingLabeller's [E]
+            self.label_weight[self.chunk.t] = 1.0 if abstain is None else ~abstain
             mask = self.mix_rng.random(self.envs.num_envs) < self.beta(self.version)
             forced[:] = mean
         if self.override is not None:

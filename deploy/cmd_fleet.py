@@ -159,6 +159,10 @@ def run_configs(args: argparse.Namespace) -> tuple[FleetConfig, LearnerConfig, A
     if args.teacher_recovery and demo_roots(fleet.teacher) is not None and not fleet.labeller:
         raise SystemExit("tadpo run --teacher-recovery: recorded drives (demos:DIR) are replayed, not driven; the flag "
                          "then serves a students' --labeller, and there is none")
+    if args.label_abstain_pinned and (learner.algo == "dagger" or not fleet.labeller):
+        raise SystemExit("tadpo run --label-abstain-pinned: TADPO's label term (--labeller CKPT, --set label_coef=C) "
+                         "reads the weights; " + ("DAgger's aggregate does not" if learner.algo == "dagger"
+                                                  else "there is no --labeller"))
     if fleet.labeller and not learner.algo_options.get("label_coef"):
         log.warning("tadpo run --labeller %s: the students label every state, but no --set label_coef=C uses the "
                     "labels", fleet.labeller)
@@ -267,18 +271,25 @@ def override_for_actor(cfg: ActorConfig) -> object | None:
 
 def teacher_for_actor(cfg: ActorConfig) -> object | None:
     """A teacher actor's mu or a student's DAgger labeller when it is more than the checkpoint that actors/ loads
-    itself: a planner, or any teacher behind the pinned-car recovery (``teacher_recovery``; a student without a
-    labeller has nothing to put it in front of)."""
+    itself: a planner, any teacher behind the pinned-car recovery (``teacher_recovery``; a student without a
+    labeller has nothing to put it in front of), or a student's labeller that abstains where its car is pinned
+    (``label_abstain_pinned``)."""
     teacher = None
     if cfg.teacher in PLANNER_TEACHERS:
         from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
 
         teacher = make_planner_teacher(cfg.teacher, num_envs=cfg.num_envs, seed=cfg.seed)
-    if cfg.teacher_recovery and cfg.teacher:
+    abstain = cfg.label_abstain_pinned and cfg.teacher and cfg.role == "student"
+    if cfg.teacher_recovery and cfg.teacher and not abstain:
         from actors.policy_teacher import CheckpointTeacher
         from teacher.recovery import RecoveringTeacher
 
         teacher = RecoveringTeacher(teacher or CheckpointTeacher(cfg.teacher, cfg.teacher_std), cfg.num_envs)
+    if abstain:
+        from actors.policy_teacher import CheckpointTeacher
+        from teacher.recovery import AbstainingLabeller
+
+        teacher = AbstainingLabeller(teacher or CheckpointTeacher(cfg.teacher, cfg.teacher_std), cfg.num_envs)
     return teacher
 
 

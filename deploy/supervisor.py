@@ -81,13 +81,15 @@ def child_actor_config(fleet: FleetConfig, learner: LearnerConfig, actor: ActorC
     if role == "teacher":
         return replace(actor, role=role, actor_id=f"{role}-{index}", seed=seed, teacher=fleet.teacher,
                        env_id=fleet.teacher_env_for(actor.env_id), num_envs=fleet.teacher_num_envs or actor.num_envs,
-                       wait_for_weights=True,
+                       wait_for_weights=True, label_abstain_pinned=False,
                        teacher_recovery=actor.teacher_recovery and demo_roots(fleet.teacher) is None)
     # a DAgger student's labeller (its beta schedule comes with the weights), or --labeller's under another algo
     # (whose learner sends beta 0); students discount no returns, so a deprecated --gamma pinned for the teachers is
     # not theirs
     labeller = (fleet.teacher if learner.algo == "dagger" else fleet.labeller) or None
+    # an abstaining labeller takes no reverse labels (the teacher actors keep their recovery)
     return replace(actor, role=role, actor_id=f"{role}-{index}", seed=seed, teacher=labeller,
+                   teacher_recovery=actor.teacher_recovery and not actor.label_abstain_pinned,
                    pinned=tuple(p for p in actor.pinned if p != "gamma"),
                    gamma=actor.gamma if "gamma" not in actor.pinned else ActorConfig.gamma)
 

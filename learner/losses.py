@@ -230,18 +230,30 @@ DAGGER_LOSSES = ("mse", "kl")
 
 
 def dagger_loss(mean_pi: torch.Tensor, std_pi: torch.Tensor, teacher_mean: torch.Tensor,
-                teacher_std: torch.Tensor | None, *, loss: str = "mse",
-                std_coef: float = 1.0) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+                teacher_std: torch.Tensor | None, *, loss: str = "mse", std_coef: float = 1.0,
+                weight: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """DAgger's supervised loss on student-visited states labelled by the teacher. All [B, A].
 
     mse: mean over B of sum over A of (mean_pi - teacher_mean)^2, plus, when teacher_std is given,
          std_coef * the same of (log std_pi - log teacher_std)^2 (the state-independent log-std otherwise never moves).
     kl:  mean KL(mu || pi) (forward KL: the student covers the teacher's distribution); needs teacher_std.
+    weight [B] (mse without teacher_std only): each state's weight in the mean over B (0: no label there), so a
+    state the labeller abstained on adds nothing and the others weigh as without it; the metric
+    ``losses/dagger_mean_mse`` is then the mean over the labelled states alone.
     """
     _check("teacher_mean", teacher_mean, tuple(mean_pi.shape))
     _check("std_pi", std_pi, tuple(mean_pi.shape))
     teacher_mean = teacher_mean.detach()
-    mean_err = (mean_pi - teacher_mean).pow(2).sum(-1).mean()
+    per_state = (mean_pi - teacher_mean).pow(2).sum(-1)
+    if weight is not None:
+        if loss != "mse" or teacher_std is not None:
+            raise ValueError("dagger_loss: weight is for the mean-only mse (a label std is not weighted)")
+        _check("weight", weight, tuple(mean_pi.shape[:1]))
+        w = weight.detach()
+        total = (w * per_state).mean()
+        labelled = (w * per_state).sum() / w.sum().clamp_min(1e-8)
+        return total, {"losses/dagger_mean_mse": labelled.detach(), "losses/dagger_loss": total.detach()}
+    mean_err = per_state.mean()
     metrics = {"losses/dagger_mean_mse": mean_err.detach()}
     if loss == "mse":
         total = mean_err

@@ -111,15 +111,22 @@ class TADPO(PPO):
         if unlabelled:
             raise ValueError(f"label_coef > 0 needs labelled student chunks, but {unlabelled} of {len(batch)} have no "
                              "teacher_mean: give the students a labeller (tadpo run --labeller CKPT)")
-        return StudentBatch.from_messages(batch, self.cfg.gamma, self.cfg.gae_lambda, extras=("teacher_mean",))
+        weighted = all(m.get("label_weight") is not None for m in batch)  # actors before session 36 send none
+        return StudentBatch.from_messages(batch, self.cfg.gamma, self.cfg.gae_lambda,
+                                          extras=("teacher_mean", "label_weight") if weighted else ("teacher_mean",))
 
     def _extra_loss(self, teacher: TeacherBuffer, acc: MetricAccumulator, data: StudentBatch, i: torch.Tensor,
                     mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor | None:
-        """label_coef * DAgger's mean-squared error to the labels of this student minibatch (pi's std is PPO's)."""
+        """label_coef * DAgger's mean-squared error to the labels of this student minibatch (pi's std is PPO's), each
+        state weighted by its ``label_weight`` when the chunks carry one (0 where the labeller abstained)."""
         if self.cfg.label_coef == 0.0:
             return None
-        err, _ = dagger_loss(mean, std, data.extras["teacher_mean"][i], None)  # no label std: the mean alone
-        acc.add({"tadpo/label_mse": err.detach()})
+        w = data.extras.get("label_weight")
+        w = None if w is None else w[i]
+        err, metrics = dagger_loss(mean, std, data.extras["teacher_mean"][i], None, weight=w)  # the mean alone
+        acc.add({"tadpo/label_mse": metrics["losses/dagger_mean_mse"]})
+        if w is not None:
+            acc.add({"tadpo/label_abstained": 1.0 - w.mean()})
         return self.cfg.label_coef * err
 
     def _begin_update(self) -> None:

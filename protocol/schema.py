@@ -68,6 +68,8 @@ KINDS: dict[str, tuple[Field, ...]] = {
               shape=("T", "E", "A"), finite=True, required=False),
         Field("teacher_std", "array", "DAgger labels: teacher's action std on these states", dtypes=F32,
               shape=("T", "E", "A"), finite=True, required=False),
+        Field("label_weight", "array", "each label's weight (0: the labeller abstained there; absent: all 1)",
+              dtypes=F32, shape=("T", "E"), finite=True, required=False),
     ),
     "teacher": (
         *_COMMON_ROLLOUT,

@@ -63,12 +63,10 @@ class PinnedRecovery:
             self._backing -= 1
             self.finished = not self._backing
             return np.array([r.throttle, self._steer], np.float32)
-        x, y, yaw = (torch.tensor([float(state[i])]) for i in range(3))
-        touching = float(body_obstacle_distance(cmap, x, y, yaw)[0]) < self.hit_radius_m
-        pinned = touching and abs(float(state[3])) < r.speed_ms
-        self._pinned = self._pinned + 1 if pinned else 0
+        self._pinned = self._pinned + 1 if pinned_now(state, cmap, r, self.hit_radius_m) else 0
         if self._pinned < r.after_steps:
             return None
+        x, y = (torch.tensor([float(state[i])]) for i in range(2))
         c, s = math.cos(float(state[2])), math.sin(float(state[2]))
         left = cmap.obstacle_distance(x + 1.6 * c - 1.0 * s, y + 1.6 * s + 1.0 * c)
         right = cmap.obstacle_distance(x + 1.6 * c + 1.0 * s, y + 1.6 * s - 1.0 * c)
@@ -76,6 +74,15 @@ class PinnedRecovery:
         self._pinned, self._backing = 0, r.steps - 1
         self.recoveries += 1
         return np.array([r.throttle, self._steer], np.float32)
+
+
+def pinned_now(state: np.ndarray, cmap: ObstacleField, cfg: RecoveryConfig = DEFAULT_RECOVERY,
+               hit_radius_m: float = CostConfig.hit_radius_m) -> bool:
+    """This step's test of ``PinnedRecovery``: the car's body within the hit radius of an obstacle and slower than
+    ``cfg.speed_ms``; ``state`` [x, y, yaw, speed, ...] (teacher.model.state_from_env)."""
+    x, y, yaw = (torch.tensor([float(state[i])]) for i in range(3))
+    touching = float(body_obstacle_distance(cmap, x, y, yaw)[0]) < hit_radius_m
+    return touching and abs(float(state[3])) < cfg.speed_ms
 
 
 def recovery_marks(labels: np.ndarray, cfg: RecoveryConfig = DEFAULT_RECOVERY) -> np.ndarray:
@@ -221,3 +228,40 @@ class RecoveringTeacher:
     @property
     def recoveries(self) -> int:
         return self.override.recoveries
+
+
+class AbstainingLabeller:
+    """A student's labeller that gives no label where the student's car is pinned (``pinned_now``: touching an
+    obstacle, slower than a walk). A labeller on the teacher view says "forward" there (it never sees itself pinned),
+    and weighted up that teaches the student to press on (docs/RESULTS.md, session 36); the reverse instead
+    (``RecoveringTeacher``) is a label the student's view cannot tell from the steps before the contact. After each
+    ``distribution``, ``unlabelled`` [E] says which envs' labels to drop (``actors.rollout.StudentRollout`` sends
+    them as ``label_weight`` 0)."""
+
+    def __init__(self, inner, num_envs: int, cfg: RecoveryConfig = DEFAULT_RECOVERY,
+                 hit_radius_m: float = CostConfig.hit_radius_m):
+        self.inner, self.num_envs, self.cfg, self.hit_radius_m = inner, num_envs, cfg, hit_radius_m
+        self.name, self.version = f"{inner.name}, abstaining where pinned", inner.version
+        self.maps = ObstacleMaps(keep=max(32, 2 * num_envs))
+        self.unlabelled = np.zeros(num_envs, bool)
+        self.abstained = 0  # labels dropped over this object's life
+
+    def check_space(self, observation_space, action_space, env_id: str) -> None:
+        if hasattr(self.inner, "check_space"):
+            self.inner.check_space(observation_space, action_space, env_id)
+
+    def reset(self, env_index: int) -> None:
+        self.inner.reset(env_index)
+
+    def distribution(self, obs: dict[str, np.ndarray], envs) -> tuple[np.ndarray, np.ndarray]:
+        if envs.num_envs != self.num_envs:
+            raise ValueError(f"the labeller was made for {self.num_envs} envs, got {envs.num_envs}")
+        require_offroad_envs(envs, "an abstaining labeller")
+        for i, env in enumerate(envs.envs):
+            self.unlabelled[i] = pinned_now(state_from_env(env.unwrapped), self.maps.get(env), self.cfg,
+                                            self.hit_radius_m)
+        self.abstained += int(self.unlabelled.sum())
+        return self.inner.distribution(obs, envs)
+
+    def value(self, obs: dict[str, np.ndarray]) -> float:
+        return self.inner.value(obs)

@@ -125,6 +125,22 @@ def test_a_labeller_reaches_the_students_of_any_algo_and_is_refused_where_it_can
         run_configs(run_args(*demos))
 
 
+def test_an_abstaining_labeller_reaches_the_students_only_and_needs_a_label_term_to_read_it():
+    labeller = ("--config", str(TADPO), "--labeller", "teacher/checkpoints/teacher.pt", "--set", "label_coef=0.5")
+    fleet, learner, actor = run_configs(run_args(*labeller, "--label-abstain-pinned", "--teacher-recovery"))
+    student = child_actor_config(fleet, learner, actor, "student", 0, 0)
+    teacher = child_actor_config(fleet, learner, actor, "teacher", 0, 0)
+    # the labeller abstains instead of labelling the reverse; the (driving) teacher actors keep their recovery
+    assert student.label_abstain_pinned and not student.teacher_recovery
+    assert teacher.teacher_recovery and not teacher.label_abstain_pinned
+    for cfg in (student, teacher):
+        assert actor_config_from_args(child_args(actor_argv(cfg, fleet.log_level), "actor")) == cfg
+    with pytest.raises(SystemExit, match="there is no --labeller"):
+        run_configs(run_args("--config", str(TADPO), "--label-abstain-pinned"))
+    with pytest.raises(SystemExit, match="DAgger's aggregate does not"):
+        run_configs(run_args("--config", str(TADPO), "--algo", "dagger", "--label-abstain-pinned"))
+
+
 def test_key_value_flags_parse_back_to_their_values():
     from deploy.common import parse_kv
 

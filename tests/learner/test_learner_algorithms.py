@@ -392,3 +392,22 @@ def test_tadpo_label_term_pulls_the_mean_to_the_labels_of_student_states_and_nee
     assert "tadpo/label_mse" not in off  # label_coef 0: the labels are ignored
     with pytest.raises(ValueError, match="label_coef"):
         make_algorithm("tadpo", model, {"label_coef": -1.0})
+
+
+def test_tadpo_label_term_leaves_the_states_its_labeller_abstained_on():
+    """label_weight 0 on every state of one chunk: its labels pull nothing; the term reports what it dropped."""
+    model = small_model(image=False)
+    teacher = filled_teacher_buffer(model.spec)
+    far = np.array([0.9, 0.9], np.float32)  # labels the net would move to if they counted
+    msgs = []
+    for s, w in ((0, 1.0), (1, 0.0)):
+        m = student_chunk(model, seed=s, labels=True)
+        msgs.append(Message("rollout", {**m.body, "teacher_mean": np.broadcast_to(far, m["actions"].shape),
+                                        "label_weight": np.full(m["actions"].shape[:2], w, np.float32)}))
+    algo = make_algorithm("tadpo", model, {**FAST, "p": 0.0, "label_coef": 5.0, "lr": 3e-3}, seed=0)
+    out = algo.update(msgs, teacher)
+    assert out["tadpo/label_abstained"] == pytest.approx(0.5, abs=0.15)  # about half of each minibatch
+    assert out["tadpo/label_mse"] > 0.0
+    only_dropped = make_algorithm("tadpo", small_model(image=False), {**FAST, "p": 0.0, "label_coef": 5.0}, seed=0)
+    out = only_dropped.update([msgs[1]], teacher)
+    assert out["tadpo/label_abstained"] == 1.0 and out["tadpo/label_mse"] == 0.0

@@ -272,3 +272,22 @@ def test_dagger_loss_hand_values():
     # kl: KL(N(1, 2) || N(0, 1)) per dim = log(1/2) + (4 + 1)/2 - .5 = 1.30685, x2 dims (equal mean error of 1)
     loss, _ = dagger_loss(torch.zeros(1, 2), torch.ones(1, 2), t([[1.0, 1.0]]), torch.full((1, 2), 2.0), loss="kl")
     assert float(loss.detach()) == pytest.approx(2 * 1.30685, abs=1e-4)
+
+
+def test_a_weighted_dagger_loss_drops_the_abstained_states_and_reports_the_labelled_ones():
+    # squared errors 5 and 1 of two states; the second abstained (weight 0): loss (5 + 0) / 2, the metric 5 alone
+    mean = torch.zeros(2, 2, requires_grad=True)
+    labels = t([[1.0, -2.0], [1.0, 0.0]])
+    loss, m = dagger_loss(mean, torch.ones(2, 2), labels, None, weight=t([1.0, 0.0]))
+    assert float(loss) == pytest.approx(2.5) and float(m["losses/dagger_mean_mse"]) == pytest.approx(5.0)
+    loss.backward()
+    assert mean.grad is not None and torch.all(mean.grad[1] == 0.0)  # no pull where there is no label
+    ones, _ = dagger_loss(torch.zeros(2, 2), torch.ones(2, 2), labels, None, weight=torch.ones(2))
+    plain, _ = dagger_loss(torch.zeros(2, 2), torch.ones(2, 2), labels, None)
+    assert float(ones) == pytest.approx(float(plain))  # all 1: the unweighted loss
+    none, m = dagger_loss(torch.zeros(2, 2), torch.ones(2, 2), labels, None, weight=torch.zeros(2))
+    assert float(none) == 0.0 and float(m["losses/dagger_mean_mse"]) == 0.0  # every label dropped: nothing
+    with pytest.raises(ValueError, match="mean-only"):
+        dagger_loss(torch.zeros(2, 2), torch.ones(2, 2), labels, torch.ones(2, 2), weight=torch.ones(2))
+    with pytest.raises(ValueError, match="weight"):
+        dagger_loss(torch.zeros(2, 2), torch.ones(2, 2), labels, None, weight=torch.ones(3))

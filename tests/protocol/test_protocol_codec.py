@@ -355,6 +355,15 @@ def test_optional_dagger_labels_are_validated_when_present() -> None:
     body["teacher_std"] = np.zeros((3, 2, 3), np.float32)
     with pytest.raises(DecodeError, match="^shape_mismatch: teacher_std: A=3 but another field has A=2$"):
         decode(encode("rollout", **body))
+    del body["teacher_std"]
+    body["label_weight"] = np.array([[1.0, 0.0]] * 3, np.float32)  # [T, E]: the labeller abstained on env 1
+    assert decode(encode("rollout", **body)).body["label_weight"].tolist() == [[1.0, 0.0]] * 3
+    body["label_weight"] = np.ones((3, 5), np.float32)
+    with pytest.raises(DecodeError, match="^shape_mismatch: label_weight: E=5 but another field has E=2$"):
+        decode(encode("rollout", **body))
+    body["label_weight"] = np.full((3, 2), np.nan, np.float32)
+    with pytest.raises(DecodeError, match="non_finite"):
+        decode(encode("rollout", **body))
 
 
 # --- fuzzing: nothing but DecodeError ---------------------------------------------------------------------------

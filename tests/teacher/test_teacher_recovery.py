@@ -210,6 +210,34 @@ def test_as_a_dagger_labeller_it_labels_the_students_pinned_states_with_the_reve
     pendulum.close()
 
 
+def test_an_abstaining_labeller_drops_its_labels_where_the_students_car_is_pinned():
+    """Through the real student rollout on the fence world, the pushing labeller driving (beta 1): label_weight is 1
+    on the way to the fence and 0 once the car is against it and slow; the labels themselves stay the labeller's."""
+    from actors.envs import VecEnv
+    from actors.rollout import StudentRollout
+    from policy.networks import ActorCritic, NetConfig
+    from policy.spec import PolicySpec
+    from teacher.recovery import AbstainingLabeller
+
+    task, terrain = _fence()
+    envs = VecEnv("tadpo/OffRoad-obstacles-student-v0", 1, 0, {"tasks": [task], "terrains": {task.id: terrain}})
+    labeller = AbstainingLabeller(PushOnTeacher(), num_envs=1)
+    rollout = StudentRollout(envs, chunk_steps=64, seed=0, labeller=labeller, beta=lambda version: 1.0)
+    rollout.set_policy(ActorCritic(PolicySpec.from_spaces(envs.observation_space, envs.action_space), NetConfig()), 0)
+    chunk = next(c for _ in range(64) for c in rollout.step().chunks)
+    envs.close()
+    weight = chunk.fields["label_weight"][:, 0]  # [T, E] -> env 0
+    assert weight.dtype == np.float32 and set(np.unique(weight)) == {0.0, 1.0}
+    first = int(np.argmin(weight))  # the first abstained step: the car reached the fence 6 m ahead
+    assert first > 3 and weight[first:].sum() <= 3  # before it, labels; pressed on against it, (nearly) none
+    assert labeller.abstained == int((weight == 0).sum()) and "abstaining" in labeller.name
+    np.testing.assert_array_equal(chunk.fields["teacher_mean"][:, 0], np.tile(FULL_AHEAD, (64, 1)))
+    pendulum = VecEnv("Pendulum-v1", 1, 0, {})
+    with pytest.raises(ValueError, match="not a tadpo off-road env"):
+        AbstainingLabeller(PushOnTeacher(), num_envs=1).distribution({}, pendulum)
+    pendulum.close()
+
+
 def test_a_student_puts_the_recovery_in_front_of_its_labeller_only_when_it_has_one():
     from actors.config import ActorConfig
     from deploy.cmd_fleet import teacher_for_actor
@@ -221,6 +249,13 @@ def test_a_student_puts_the_recovery_in_front_of_its_labeller_only_when_it_has_o
     assert isinstance(labeller, RecoveringTeacher) and labeller.num_envs == 2
     assert teacher_for_actor(ActorConfig(**student, teacher_recovery=True)) is None  # PPO's students: no labeller
     assert teacher_for_actor(ActorConfig(**student, teacher=ckpt)) is None  # actors/ loads the plain checkpoint
+    # abstaining where pinned replaces the reverse labels; a teacher actor ignores it
+    from teacher.recovery import AbstainingLabeller
+
+    abstain = teacher_for_actor(ActorConfig(**student, teacher=ckpt, teacher_recovery=True, label_abstain_pinned=True))
+    assert isinstance(abstain, AbstainingLabeller) and not isinstance(abstain.inner, RecoveringTeacher)
+    teacher = dict(student, role="teacher", teacher=ckpt, teacher_recovery=True, label_abstain_pinned=True)
+    assert isinstance(teacher_for_actor(ActorConfig(**teacher)), RecoveringTeacher)
 
 
 def _pushing_student(envs):
