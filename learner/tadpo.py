@@ -111,7 +111,7 @@ class TADPO(PPO):
         if unlabelled:
             raise ValueError(f"label_coef > 0 needs labelled student chunks, but {unlabelled} of {len(batch)} have no "
                              "teacher_mean: give the students a labeller (tadpo run --labeller CKPT)")
-        weighted = all(m.get("label_weight") is not None for m in batch)  # actors before session 36 send none
+        weighted = all(m.get("label_weight") is not None for m in batch)  # an abstaining labeller sends them
         return StudentBatch.from_messages(batch, self.cfg.gamma, self.cfg.gae_lambda,
                                           extras=("teacher_mean", "label_weight") if weighted else ("teacher_mean",))
 
