@@ -250,8 +250,9 @@ def dagger_loss(mean_pi: torch.Tensor, std_pi: torch.Tensor, teacher_mean: torch
             raise ValueError("dagger_loss: weight is for the mean-only mse (a label std is not weighted)")
         _check("weight", weight, tuple(mean_pi.shape[:1]))
         w = weight.detach()
-        total = (w * per_state).mean()
-        labelled = (w * per_state).sum() / w.sum().clamp_min(1e-8)
+        weighted = w * per_state
+        total = weighted.mean()
+        labelled = weighted.sum() / w.sum().clamp_min(1e-8)
         return total, {"losses/dagger_mean_mse": labelled.detach(), "losses/dagger_loss": total.detach()}
     mean_err = per_state.mean()
     metrics = {"losses/dagger_mean_mse": mean_err.detach()}

@@ -80,9 +80,10 @@ def pinned_now(state: np.ndarray, cmap: ObstacleField, cfg: RecoveryConfig = DEF
                hit_radius_m: float = CostConfig.hit_radius_m) -> bool:
     """This step's test of ``PinnedRecovery``: the car's body within the hit radius of an obstacle and slower than
     ``cfg.speed_ms``; ``state`` [x, y, yaw, speed, ...] (teacher.model.state_from_env)."""
+    if abs(float(state[3])) >= cfg.speed_ms:  # the cheap test first: a moving car is not pinned
+        return False
     x, y, yaw = (torch.tensor([float(state[i])]) for i in range(3))
-    touching = float(body_obstacle_distance(cmap, x, y, yaw)[0]) < hit_radius_m
-    return touching and abs(float(state[3])) < cfg.speed_ms
+    return float(body_obstacle_distance(cmap, x, y, yaw)[0]) < hit_radius_m
 
 
 def recovery_marks(labels: np.ndarray, cfg: RecoveryConfig = DEFAULT_RECOVERY) -> np.ndarray:
@@ -245,6 +246,7 @@ class AbstainingLabeller:
         self.maps = ObstacleMaps(keep=max(32, 2 * num_envs))
         self.unlabelled = np.zeros(num_envs, bool)
         self.abstained = 0  # labels dropped over this object's life
+        self._checked = False
 
     def check_space(self, observation_space, action_space, env_id: str) -> None:
         if hasattr(self.inner, "check_space"):
@@ -254,9 +256,11 @@ class AbstainingLabeller:
         self.inner.reset(env_index)
 
     def distribution(self, obs: dict[str, np.ndarray], envs) -> tuple[np.ndarray, np.ndarray]:
-        if envs.num_envs != self.num_envs:
-            raise ValueError(f"the labeller was made for {self.num_envs} envs, got {envs.num_envs}")
-        require_offroad_envs(envs, "an abstaining labeller")
+        if not self._checked:  # once: the envs of a rollout do not change
+            if envs.num_envs != self.num_envs:
+                raise ValueError(f"the labeller was made for {self.num_envs} envs, got {envs.num_envs}")
+            require_offroad_envs(envs, "an abstaining labeller")
+            self._checked = True
         for i, env in enumerate(envs.envs):
             self.unlabelled[i] = pinned_now(state_from_env(env.unwrapped), self.maps.get(env), self.cfg,
                                             self.hit_radius_m)
