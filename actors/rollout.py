@@ -104,7 +104,8 @@ class Override(Protocol):
 class StudentRollout:
     """The behaviour policy on E envs, T-step ``rollout`` chunks. ``labeller``: DAgger; per env step the labeller's
     mean action is executed with probability ``beta(version)``, else the student's sample, and every state is
-    labelled with the labeller's mean/std on the teacher view (``teacher_mean`` / ``teacher_std``), and a weight
+    labelled with the labeller's mean/std on its view (``teacher_mean`` / ``teacher_std``; the teacher view unless
+    the labeller's ``view`` says "student"), and a weight
     (``label_weight``, sent by a labeller with ``unlabelled`` only: 0 where it abstained, else 1). ``override``: where
     it takes over (a pinned car), its action is executed instead; like the labeller's, it is stored with the student's
     log-prob of it, so that PPO weighs what the override earned as if the student had sampled it (off-policy, and
@@ -119,8 +120,9 @@ class StudentRollout:
         self.weights_spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
         self.model: ActorCritic | None = None
         self.version = 0
+        self.label_view = getattr(labeller, "view", "teacher")  # a labeller may read the student's own view
         if labeller is not None:
-            space = view_space(envs, "teacher")
+            space = view_space(envs, self.label_view)
             if hasattr(labeller, "check_space") and space is not None:
                 labeller.check_space(space, envs.action_space, envs.env_id)
             for i in range(envs.num_envs):
@@ -190,7 +192,7 @@ class StudentRollout:
         labels this state and drives with probability beta (its mean); the override, where it takes over, wins."""
         mask, forced = np.zeros(shape[0], bool), np.zeros(tuple(shape), np.float32)
         if self.labeller is not None:
-            mean, std = self.labeller.distribution(observe(self.envs, "teacher", self.obs), self.envs)
+            mean, std = self.labeller.distribution(observe(self.envs, self.label_view, self.obs), self.envs)
             self.label_mean[self.chunk.t], self.label_std[self.chunk.t] = mean, std
             abstain = getattr(self.labeller, "unlabelled", None)  # teacher.recovery.AbstainingLabeller's [E]
             self.label_weight[self.chunk.t] = 1.0 if abstain is None else ~abstain
@@ -227,7 +229,8 @@ class TeacherReturns:
 
 
 class TeacherRollout:
-    """A teacher mu on the teacher view of E envs; ``teacher`` chunks carry the student's view of each state.
+    """A teacher mu on the teacher view of E envs (the student's, where its ``view`` says so); ``teacher`` chunks
+    carry the student's view of each state.
 
     The student view comes from the env (``observe("student")``), or from the teacher itself when it has a
     ``student_view(envs)`` (a teacher that replays recorded states knows them better than the env).
@@ -277,7 +280,8 @@ class TeacherRollout:
     def step(self) -> StepOutput:
         envs, out = self.envs, StepOutput()
         student_obs = self._student_view()
-        mean, std = self.teacher.distribution(self.obs, envs)
+        own = student_obs if getattr(self.teacher, "view", "teacher") == "student" else self.obs
+        mean, std = self.teacher.distribution(own, envs)
         mean, std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
         action = (mean + std * self.rng.standard_normal(mean.shape)).astype(np.float32)
         logp = gaussian_log_prob(torch.from_numpy(action), torch.from_numpy(mean), torch.from_numpy(std)).numpy()

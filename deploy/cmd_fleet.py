@@ -12,14 +12,13 @@ from pathlib import Path
 from actors.config import ActorConfig, demo_roots
 from deploy.common import apply_config_file, env_policy_spec, parse_kv, setup_logging
 from deploy.config_cli import add_config_args, config_values
-from deploy.fleet_config import FleetConfig
+from deploy.fleet_config import LABELLER_METAVAR, TEACHER_METAVAR, FleetConfig
 from deploy.health import add_heartbeat_arg
 from deploy.session_args import add_run_arg, add_session_args, default_endpoint, endpoint_help, session_config_from_args
 from learner.config import ALGORITHM_NAMES, LearnerConfig
 from protocol.session import listener_config, member_config
 
 DEFAULT_ENV = "Pendulum-v1"
-PLANNER_TEACHERS = ("mppi", "cem", "mppi-dense")  # `--teacher NAME`: a planner (teacher.teachers) for a checkpoint
 log = logging.getLogger("tadpo.cli")
 
 
@@ -271,14 +270,14 @@ def override_for_actor(cfg: ActorConfig) -> object | None:
 
 def teacher_for_actor(cfg: ActorConfig) -> object | None:
     """A teacher actor's mu or a student's DAgger labeller when it is more than the checkpoint that actors/ loads
-    itself: a planner, any teacher behind the pinned-car recovery (``teacher_recovery``; a student without a
-    labeller has nothing to put it in front of), or a student's labeller that abstains where its car is pinned
-    (``label_abstain_pinned``)."""
-    teacher = None
-    if cfg.teacher in PLANNER_TEACHERS:
-        from teacher.teachers import make_planner_teacher  # teacher/ may import actors/, not the other way round
+    itself: a planner or the pure pursuit (teacher.teachers.NAMED_TEACHERS), any teacher behind the pinned-car
+    recovery (``teacher_recovery``; a student without a labeller has nothing to put it in front of), or a student's
+    labeller that abstains where its car is pinned (``label_abstain_pinned``)."""
+    from teacher.teachers import NAMED_TEACHERS, make_named_teacher  # teacher/ may import actors/, not the reverse
 
-        teacher = make_planner_teacher(cfg.teacher, num_envs=cfg.num_envs, seed=cfg.seed)
+    teacher = None
+    if cfg.teacher in NAMED_TEACHERS:
+        teacher = make_named_teacher(cfg.teacher, num_envs=cfg.num_envs, seed=cfg.seed)
     abstain = cfg.label_abstain_pinned and cfg.teacher and cfg.role == "student"
     if cfg.teacher_recovery and cfg.teacher and not abstain:
         from actors.policy_teacher import CheckpointTeacher
@@ -397,12 +396,14 @@ def _add_actor(sub: argparse._SubParsersAction) -> None:
     add_common(p)
     p.add_argument("--role", choices=("student", "teacher"), default="student", help="default student")
     p.add_argument("--id", help="actor id, unique in the run (default ROLE-0)")
-    p.add_argument("--teacher", metavar="CKPT|mppi|cem|mppi-dense|demos:DIR",
-                   help="teacher role: a teacher policy checkpoint, a planner (mu = Gaussian around its action), or "
+    p.add_argument("--teacher", metavar=TEACHER_METAVAR,
+                   help="teacher role: a teacher policy checkpoint, a planner (mu = Gaussian around its action), "
+                        "pursuit (the scripted pure pursuit on the student's own view, std 0.25), or "
                         "demos:DIR[,DIR...], recorded drives (`tadpo teacher record`) streamed as teacher chunks "
                         "(several directories are one pool); on a student, a deprecated spelling of --labeller")
-    p.add_argument("--labeller", metavar="CKPT|mppi|cem|mppi-dense",
-                   help="student role: a DAgger labeller (every state labelled, beta-mixed driving)")
+    p.add_argument("--labeller", metavar=LABELLER_METAVAR,
+                   help="student role: a DAgger labeller (every state labelled, beta-mixed driving; pursuit: the "
+                        "scripted pure pursuit, on the student's own view)")
     p.add_argument("--wait-for-weights", action="store_true",
                    help="wait for the learner's first weights even when the rollout needs no network (a teacher with "
                         "exact returns): its actor hyper-parameters (gamma) come with them")

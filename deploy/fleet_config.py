@@ -9,7 +9,8 @@ from actors.config import demo_roots
 from protocol.options import option
 from protocol.session import DEFAULT_ENDPOINT
 
-TEACHER_METAVAR = "CKPT|mppi|cem|mppi-dense|demos:DIR"
+LABELLER_METAVAR = "CKPT|mppi|cem|mppi-dense|pursuit"  # teacher.teachers.NAMED_TEACHERS or a checkpoint
+TEACHER_METAVAR = f"{LABELLER_METAVAR}|demos:DIR"
 
 
 @dataclass
@@ -23,8 +24,8 @@ class FleetConfig:
                           " MPPI + PID along the dense waypoints)", metavar=TEACHER_METAVAR)
     labeller: str = option("", "students' labeller under any --algo but dagger (which takes --teacher): a policy "
                            "checkpoint or a planner that labels every student state with its action on the teacher "
-                           "view, for the learner's label term (tadpo: --set label_coef=C); it never drives",
-                           metavar="CKPT|mppi|cem|mppi-dense")
+                           "view, or pursuit, the scripted pure pursuit on the student's own view, for the learner's "
+                           "label term (tadpo: --set label_coef=C); it never drives", metavar=LABELLER_METAVAR)
     teacher_num_envs: int = option(0, "environments per teacher actor (0: --num-envs)")
     teacher_env: str = option("", "env id of the teacher actors (none: --env with -student -> -teacher)")
     duration: float = option(0.0, "stop the fleet after this many seconds (0: never)")

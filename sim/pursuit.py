@@ -28,11 +28,14 @@ class PurePursuit:
     view = "student"
 
     def __init__(self, cfg: WorldConfig | None = None, speed_ms: float = 6.0, lookahead_m: float = 10.0,
-                 avoid: bool = True):
+                 avoid: bool = True, back_off: bool = True):
+        """``back_off`` False: never the back-off manoeuvre, whose trigger (1.5 s stalled) the observation does not
+        show, so that every action is a function of the current observation (a labeller for a memoryless student)."""
         self.cfg = cfg or WorldConfig()
         self.speed = speed_ms
         self.lookahead = lookahead_m
         self.avoid = avoid
+        self.back_off = back_off
         o = self.cfg.obs
         self.scale = o.student_waypoint_scale_m
         self.px, self.mpp, self.frac = o.student_map_px, o.student_map_m_per_px, o.map_forward_frac
@@ -75,7 +78,7 @@ class PurePursuit:
             v_target = 2.0
         throttle = float(np.clip(0.4 * (v_target - vx), -1.0, 1.0))
         self.stalled = self.stalled + 1 if (throttle > 0.3 and vx < 0.3) else 0
-        if self.stalled > 15:  # 1.5 s against something: back off for 2 s, steering the other way
+        if self.back_off and self.stalled > 15:  # 1.5 s against something: back off for 2 s, steering the other way
             self.stalled, self.backing = 0, 20
             self.last_steer = steer if abs(steer) > 0.2 else 0.8
         return np.array([throttle, steer], dtype=np.float32)

@@ -11,12 +11,18 @@ final elite std), floored so that log mu stays finite. The teacher actor samples
 The planner reads each env's true car state and task (privileged, like a teacher should); the observation is not used.
 It follows the task's sparse waypoints for its cost-to-go (the dense waypoints of a task are MPPI's own driven path,
 so following them or the sparse route gives the same behaviour; the sparse tracker is what ends an episode as stuck).
+
+``PursuitTeacher`` (``--labeller pursuit``) is the other kind: the scripted pure pursuit (sim.pursuit) on the
+STUDENT's own view. It knows nothing the student cannot see, so its labels are a function of the student's
+observation, which a privileged teacher's are not (a turn round a rock along dense waypoints the student does not
+see averages, over the states the student cannot tell apart, towards "straight on").
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from sim.pursuit import PurePursuit
 from teacher.controllers import BUDGETS, PLANNERS, PlannerController, TaskMaps, make_planner
 from teacher.model import require_offroad_envs
 
@@ -73,6 +79,47 @@ class PlannerTeacher:
         return 0.0  # a planner has no critic: R bootstraps on 0 at truncation
 
 
+class PursuitTeacher:
+    """The scripted pure pursuit, one per env (each keeps its last heading for its swerve), on the student view, and
+    without its back-off: the student's view does not show how long it has been stalled, so a reverse label there
+    would not be a function of what the student sees. mu's mean is the controller's action, its std the constant
+    ``std`` (the controller has no spread of its own)."""
+
+    version = 0  # no weights: its chunks carry version 0
+    view = "student"  # the rollouts hand it this view, not the teacher's
+
+    def __init__(self, num_envs: int, std: float = 0.25):
+        if std <= 0:
+            raise ValueError(f"pursuit teacher std must be > 0, got {std}")
+        self.num_envs, self.std = num_envs, float(std)
+        self.name = f"pure pursuit (student view, std {std:g})"
+        self._ctl: list[PurePursuit] | None = None  # built from the envs' world config at the first check
+
+    def check(self, envs) -> None:
+        if envs.num_envs != self.num_envs:
+            raise ValueError(f"pursuit teacher made for {self.num_envs} envs, got {envs.num_envs}")
+        require_offroad_envs(envs, "the pursuit teacher")  # it reads the student view's layout from the world config
+        if envs.action_space.shape != (2,):
+            raise ValueError(f"the pursuit teacher acts in [throttle, steer], got action space {envs.action_space}")
+        if self._ctl is None:
+            cfg = envs.envs[0].unwrapped.cfg
+            self._ctl = [PurePursuit(cfg, back_off=False) for _ in range(self.num_envs)]
+
+    def reset(self, env_index: int) -> None:
+        if self._ctl is not None:
+            self._ctl[env_index].reset()
+
+    def distribution(self, obs: dict[str, np.ndarray], envs) -> tuple[np.ndarray, np.ndarray]:
+        """``obs``: the student view [E, ...] (``view``)."""
+        if self._ctl is None:
+            self.check(envs)
+        means = [c.act({k: v[i] for k, v in obs.items()}) for i, c in enumerate(self._ctl)]
+        return np.asarray(means, np.float32), np.full((self.num_envs, 2), self.std, np.float32)
+
+    def value(self, obs: dict[str, np.ndarray]) -> float:
+        return 0.0  # no critic: R bootstraps on 0 at truncation
+
+
 PLANNER_TEACHERS = {  # --teacher NAME -> (planner, route, PID tracking)
     "mppi": ("mppi", "sparse", False),
     "cem": ("cem", "sparse", False),
@@ -87,3 +134,13 @@ def make_planner_teacher(name: str, num_envs: int = 1, seed: int = 0, budget: st
         raise ValueError(f"unknown planner teacher {name!r}; expected one of {sorted(PLANNER_TEACHERS)}")
     kind, route, track = PLANNER_TEACHERS[name]
     return PlannerTeacher(kind, num_envs=num_envs, seed=seed, budget=budget, route=route, track=track)
+
+
+NAMED_TEACHERS = (*PLANNER_TEACHERS, "pursuit")  # --teacher / --labeller NAME instead of a checkpoint
+
+
+def make_named_teacher(name: str, num_envs: int = 1, seed: int = 0) -> PlannerTeacher | PursuitTeacher:
+    """The teacher ``name`` (of NAMED_TEACHERS): a planner at the real-time budget, or the pure pursuit."""
+    if name == "pursuit":
+        return PursuitTeacher(num_envs)
+    return make_planner_teacher(name, num_envs=num_envs, seed=seed)

@@ -44,7 +44,7 @@ def test_fleet_flags_have_their_field_default_and_a_line_of_help(capsys):
         build_parser().parse_args(["run", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "student actors (default 2)" in text and "--max-restarts" in text and "--teacher-num-envs" in text
-    assert "--endpoint" in text and "CKPT|mppi|cem|mppi-dense|demos:DIR" in text
+    assert "--endpoint" in text and "CKPT|mppi|cem|mppi-dense|pursuit|demos:DIR" in text
     with pytest.raises(ValueError, match="studnets"):
         from_dict(FleetConfig, {"studnets": 3})
     with pytest.raises(SystemExit, match="--teachers > 0 needs --teacher"):
