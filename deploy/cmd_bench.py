@@ -14,6 +14,7 @@ BENCHMARKS = {
     "alloc": "the learner's allocator and flush-to-zero settings against glibc's defaults: page faults, CPU s",
     "mppi": "ms per MPPI plan at the real-time and non-real-time budgets",
     "serve": "round trip of `tadpo serve` from another network namespace: paced at 10 Hz and back to back",
+    "labeller": "what a student's labeller costs its actor: env steps/s against the unlabelled rollout",
     "soak": "RSS slope per hour of every process of a real off-road fleet, inbox depth, counters, versions/s",
 }
 
