@@ -340,13 +340,16 @@ def samples_end(rec: dict[str, Any]) -> float:
 
 
 def budget_spent(rec: dict[str, Any]) -> bool:
-    """A samples budget (``budget_samples``) is spent once the run has trained on that many; a wall-clock one within
-    half a minute of its end (a segment's learner stops a few seconds early)."""
+    """A samples budget (``budget_samples``) is spent once the run has trained on all but ``BUDGET_SLACK`` of them (a
+    segment for the last 1 % would spend FLEET_START_S to train a minute's samples); a wall-clock one within half a
+    minute of its end (a segment's learner stops a few seconds early)."""
     if rec.get("budget_samples"):
-        return samples_end(rec) >= rec["budget_samples"]
+        return samples_end(rec) >= rec["budget_samples"] * (1.0 - BUDGET_SLACK)
     return spent_s(rec) >= rec["budget_s"] - 30
 
 
+BUDGET_SLACK = 0.01  # the share of a samples budget left untrained rather than run another segment for (session 37:
+#                      PPO-more s1 ended 8.5 k of 3,818 k short and started a 164 s segment for them)
 FLEET_START_S = 150.0  # a segment's first seconds that train nothing: processes, first weights, first batch (136 s
 #                        fitted from session 34's 900 s and 358 s segments of one run: 381 k and 111 k samples)
 

@@ -416,8 +416,9 @@ def test_a_samples_budget_sizes_the_last_segment_by_its_recipes_rate_and_ends_on
     parent_then_arm = ((900.0, 900e3, "parent"), (900.0, 1.3e6))
     assert t61.next_segment_s(_samples_rec(1.5e6, *parent_then_arm), 900.0) == int(start + 0.5 * (900 - start) * 1.05)
     assert t61.next_segment_s(_samples_rec(3e6, *parent_then_arm), 900.0) == 900  # the call's end
-    assert t61.next_segment_s(_samples_rec(1.3001e6, *parent_then_arm), 900.0) == max(120, int(
-        start + 100 / 400e3 * (900 - start) * 1.05))  # the start, and 2 min at least
+    assert t61.next_segment_s(_samples_rec(1.32e6, *parent_then_arm), 900.0) == max(120, int(
+        start + 20e3 / 400e3 * (900 - start) * 1.05))  # the start, and 2 min at least
+    assert t61.next_segment_s(_samples_rec(1.31e6, *parent_then_arm), 900.0) == 0  # 0.8 % short: not worth a start
     assert t61.next_segment_s(_samples_rec(1.5e6, *parent_then_arm), 60.0) == 0  # no time in this call
     done = _samples_rec(1.3e6, *parent_then_arm)
     assert t61.budget_spent(done) and t61.next_segment_s(done, 900.0) == 0
