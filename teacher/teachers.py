@@ -14,8 +14,8 @@ so following them or the sparse route gives the same behaviour; the sparse track
 
 ``PursuitTeacher`` (``--labeller pursuit``) is the other kind: the scripted pure pursuit (sim.pursuit) on the
 STUDENT's own view. It knows nothing the student cannot see, so its labels are a function of the student's
-observation, which a privileged teacher's are not (a turn round a rock along dense waypoints the student does not
-see averages, over the states the student cannot tell apart, towards "straight on").
+observation, which a privileged teacher's are not. As TADPO's labeller (one seed) it pinned the student more often
+than teacher.pt's labels: without its back-off it is a weak driver (docs/RESULTS.md ## Table 6.1, session 37).
 """
 
 from __future__ import annotations
