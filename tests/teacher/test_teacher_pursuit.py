@@ -107,3 +107,11 @@ def test_an_actor_named_pursuit_gets_the_pursuit_in_either_role():
         cfg = ActorConfig(env_id=f"tadpo/OffRoad-obstacles-{role}-v0", role=role, num_envs=3, teacher="pursuit")
         got = teacher_for_actor(cfg)
         assert isinstance(got, PursuitTeacher) and got.num_envs == 3
+    # behind either wrapper it still gets the student view: the wrappers pass their inner teacher's view on
+    student = dict(env_id="tadpo/OffRoad-obstacles-student-v0", role="student", num_envs=2, teacher="pursuit")
+    from teacher.recovery import AbstainingLabeller, RecoveringTeacher
+
+    abstain = teacher_for_actor(ActorConfig(**student, label_abstain_pinned=True))
+    recover = teacher_for_actor(ActorConfig(**student, teacher_recovery=True))
+    assert isinstance(abstain, AbstainingLabeller) and isinstance(recover, RecoveringTeacher)
+    assert abstain.view == recover.view == "student"
