@@ -279,7 +279,7 @@ def test_a_weighted_dagger_loss_drops_the_abstained_states_and_reports_the_label
     mean = torch.zeros(2, 2, requires_grad=True)
     labels = t([[1.0, -2.0], [1.0, 0.0]])
     loss, m = dagger_loss(mean, torch.ones(2, 2), labels, None, weight=t([1.0, 0.0]))
-    assert float(loss) == pytest.approx(2.5) and float(m["losses/dagger_mean_mse"]) == pytest.approx(5.0)
+    assert float(loss.detach()) == pytest.approx(2.5) and float(m["losses/dagger_mean_mse"]) == pytest.approx(5.0)
     loss.backward()
     assert mean.grad is not None and torch.all(mean.grad[1] == 0.0)  # no pull where there is no label
     ones, _ = dagger_loss(torch.zeros(2, 2), torch.ones(2, 2), labels, None, weight=torch.ones(2))
