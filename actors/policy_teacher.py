@@ -22,6 +22,7 @@ from policy.spec import PolicySpec
 class Teacher(Protocol):
     name: str
     version: int  # stamped on every teacher chunk
+    # optional ``view``: the observation the rollouts hand it, "teacher" (the default, ``view_of``) or "student"
 
     def check(self, envs: VecEnv) -> None:
         """Raise ValueError when the teacher cannot drive these envs."""
@@ -34,6 +35,11 @@ class Teacher(Protocol):
 
     def value(self, obs: dict[str, np.ndarray]) -> float:
         """Bootstrap value of one observation (no batch axis) at a truncated episode end; 0 if it has none."""
+
+
+def view_of(teacher: object) -> str:
+    """The view a teacher or labeller reads: its ``view`` attribute, the teacher view where it has none."""
+    return getattr(teacher, "view", "teacher")
 
 
 class PolicyTeacher:

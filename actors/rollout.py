@@ -28,7 +28,7 @@ import torch
 
 from actors.chunks import StudentChunk, TeacherEpisodes
 from actors.envs import EpisodeEnd, VecEnv
-from actors.policy_teacher import Teacher
+from actors.policy_teacher import Teacher, view_of
 from actors.views import observe, observe_one, student_reward, view_space
 from policy.mixing import dagger_beta
 from policy.networks import ActorCritic, gaussian_log_prob, obs_to_torch
@@ -120,7 +120,7 @@ class StudentRollout:
         self.weights_spec = PolicySpec.from_spaces(envs.observation_space, envs.action_space)
         self.model: ActorCritic | None = None
         self.version = 0
-        self.label_view = getattr(labeller, "view", "teacher")  # a labeller may read the student's own view
+        self.label_view = view_of(labeller)  # a labeller may read the student's own view
         if labeller is not None:
             space = view_space(envs, self.label_view)
             if hasattr(labeller, "check_space") and space is not None:
@@ -242,6 +242,7 @@ class TeacherRollout:
                  returns: TeacherReturns | None = None):
         teacher.check(envs)
         self.envs, self.teacher, self.returns = envs, teacher, returns or TeacherReturns()
+        self.mu_view = view_of(teacher)  # the view mu reads (the chunks carry the student's either way)
         self.version = teacher.version
         self.needs_weights = self.returns.horizon > 0
         space = view_space(envs, "student")
@@ -280,8 +281,7 @@ class TeacherRollout:
     def step(self) -> StepOutput:
         envs, out = self.envs, StepOutput()
         student_obs = self._student_view()
-        own = student_obs if getattr(self.teacher, "view", "teacher") == "student" else self.obs
-        mean, std = self.teacher.distribution(own, envs)
+        mean, std = self.teacher.distribution(student_obs if self.mu_view == "student" else self.obs, envs)
         mean, std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
         action = (mean + std * self.rng.standard_normal(mean.shape)).astype(np.float32)
         logp = gaussian_log_prob(torch.from_numpy(action), torch.from_numpy(mean), torch.from_numpy(std)).numpy()

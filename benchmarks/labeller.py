@@ -39,41 +39,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup", type=int, default=32, help="untimed control steps first (default 32)")
 
 
-def _labeller(name: str, checkpoint: str, num_envs: int):
-    if name == "none":
-        return None
-    from actors.policy_teacher import CheckpointTeacher
+def _actor_config(name: str, args: argparse.Namespace):
+    """The student actor's config for labeller ``name``: as `tadpo run` gives it, with beta 0 (the PPO family's)."""
+    from actors.config import ActorConfig
 
-    if name == "checkpoint":
-        return CheckpointTeacher(checkpoint)
-    if name == "abstain":
-        from teacher.recovery import AbstainingLabeller
-
-        return AbstainingLabeller(CheckpointTeacher(checkpoint), num_envs)
-    from teacher.teachers import make_named_teacher
-
-    return make_named_teacher(name, num_envs=num_envs)
+    teacher = {"none": None, "checkpoint": args.checkpoint, "abstain": args.checkpoint}.get(name, name)
+    return ActorConfig(env_id=args.env, num_envs=args.num_envs, seed=0, teacher=teacher, dagger_beta0=0.0,
+                       label_abstain_pinned=name == "abstain",
+                       env_kwargs={"split": "train", "tasks_dir": args.tasks_dir})
 
 
 def _rollouts(args: argparse.Namespace) -> dict:
-    """One StudentRollout per labeller, each on its own envs of the same seed, with the same untrained policy."""
+    """One student rollout per labeller, built as the actor builds it (``teacher_for_actor``, ``make_rollout``),
+    each on its own envs of the same seed, with the same untrained policy."""
     import torch
 
     from actors.envs import VecEnv
-    from actors.rollout import StudentRollout
+    from actors.worker import make_rollout
+    from deploy.cmd_fleet import teacher_for_actor
     from policy.networks import ActorCritic, NetConfig
     from policy.spec import PolicySpec
 
     names = ["none"] + [n for n in args.labellers if n != "none"]
     out, model = {}, None
     for name in names:
-        envs = VecEnv(args.env, args.num_envs, 0, {"split": "train", "tasks_dir": args.tasks_dir})
+        cfg = _actor_config(name, args)
+        envs = VecEnv(cfg.env_id, cfg.num_envs, cfg.seed, cfg.env_kwargs)
         if model is None:
             torch.manual_seed(0)
             model = ActorCritic(PolicySpec.from_spaces(envs.observation_space, envs.action_space), NetConfig())
-        rollout = StudentRollout(envs, chunk_steps=64, seed=0, labeller=_labeller(name, args.checkpoint,
-                                                                                 args.num_envs),
-                                 beta=lambda version: 0.0)
+        rollout = make_rollout(cfg, envs, teacher_for_actor(cfg))
         rollout.set_policy(model, 0)
         out[name] = rollout
     return out
@@ -94,6 +89,7 @@ def _figures(wall: list[float], cpu: list[float], steps: int, num_envs: int) -> 
 
 
 def main(args: argparse.Namespace) -> int:
+    import numpy as np
     import torch
 
     torch.set_num_threads(1)  # as the actors run (--torch-threads 1)
@@ -114,8 +110,6 @@ def main(args: argparse.Namespace) -> int:
                 times[name][1].append(cpu)
     per = {name: _figures(*times[name], args.steps, args.num_envs) for name in rollouts}
     base = per["none"]
-    import numpy as np
-
     for name, f in per.items():
         # the method's premise, checked: a labeller that never drives leaves the cars where the baseline's are
         f["same_states"] = bool(np.array_equal(rollouts[name].obs["proprio"], rollouts["none"].obs["proprio"]))

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from actors.policy_teacher import view_of
 from teacher.cost import CostConfig, ObstacleField, body_obstacle_distance
 from teacher.model import require_offroad_envs, state_from_env
 
@@ -196,7 +197,7 @@ class RecoveringTeacher:
                  hit_radius_m: float = CostConfig.hit_radius_m):
         self.inner, self.num_envs = inner, num_envs
         self.name, self.version = f"{inner.name} + recovery", inner.version
-        self.view = getattr(inner, "view", "teacher")  # the view the rollouts hand it: the inner teacher's
+        self.view = view_of(inner)  # the view the rollouts hand it: the inner teacher's
         self.override = RecoveryOverride(num_envs, cfg, hit_radius_m)
         # [E]: which envs' mean the last ``distribution`` took from the recovery (the teacher rollout marks those
         # steps in its chunks: ``recovery``, for a learner's supervised term on them)
@@ -244,7 +245,7 @@ class AbstainingLabeller:
                  hit_radius_m: float = CostConfig.hit_radius_m):
         self.inner, self.num_envs, self.cfg, self.hit_radius_m = inner, num_envs, cfg, hit_radius_m
         self.name, self.version = f"{inner.name}, abstaining where pinned", inner.version
-        self.view = getattr(inner, "view", "teacher")  # the view the rollouts hand it: the inner labeller's
+        self.view = view_of(inner)  # the view the rollouts hand it: the inner labeller's
         self.maps = ObstacleMaps(keep=max(32, 2 * num_envs))
         self.unlabelled = np.zeros(num_envs, bool)
         self.abstained = 0  # labels dropped over this object's life

@@ -27,6 +27,16 @@ from teacher.controllers import BUDGETS, PLANNERS, PlannerController, TaskMaps, 
 from teacher.model import require_offroad_envs
 
 
+def check_driving_envs(envs, num_envs: int, who: str) -> None:
+    """Raise ValueError unless ``envs`` are ``num_envs`` tadpo off-road envs acting in [throttle, steer]: what a
+    teacher ``who`` that drives the car from the simulator's state or the world config needs."""
+    if envs.num_envs != num_envs:
+        raise ValueError(f"{who} made for {num_envs} envs, got {envs.num_envs}")
+    require_offroad_envs(envs, f"a {who}")
+    if envs.action_space.shape != (2,):
+        raise ValueError(f"a {who} acts in [throttle, steer], got action space {envs.action_space}")
+
+
 class PlannerTeacher:
     """One planner per env (each keeps its own warm start), a shared cache of task cost maps."""
 
@@ -45,11 +55,7 @@ class PlannerTeacher:
         self._task: list[str | None] = [None] * num_envs
 
     def check(self, envs) -> None:
-        if envs.num_envs != self.num_envs:
-            raise ValueError(f"planner teacher made for {self.num_envs} envs, got {envs.num_envs}")
-        require_offroad_envs(envs, "a planner teacher")
-        if envs.action_space.shape != (2,):
-            raise ValueError(f"planner teachers act in [throttle, steer], got action space {envs.action_space}")
+        check_driving_envs(envs, self.num_envs, "planner teacher")
 
     def reset(self, env_index: int) -> None:
         self._task[env_index] = None  # re-bound (cost map, warm start, waypoint tracker) at the next distribution()
@@ -96,11 +102,7 @@ class PursuitTeacher:
         self._ctl: list[PurePursuit] | None = None  # built from the envs' world config at the first check
 
     def check(self, envs) -> None:
-        if envs.num_envs != self.num_envs:
-            raise ValueError(f"pursuit teacher made for {self.num_envs} envs, got {envs.num_envs}")
-        require_offroad_envs(envs, "the pursuit teacher")  # it reads the student view's layout from the world config
-        if envs.action_space.shape != (2,):
-            raise ValueError(f"the pursuit teacher acts in [throttle, steer], got action space {envs.action_space}")
+        check_driving_envs(envs, self.num_envs, "pursuit teacher")  # its layout comes from the world config
         if self._ctl is None:
             cfg = envs.envs[0].unwrapped.cfg
             self._ctl = [PurePursuit(cfg, back_off=False) for _ in range(self.num_envs)]
