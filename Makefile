@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 LINT_STAMP := $(VENV)/.lint-installed
 SHELL_SCRIPTS := deploy/cluster/fleet.sbatch .ci/run
 
-.PHONY: demo test test-slow lint bench clean recordings
+.PHONY: demo test test-slow lint clean recordings
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)

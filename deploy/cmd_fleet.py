@@ -28,9 +28,9 @@ log = logging.getLogger("tadpo.cli")
 def add_learner_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("learner")
     add_config_args(g, LearnerConfig)  # --algo, --batch-steps, ...: flags, defaults and help from the dataclass
-    g.add_argument("--p", type=float, help="TADPO: probability of a TADPO minibatch (thesis best 0.5)")
+    g.add_argument("--p", type=float, help="TADPO: probability of a TADPO minibatch (default 0.5, the thesis's best)")
     g.add_argument("--eps-mu", type=float, help="TADPO: clip of rho from above, 1 + eps_mu (default 0.5)")
-    g.add_argument("--lr", type=float, help="learning rate")
+    g.add_argument("--lr", type=float, help="learning rate (default 3e-4 for ppo, ppo-bc, tadpo, dagger)")
     g.add_argument("--set", action="append", metavar="KEY=VALUE", help="any other algorithm option (repeatable)")
     g.add_argument("--net", action="append", metavar="KEY=VALUE", help="network option, e.g. hidden=128")
     g.add_argument("--checkpoint-dir", help="where latest.pt goes (default runs/RUN)")
@@ -407,8 +407,9 @@ def _add_actor(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wait-for-weights", action="store_true",
                    help="wait for the learner's first weights even when the rollout needs no network (a teacher with "
                         "exact returns): its actor hyper-parameters (gamma) come with them")
-    p.add_argument("--max-steps", type=int, default=0, help="stop after this many env steps (0: never)")
-    p.add_argument("--weights-timeout", type=float, default=300.0, help="seconds to wait for first weights")
+    p.add_argument("--max-steps", type=int, default=0, help="stop after this many env steps (default 0: never)")
+    p.add_argument("--weights-timeout", type=float, default=300.0,
+                   help="seconds to wait for first weights (default 300)")
     add_actor_args(p)
     add_heartbeat_arg(p)
     add_session_args(p, listens=False)
@@ -479,7 +480,7 @@ def _add_router_and_demo(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--env", help="env id (default: the off-road world when present, else Pendulum-v1)")
     p.add_argument("--algo", choices=ALGORITHM_NAMES, help="default: tadpo with an MPPI teacher on the off-road world, "
                                                   "ppo on a Gymnasium task")
-    p.add_argument("--students", type=int, default=2)
+    p.add_argument("--students", type=int, default=2, help="student actors (default 2)")
     p.add_argument("--teachers", type=int, help="MPPI teacher actors (default 1 with tadpo, else 0)")
     p.add_argument("--duration", type=float, default=60.0, help="seconds of training (default 60)")
     p.add_argument("--run", default="demo")

@@ -1,4 +1,4 @@
-"""A fleet across hosts: each process in a network namespace of its own with its own address (tests/deploy/netns.py),
+"""A fleet across hosts: each process in a network namespace of its own with its own address (benchmarks/netns.py),
 real Zenoh over real TCP between them. Topologies: actors connect straight to the learner, or everyone connects to
 a `tadpo router` on a host of its own. Slow-marked: a 20 s partition of one student host and its heal, and a learner
 killed and restarted on the same address."""
