@@ -14,6 +14,12 @@ before the first segment starts, so a typo in the third does not surface hours l
 
 BUDGET is minutes of wall clock (45), or student samples with a k or M after the number (2600k, 2.6M): a samples
 budget trains until the run has learned from that many, whatever the machine's speed (`train --budget-samples`).
+
+``--until 13:25`` (UTC, today; or ISO 8601, 2026-12-25T13:25Z) is for a machine that is taken away at a known time:
+no segment trains past it. The last one is shortened to end by then, and none starts with under MIN_SEGMENT_MIN
+minutes left, so a session's end does not cut a segment (whose training no record would count) but finds the runs
+unfinished between segments, where the same queue continues them. Evaluations of a run that finishes are not
+counted: leave them room.
 """
 
 from __future__ import annotations
@@ -86,7 +92,34 @@ def copy_changed(root: Path, dest: Path) -> list[str]:
     return files
 
 
-UNFINISHED = 3  # exit code: no run failed, and some stopped at --max-calls with their records not done
+UNFINISHED = 3  # exit code: no run failed, and some stopped (--max-calls, --until) with their records not done
+MIN_SEGMENT_MIN = 5.0  # --until starts no shorter segment: about a minute of each goes to starting the fleet
+
+
+def parse_until(text: str, now: datetime) -> datetime:
+    """``--until``: HH:MM (UTC, today) or an ISO 8601 time (UTC unless it names a zone); a clear error for anything
+    else and for a time already past."""
+    try:
+        if len(text) <= 5 and ":" in text:
+            hours, minutes = (int(x) for x in text.split(":"))
+            until = now.replace(hour=hours, minute=minutes, second=0, microsecond=0)
+        else:
+            until = datetime.fromisoformat(text)
+            until = until if until.tzinfo else until.replace(tzinfo=UTC)
+    except ValueError:
+        raise ValueError(f"--until {text!r}: a time as HH:MM (UTC, today) or ISO 8601 (2026-12-25T13:25Z)") from None
+    if until <= now:
+        raise ValueError(f"--until {text!r}: {until:%FT%TZ} is already past (now {now:%FT%TZ})")
+    return until
+
+
+def call_minutes(segment_min: float, until: datetime | None, now: datetime) -> float:
+    """Minutes the next call may train: ``segment_min``, cut to end by ``until``; 0 when under MIN_SEGMENT_MIN
+    would be left."""
+    if until is None:
+        return segment_min
+    left = (until - now).total_seconds() / 60.0
+    return min(segment_min, left) if left >= MIN_SEGMENT_MIN else 0.0
 
 
 def redraw_figures(root: Path) -> bool:
@@ -102,17 +135,25 @@ def redraw_figures(root: Path) -> bool:
     return True
 
 
-def run_one(spec: Spec, segment_min: float, evaluate: bool, copy_to: Path | None, max_calls: int) -> str:
+def run_one(spec: Spec, args: argparse.Namespace) -> str:
     """Segments of one run until its record is done: "done", "failed" (a step raised or returned non-zero) or
-    "unfinished" (``max_calls`` segments, and the record is not done: the same spec continues it)."""
+    "unfinished" (``--max-calls`` segments or ``--until`` reached, and the record is not done: the same spec
+    continues it)."""
     name = t61.arm_name(spec.arm, spec.seed)
-    step = t61.train_and_evaluate if evaluate else t61.train
-    for call in range(1, max_calls + 1):
-        print(f"{datetime.now(UTC):%FT%TZ} {name}: call {call}", flush=True)
-        args = argparse.Namespace(arm=spec.arm, seed=spec.seed, budget_min=spec.budget_min,
-                                  budget_samples=spec.budget_samples, segment_min=segment_min)
+    step = t61.train if args.train_only else t61.train_and_evaluate
+    copy_to = args.copy_to
+    for call in range(1, args.max_calls + 1):
+        now = datetime.now(UTC)
+        minutes = call_minutes(args.segment_min, args.until, now)
+        if not minutes:
+            print(f"{name}: not continued, {(args.until - now).total_seconds() / 60:.1f} min left to --until "
+                  f"{args.until:%FT%TZ}; the same spec continues it", flush=True)
+            return "unfinished"
+        print(f"{now:%FT%TZ} {name}: call {call}", flush=True)
+        step_args = argparse.Namespace(arm=spec.arm, seed=spec.seed, budget_min=spec.budget_min,
+                                       budget_samples=spec.budget_samples, segment_min=minutes)
         try:
-            rc = step(args)
+            rc = step(step_args)
         except (Exception, SystemExit) as e:  # a failed step ends this run, not the queue's record keeping
             print(f"{name}: {type(e).__name__}: {e}", file=sys.stderr)
             rc = 1
@@ -121,10 +162,10 @@ def run_one(spec: Spec, segment_min: float, evaluate: bool, copy_to: Path | None
         if rc != 0:
             return "failed"
         if t61.load_record(name).get("done"):
-            if copy_to is not None and evaluate:
+            if copy_to is not None and not args.train_only:
                 redraw_figures(copy_to)
             return "done"
-    print(f"{name}: unfinished after {max_calls} calls (--max-calls); the same spec continues it", flush=True)
+    print(f"{name}: unfinished after {args.max_calls} calls (--max-calls); the same spec continues it", flush=True)
     return "unfinished"
 
 
@@ -134,11 +175,15 @@ def queue(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise SystemExit(str(e)) from None
     check_specs(specs)
+    try:
+        args.until = parse_until(args.until, datetime.now(UTC)) if args.until else None
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
     if args.copy_to is not None and not (args.copy_to / ".git").exists():
         raise SystemExit(f"--copy-to {args.copy_to}: not a git checkout")
     outcomes: dict[str, int] = {"done": 0, "unfinished": 0, "failed": 0}
     for spec in specs:
-        outcome = run_one(spec, args.segment_min, not args.train_only, args.copy_to, args.max_calls)
+        outcome = run_one(spec, args)
         outcomes[outcome] += 1
         if outcome == "failed" and not args.keep_going:
             break
@@ -156,5 +201,8 @@ def add_parser(sub) -> None:
                    "figures after every segment (the main checkout, when the queue runs from a worktree)")
     q.add_argument("--train-only", action="store_true", help="do not evaluate finished runs (`train`, not `arm`)")
     q.add_argument("--keep-going", action="store_true", help="go on with the next run when one fails")
+    q.add_argument("--until", metavar="TIME", help="train no segment past TIME, HH:MM (UTC, today) or ISO 8601: the "
+                   "last is shortened to end by it, none starts with under "
+                   f"{MIN_SEGMENT_MIN:g} min left (default: no limit)")
     q.add_argument("--max-calls", type=int, default=12, help="segments per run at most (default 12); a run that "
                    f"reaches it is 'unfinished', and the queue goes on (exit code {UNFINISHED} if nothing failed)")

@@ -139,3 +139,68 @@ def test_a_run_that_reaches_max_calls_is_unfinished_not_failed_and_the_queue_goe
     out = capsys.readouterr().out
     assert calls == ["slow", "slow", "quick"]
     assert "slow_s0: unfinished after 2 calls" in out and "queue done, 1 done, 1 unfinished, 0 failed" in out
+
+
+def test_until_reads_a_utc_clock_time_or_iso_and_refuses_the_past_and_garbage():
+    from datetime import UTC, datetime, timedelta
+
+    from benchmarks.table61_queue import parse_until
+
+    now = datetime(2026, 12, 25, 10, 0, 30, tzinfo=UTC)
+    assert parse_until("13:25", now) == datetime(2026, 12, 25, 13, 25, tzinfo=UTC)
+    assert parse_until("2026-12-25T13:25Z", now) == datetime(2026, 12, 25, 13, 25, tzinfo=UTC)
+    assert parse_until("2026-12-25T14:25+01:00", now) == datetime(2026, 12, 25, 13, 25, tzinfo=UTC)
+    assert parse_until("2026-12-26T01:00", now) - now == timedelta(hours=14, minutes=59, seconds=30)  # naive: UTC
+    with pytest.raises(ValueError, match="already past"):
+        parse_until("10:00", now)
+    for bad in ("25:00", "soon", "13h25", ""):
+        with pytest.raises(ValueError, match="HH:MM"):
+            parse_until(bad, now)
+
+
+def test_until_shortens_the_last_segment_and_starts_none_too_short_to_be_worth_its_fleet():
+    from datetime import UTC, datetime, timedelta
+
+    from benchmarks.table61_queue import MIN_SEGMENT_MIN, call_minutes
+
+    now = datetime(2026, 12, 25, 10, 0, tzinfo=UTC)
+    assert call_minutes(15.0, None, now) == 15.0
+    assert call_minutes(15.0, now + timedelta(minutes=40), now) == 15.0
+    assert call_minutes(15.0, now + timedelta(minutes=9), now) == 9.0
+    assert call_minutes(15.0, now + timedelta(minutes=MIN_SEGMENT_MIN), now) == MIN_SEGMENT_MIN
+    assert call_minutes(15.0, now + timedelta(minutes=MIN_SEGMENT_MIN - 0.1), now) == 0.0
+
+
+def test_a_queue_past_its_until_leaves_its_runs_unfinished_and_trains_nothing(checkout, capsys, monkeypatch):
+    """Through the queue's own parser and loop: a deadline 10 min away trains one call of at most 10 minutes, then
+    (the clock moved on) stops before the next call; one under MIN_SEGMENT_MIN away trains nothing."""
+    from datetime import UTC, datetime, timedelta
+
+    import benchmarks.table61_queue as tq
+
+    (t61.RECIPES / "slow.json").write_text(json.dumps(PENDULUM))
+    minutes = []
+
+    def one_segment(args):  # the segment takes the time it was given
+        minutes.append(args.segment_min)
+        clock[0] += timedelta(minutes=args.segment_min)
+        return 0
+
+    clock = [datetime.now(UTC)]
+
+    class Clock(datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return clock[0]
+
+    monkeypatch.setattr(tq, "datetime", Clock)
+    monkeypatch.setattr(t61, "train", one_segment)
+    monkeypatch.setattr(t61, "load_record", lambda name: {"done": False})
+    until = (clock[0] + timedelta(minutes=10)).strftime("%Y-%m-%dT%H:%M:%S%z")
+    assert t61.main(["queue", "slow:0:45", "--train-only", "--until", until]) == tq.UNFINISHED
+    out = capsys.readouterr().out
+    assert len(minutes) == 1 and 9.9 < minutes[0] <= 10.0
+    assert "slow_s0: not continued" in out and "queue done, 0 done, 1 unfinished, 0 failed" in out
+    until = (clock[0] + timedelta(minutes=tq.MIN_SEGMENT_MIN - 1)).strftime("%Y-%m-%dT%H:%M:%S%z")
+    assert t61.main(["queue", "slow:0:45", "--train-only", "--until", until]) == tq.UNFINISHED
+    assert len(minutes) == 1 and "slow_s0: call" not in capsys.readouterr().out
