@@ -70,9 +70,10 @@ CATEGORIES = ("slopes", "obstacles", "hybrid")
 HEADLINE = ("tadpo-mu0.25-vnorm-worlds", "ppo-vnorm-worlds", "ppo-bc-vnorm-worlds", "ppo-bc-mu0.25-vnorm-worlds",
             "dagger-vnorm-worlds")
 # the test-split curves with seed bands (`plot --bands-out`): the best TADPO arms (the recorded-drive pool, a fine-tune
-# with the lr annealed; each arm's snapshots hold its parents', so a curve runs from 0), PPO at the same samples with
-# and without that fine-tune, and the 45-minute arms of the headline
-BANDS = ("tadpo-mu0.25-vnorm-worlds-demos-long-anneal", "tadpo-mu0.25-vnorm-worlds-demos-long-anneal-label",
+# with the lr annealed, with and without the stall entry and recovery BC; each arm's snapshots hold its parents', so
+# a curve runs from 0), PPO at the same samples with and without that fine-tune, and the 45-minute arms of the headline
+BANDS = ("tadpo-mu0.25-vnorm-worlds-demos-rbc-long-anneal", "tadpo-mu0.25-vnorm-worlds-demos-long-anneal",
+         "tadpo-mu0.25-vnorm-worlds-demos-long-anneal-label",
          "ppo-vnorm-worlds-long-anneal", "ppo-vnorm-worlds-long", "tadpo-mu0.25-vnorm-worlds",
          "ppo-bc-mu0.25-vnorm-worlds", "dagger-vnorm-worlds")
 # the other target: 0.9 x "MPPI + Teacher" for the teacher the first arm's teacher actors run (teacher.pt, no

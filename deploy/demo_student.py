@@ -30,11 +30,14 @@ TEACHER_STARTS = {"mppi-teacher": ROOT / "docs/figures/teacher_starts_test.json"
 # the student the demo drives: the first of these arms with a committed policy in the table (its lowest seed)
 STUDENT_ARMS = ("tadpo-mu0.25-vnorm-worlds-demos-long-anneal", "tadpo-mu0.25-vnorm-worlds", "tadpo")
 FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
-# the best TADPO arms (the recorded-drive pool, about 3.1 M student samples) and PPO at its longest budget, the
+# the best TADPO arms (the recorded-drive pool, 2.8-3.3 M student samples) and PPO at its longest budget, the
 # 45-minute arms on the same footing, the first seed-0 arms, then the teacher TADPO follows; a row is shown when the
-# table has it
-SHOWN = {"tadpo-mu0.25-vnorm-worlds-demos-long-anneal": "TADPO (recorded drives, 3.1 M samples, lr annealed)",
+# table has it, with its number of seeds
+SHOWN = {"tadpo-mu0.25-vnorm-worlds-demos-rbc-long-anneal": "TADPO (recorded drives + stall entry, recovery BC, "
+                                                            "lr annealed)",
+         "tadpo-mu0.25-vnorm-worlds-demos-long-anneal": "TADPO (recorded drives, 3.1 M samples, lr annealed)",
          "tadpo-mu0.25-vnorm-worlds-demos-long-anneal-label": "TADPO (the same + labels of its own states)",
+         "tadpo-mu0.25-vnorm-worlds-demos-rbc-long": "TADPO (recorded drives + stall entry, recovery BC)",
          "ppo-vnorm-worlds-long": "PPO (value_norm, 250 worlds, 3.3 M samples)",
          "tadpo-mu0.25-vnorm-worlds": "TADPO (value_norm, 250 worlds)",
          "tadpo-mu0.25-vnorm-worlds-rec-stall": "TADPO (+ stall input, rho floor)",
