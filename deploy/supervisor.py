@@ -35,6 +35,7 @@ log = logging.getLogger("tadpo.supervisor")
 
 RESTART_WINDOW_S = 300.0
 BACKOFF_MAX_S = 30.0
+SPAWN_WAIT_S = 10.0  # how long stop_all waits for processes being created (a fork and exec: milliseconds)
 
 
 @dataclass
@@ -50,6 +51,7 @@ class Child:
     given_up: bool = False
     finished: bool = False
     task: asyncio.Task | None = None
+    spawning: bool = False  # its process is being created: stop_all waits for it, else it would outlive the fleet
 
 
 def learner_argv(fleet: FleetConfig, learner: LearnerConfig, actor: ActorConfig, resume: bool) -> list[str]:
@@ -217,10 +219,14 @@ class Supervisor:
             started = time.monotonic()
             with self._seen_lock:
                 self._last_seen.pop(child.name, None)
-            child.proc = await asyncio.create_subprocess_exec(
-                *child.argv_for(child.restarts), stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
-                env=self.env, start_new_session=True,
-            )
+            child.spawning = True  # no await since the loop's check: stop_all cannot pass this child unseen
+            try:
+                child.proc = await asyncio.create_subprocess_exec(
+                    *child.argv_for(child.restarts), stdout=asyncio.subprocess.PIPE,
+                    stderr=asyncio.subprocess.STDOUT, env=self.env, start_new_session=True,
+                )
+            finally:
+                child.spawning = False
             pump = asyncio.ensure_future(self._pump(child, child.proc.stdout))
             code = await child.proc.wait()
             await pump
@@ -277,6 +283,11 @@ class Supervisor:
             await proc.wait()
 
     async def stop_all(self) -> None:
+        # a stop that lands while a child's process is being created (a fleet stopped within a second of its start)
+        # would find no process to stop, and the child, in a session of its own, would run on after the fleet
+        deadline = time.monotonic() + SPAWN_WAIT_S
+        while any(c.spawning for c in self.children.values()) and time.monotonic() < deadline:
+            await asyncio.sleep(0.01)
         actors = [c for c in self.children.values() if c.role != "learner"]
         await asyncio.gather(*(self._terminate(c, 10.0) for c in actors))
         if "learner" in self.children:
