@@ -446,6 +446,9 @@ def extend(args: argparse.Namespace) -> int:
         raise SystemExit(f"{src}: no segment recorded in {RECORDS}: train it first")
     if (RECORDS / f"{dst}.json").is_file():
         raise SystemExit(f"{dst}: already recorded; `train --arm {new} --seed {args.seed}` continues it")
+    if not rec.get("done") and not args.unfinished:  # a fork mid-run: e.g. a checkout that reset the record
+        raise SystemExit(f"{src}: its budget is not spent ({rec['timeline'][-1]['student_samples'] / 1e3:.0f} k "
+                         f"samples recorded): finish it first, or --unfinished to branch from where it stands")
     changed = new_recipe.is_file() and json.loads(new_recipe.read_text()) != json.loads(recipe.read_text())
     if changed and not args.changed_recipe:
         raise SystemExit(f"{new_recipe} is not {recipe}: an extension continues the same recipe (--changed-recipe "
@@ -1149,6 +1152,8 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("--to", help="the new arm's name (default: ARM-long)")
     ex.add_argument("--changed-recipe", action="store_true", help="NEW has a recipe of its own that differs from "
                     "ARM's (a fine-tune): start it --init-from the policy, and record the changes")
+    ex.add_argument("--unfinished", action="store_true", help="branch from ARM's record even though its budget is "
+                    "not spent (refused by default: an unfinished parent is often a stale copy of its record)")
     e = sub.add_parser("eval", help="evaluate every arm's policy on the test split")
     e.add_argument("--arms", nargs="*", help="only these arms")
     e.add_argument("--force", action="store_true", help="evaluate again even if evaluated")

@@ -554,6 +554,14 @@ def test_extend_continues_a_trained_arm_as_one_of_its_own_and_refuses_to_overwri
         t61.main(["extend", "--arm", "tadpo", "--seed", "1", "--to", "tadpo-other"])
     with pytest.raises(SystemExit, match="no segment recorded"):
         t61.main(["extend", "--arm", "tadpo", "--seed", "7"])
+    # a parent whose budget is not spent (here: a checkout that reset its record to an earlier segment's)
+    t61.save_record({**rec, "name": "tadpo_s3", "seed": 3, "done": False,
+                     "timeline": [{"student_samples": 2420736.0}]})
+    with pytest.raises(SystemExit, match="tadpo_s3: its budget is not spent \\(2421 k samples"):
+        t61.main(["extend", "--arm", "tadpo", "--seed", "3", "--to", "tadpo-other", "--changed-recipe"])
+    assert not (t61.RECORDS / "tadpo-other_s3.json").exists()
+    assert t61.main(["extend", "--arm", "tadpo", "--seed", "3", "--to", "tadpo-other", "--changed-recipe",
+                     "--unfinished"]) == 0
     # a fine-tune under that other recipe: its own name, the changes recorded, and init-from (no run directory)
     assert t61.main(["extend", "--arm", "tadpo", "--seed", "1", "--to", "tadpo-other", "--changed-recipe"]) == 0
     tuned = t61.load_record("tadpo-other_s1")
