@@ -28,7 +28,8 @@ STARTS = ROOT / "docs/figures/table61_starts.json"
 TEACHER_STARTS = {"mppi-teacher": ROOT / "docs/figures/teacher_starts_test.json",
                   "mppi-teacher-rec": ROOT / "docs/figures/teacher_rec_starts_test.json"}
 # the student the demo drives: the first of these arms with a committed policy in the table (its lowest seed)
-STUDENT_ARMS = ("tadpo-mu0.25-vnorm-worlds-demos-long-anneal", "tadpo-mu0.25-vnorm-worlds", "tadpo")
+STUDENT_ARMS = ("tadpo-mu0.25-vnorm-worlds-demos-rbc-long-anneal", "tadpo-mu0.25-vnorm-worlds-demos-long-anneal",
+                "tadpo-mu0.25-vnorm-worlds", "tadpo")
 FALLBACK_CHECKPOINT = ROOT / "benchmarks/records/table61/tadpo_s0.pt"
 # the best TADPO arms (the recorded-drive pool, 2.8-3.3 M student samples) and PPO at its longest budget, the
 # 45-minute arms on the same footing, the first seed-0 arms, then the teacher TADPO follows; a row is shown when the
