@@ -247,7 +247,7 @@ def drive(ckpt: Path, task_id: str, out_dir: Path) -> dict[str, Any]:
         # as sim.evaluate builds it (same episode), in the world the student was trained in
         env = OffRoadEnv(category=category, view="student", split="test", config=controller.world or None)
         ep = filmed_episode(env, controller, task_id, 0, video, record_path=True)
-        # short enough for the PNG's caption line (640 px): the mode action is said in the stage's output
+        # the PNG's caption line (640 px; a long name is drawn smaller): the mode action is said in the stage's output
         extra = f"student {ckpt.stem}: {ep['reason']}, cp {ep['cp']:.2f}, {ep['length']:.0f} steps"
         task_png(env.task, png, path=ep["path"], px=PNG_PX, extra=extra, terrain=env.world.terrain,
                  path_color=GOAL_BGR if ep["sr"] >= 1.0 else FAIL_BGR)

@@ -73,13 +73,21 @@ def draw_task(img: np.ndarray, task: Task, size_m: float, goal_radius_m: float =
     return out
 
 
+def caption_line(img: np.ndarray, text: str, y: int, scale: float = 0.5) -> None:
+    """``text`` in white at height ``y``, its font shrunk where it would run past the image's right edge (a long
+    checkpoint name on a small PNG)."""
+    width = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0]
+    scale *= min(1.0, (img.shape[1] - 16) / max(width, 1))
+    cv2.putText(img, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
+
+
 def legend(img: np.ndarray, task: Task, extra: str = "") -> np.ndarray:
     out = img.copy()
     text = f"{task.id}  seed {task.seed}  route {task.route_m:.0f} m  dense: {task.dense_source}"
     cv2.rectangle(out, (0, 0), (out.shape[1], 44 if extra else 24), (0, 0, 0), -1)
-    cv2.putText(out, text, (8, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+    caption_line(out, text, 17)
     if extra:
-        cv2.putText(out, extra, (8, 37), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+        caption_line(out, extra, 37)
     return out
 
 
