@@ -1133,10 +1133,8 @@ def runs(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.table61", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="cmd", required=True)
+def add_training_parsers(sub) -> None:
+    """`train`, `arm` and `extend`: the subcommands that train."""
     for cmd, what in (("train", "train one arm and seed for (the rest of) its budget"),
                       ("arm", "train one arm and seed, then (once finished) evaluate it and redo the figures")):
         t = sub.add_parser(cmd, help=what)
@@ -1154,6 +1152,13 @@ def main(argv: list[str] | None = None) -> int:
                     "ARM's (a fine-tune): start it --init-from the policy, and record the changes")
     ex.add_argument("--unfinished", action="store_true", help="branch from ARM's record even though its budget is "
                     "not spent (refused by default: an unfinished parent is often a stale copy of its record)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.table61", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    add_training_parsers(sub)
     e = sub.add_parser("eval", help="evaluate every arm's policy on the test split")
     e.add_argument("--arms", nargs="*", help="only these arms")
     e.add_argument("--force", action="store_true", help="evaluate again even if evaluated")
