@@ -447,7 +447,7 @@ def extend(args: argparse.Namespace) -> int:
     if (RECORDS / f"{dst}.json").is_file():
         raise SystemExit(f"{dst}: already recorded; `train --arm {new} --seed {args.seed}` continues it")
     if not rec.get("done") and not args.unfinished:  # a fork mid-run: e.g. a checkout that reset the record
-        raise SystemExit(f"{src}: its budget is not spent ({rec['timeline'][-1]['student_samples'] / 1e3:.0f} k "
+        raise SystemExit(f"{src}: its budget is not spent ({samples_end(rec) / 1e3:.0f} k "
                          f"samples recorded): finish it first, or --unfinished to branch from where it stands")
     changed = new_recipe.is_file() and json.loads(new_recipe.read_text()) != json.loads(recipe.read_text())
     if changed and not args.changed_recipe:

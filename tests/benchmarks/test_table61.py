@@ -556,7 +556,7 @@ def test_extend_continues_a_trained_arm_as_one_of_its_own_and_refuses_to_overwri
         t61.main(["extend", "--arm", "tadpo", "--seed", "7"])
     # a parent whose budget is not spent (here: a checkout that reset its record to an earlier segment's)
     t61.save_record({**rec, "name": "tadpo_s3", "seed": 3, "done": False,
-                     "timeline": [{"student_samples": 2420736.0}]})
+                     "segments": [{"wall_s": 2700.0, "student_samples_end": 2420736.0}]})
     with pytest.raises(SystemExit, match="tadpo_s3: its budget is not spent \\(2421 k samples"):
         t61.main(["extend", "--arm", "tadpo", "--seed", "3", "--to", "tadpo-other", "--changed-recipe"])
     assert not (t61.RECORDS / "tadpo-other_s3.json").exists()
